@@ -1,0 +1,127 @@
+"""Policy distances and uniqueness (paper Section 3, DESIGN.md "The mechanics, exactly").
+
+* per-step distance between deterministic actions: L2 (the official code) or L1;
+* D_TV between discrete action distributions, ``sum_i |p_i - q_i|``;
+* the population metric ``D^rho(theta_i, theta_j) = E_{s~rho}[d(theta_i(s), theta_j(s))]``;
+* uniqueness ``U(theta | peers) = min_j D^rho(theta, theta_j)`` and the pairwise matrix.
+
+Everything is vectorised over states; the leading axes are batch axes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "METRICS",
+    "action_distance",
+    "tv_distance",
+    "population_distance",
+    "uniqueness",
+    "uniqueness_matrix",
+    "check_metric",
+]
+
+METRICS = ("l2", "l1", "tv")
+
+
+def check_metric(metric: str) -> str:
+    """Return ``metric`` if known, else raise ``ValueError`` naming the known ones."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; expected one of {METRICS}")
+    return metric
+
+
+def action_distance(a: np.ndarray, b: np.ndarray, metric: str = "l2") -> np.ndarray:
+    """Distance between deterministic actions along the last axis (broadcasting the rest).
+
+    :param a: actions ``(..., act_dim)``.
+    :param b: actions broadcastable to ``a``.
+    :param metric: ``"l2"`` (Euclidean, the default), ``"l1"``, or ``"tv"`` (for probability
+        vectors: ``sum |p - q|``, the paper's D_TV with the factor 1/2 dropped, identical to L1).
+    :return: distances with the last axis reduced.
+    """
+    diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    if metric == "l2":
+        return np.sqrt(np.einsum("...i,...i->...", diff, diff))
+    if metric in ("l1", "tv"):
+        return np.abs(diff).sum(axis=-1)
+    raise ValueError(f"unknown metric {metric!r}; expected one of {METRICS}")
+
+
+def tv_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``sum_i |p_i - q_i|`` between discrete distributions along the last axis."""
+    return action_distance(p, q, "tv")
+
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def _actions(policy: Policy | np.ndarray, states: np.ndarray) -> np.ndarray:
+    if isinstance(policy, np.ndarray):  # precomputed actions on ``states``
+        if policy.shape[0] != states.shape[0]:
+            raise ValueError(f"{policy.shape[0]} precomputed actions for {states.shape[0]} states")
+        return policy
+    return np.asarray(policy(states), dtype=np.float64)
+
+
+def population_distance(
+    policy_a: Policy | np.ndarray,
+    policy_b: Policy | np.ndarray,
+    states: np.ndarray,
+    metric: str = "l2",
+) -> float:
+    """``D^rho(a, b)``: the mean action distance over a batch of states drawn from rho.
+
+    Either policy may be given as the array of its actions on ``states`` already.
+    """
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim != 2 or states.shape[0] == 0:
+        raise ValueError(f"states must be a non-empty (N, obs_dim) batch, got shape {states.shape}")
+    return float(action_distance(_actions(policy_a, states), _actions(policy_b, states), metric).mean())
+
+
+def uniqueness(
+    policy: Policy | np.ndarray,
+    peers: Sequence[Policy | np.ndarray],
+    states: np.ndarray,
+    metric: str = "l2",
+) -> float:
+    """``U(policy | peers) = min_j D^rho(policy, peer_j)`` on ``states`` (``inf`` with no peers)."""
+    if len(peers) == 0:
+        return float("inf")
+    states = np.asarray(states, dtype=np.float64)
+    mine = _actions(policy, states)
+    theirs = np.stack([_actions(p, states) for p in peers])  # (M, N, A)
+    return float(action_distance(theirs, mine, metric).mean(axis=1).min())
+
+
+def uniqueness_matrix(
+    policies: Sequence[Policy],
+    states: np.ndarray | Sequence[np.ndarray],
+    metric: str = "l2",
+) -> np.ndarray:
+    """Pairwise ``D^rho`` for a population: entry ``[i, j]`` is the distance on ``states[i]``.
+
+    :param policies: the population (N policies).
+    :param states: one shared ``(S, obs_dim)`` batch, or one batch per policy (its own
+        state distribution rho_i, as in the paper's uniqueness of policy i).
+    :return: ``(N, N)`` matrix with zeros on the diagonal. It is symmetric when one state batch
+        is shared; with per-policy batches row i is measured under policy i's states.
+    """
+    n = len(policies)
+    if isinstance(states, np.ndarray) and states.ndim == 2:
+        acts = np.stack([_actions(p, states) for p in policies])  # (N, S, A)
+        out = action_distance(acts[:, None], acts[None, :], metric).mean(axis=-1)
+    else:
+        if len(states) != n:
+            raise ValueError(f"{len(states)} state batches for {n} policies")
+        out = np.zeros((n, n))
+        for i, batch in enumerate(states):  # a loop over policies; states stay vectorised
+            batch = np.asarray(batch, dtype=np.float64)
+            acts = np.stack([_actions(p, batch) for p in policies])
+            out[i] = action_distance(acts, acts[i], metric).mean(axis=1)
+    np.fill_diagonal(out, 0.0)
+    return out
