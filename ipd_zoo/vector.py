@@ -26,17 +26,37 @@ from .social_env import make_task
 __all__ = ["SocialInfluenceVectorEnv", "make_vector_task"]
 
 
+class _DropStepInfo(gym.Wrapper):
+    """Return an empty info from ``step``: merging per-env info dicts costs ~20 us per env-step."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, _ = self.env.step(action)
+        return obs, reward, terminated, truncated, {}
+
+
 def make_vector_task(
-    task: Any, num_envs: int, *, vectorization: str = "sync", **task_kwargs: Any
+    task: Any,
+    num_envs: int,
+    *,
+    vectorization: str = "sync",
+    keep_task_info: bool = True,
+    **task_kwargs: Any,
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of the task in a ``SAME_STEP``-autoreset vector env.
 
     :param vectorization: ``"sync"`` (one process; best for MuJoCo's ~50-100 us steps) or
         ``"async"`` (one process per copy).
+    :param keep_task_info: keep the task's own ``step`` info (``x_velocity``, reward parts...);
+        trainers that do not read it pass ``False`` to save the merging cost.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-    fns = [lambda: make_task(task, **task_kwargs) for _ in range(num_envs)]
+
+    def make() -> gym.Env:
+        made = make_task(task, **task_kwargs)
+        return made if keep_task_info else _DropStepInfo(made)
+
+    fns = [make] * num_envs
     if vectorization == "sync":
         return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
     if vectorization == "async":

@@ -1,0 +1,69 @@
+"""Deterministic evaluation of frozen policies, and the population's uniqueness figures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ipd_zoo.distances import uniqueness_matrix
+from ipd_zoo.vector import make_vector_task
+
+__all__ = ["Evaluation", "evaluate_policy", "population_uniqueness", "mean_pairwise_uniqueness"]
+
+
+@dataclass
+class Evaluation:
+    returns: np.ndarray  #: ``(episodes,)`` undiscounted task returns
+    lengths: np.ndarray  #: ``(episodes,)``
+    states: np.ndarray  #: ``(N, obs_dim)`` observations the policy visited (its rho)
+
+
+def evaluate_policy(
+    policy: Callable[[np.ndarray], np.ndarray],
+    task: str,
+    episodes: int = 10,
+    seed: int = 0,
+    max_states: int = 5000,
+) -> Evaluation:
+    """Run ``episodes`` deterministic episodes of the plain task side by side.
+
+    :param policy: maps raw observations ``(B, obs_dim)`` to actions (e.g. a FrozenMLP).
+    :param max_states: keep at most this many visited states (evenly thinned), enough for
+        a stable estimate of ``D^rho``.
+    """
+    envs = make_vector_task(task, episodes, keep_task_info=False)
+    try:
+        low, high = envs.single_action_space.low, envs.single_action_space.high
+        obs, _ = envs.reset(seed=seed)
+        running = np.ones(episodes, dtype=bool)
+        returns = np.zeros(episodes)
+        lengths = np.zeros(episodes, dtype=np.int64)
+        states = []
+        while running.any():
+            states.append(obs[running])
+            actions = np.clip(policy(obs), low, high)
+            obs, reward, terminated, truncated, _ = envs.step(actions)
+            returns += reward * running
+            lengths += running
+            running &= ~(terminated | truncated)
+    finally:
+        envs.close()
+    visited = np.concatenate(states)
+    if len(visited) > max_states:
+        visited = visited[np.linspace(0, len(visited) - 1, max_states).astype(np.int64)]
+    return Evaluation(returns, lengths, visited)
+
+
+def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray]) -> np.ndarray:
+    """``(N, N)`` matrix: entry ``[i, j]`` is ``D^rho_i(policy_i, policy_j)`` on member i's states."""
+    return uniqueness_matrix(list(policies), list(states))
+
+
+def mean_pairwise_uniqueness(matrix: np.ndarray) -> float:
+    """Mean of the off-diagonal entries (``nan`` for fewer than two members)."""
+    n = matrix.shape[0]
+    if n < 2:
+        return float("nan")
+    return float(matrix[~np.eye(n, dtype=bool)].mean())
