@@ -373,9 +373,12 @@ class _StackedMLPs:
             hi.append(mean + clip * std)
         self.w0 = np.concatenate(w0, axis=1)  # (D, M*H0)
         self.b0 = np.concatenate(b0)  # (M*H0,)
-        self.safe_lo = np.max(lo, axis=0)
-        self.safe_hi = np.min(hi, axis=0)
-        self.any_clip = bool(np.any(np.isfinite(self.safe_lo)) or np.any(np.isfinite(self.safe_hi)))
+        safe_lo, safe_hi = np.max(lo, axis=0), np.min(hi, axis=0)
+        self.any_clip = bool(np.any(np.isfinite(safe_lo)) or np.any(np.isfinite(safe_hi)))
+        # No peer clips iff max |obs - centre| / half-width <= 1 (dims nobody clips get weight 0).
+        finite = np.isfinite(safe_lo) & np.isfinite(safe_hi)
+        self.safe_centre = np.where(finite, 0.5 * (safe_lo + safe_hi), 0.0)
+        self.safe_inv_half = np.where(finite, 2.0 / np.where(finite, safe_hi - safe_lo, 1.0), 0.0)
         self.raw_w0 = np.stack([m.weights[0] for m in mlps])  # (M, D, H0), exact path only
         self.raw_b0 = np.stack([m.biases[0] for m in mlps])[:, None, :]
         self.means = np.stack([m.obs_mean if m.obs_mean is not None else np.zeros(dim) for m in mlps])[:, None]
@@ -386,6 +389,7 @@ class _StackedMLPs:
         self.ws = [np.stack([m.weights[i] for m in mlps]) for i in range(1, len(first.weights))]
         self.bs = [np.stack([m.biases[i] for m in mlps])[:, None, :] for i in range(1, len(first.weights))]
         self.fns = first._fns
+        self.all_tanh = all(a == "tanh" for a in first.activations)
         self.scale = None if first.action_scale is None else np.stack([m.action_scale for m in mlps])[:, None]
         self.offset = (
             None
@@ -398,14 +402,20 @@ class _StackedMLPs:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """``(B, D)`` raw observations -> ``(M, B, A)`` actions."""
         batch = obs.shape[0]
-        if self.any_clip and not ((obs >= self.safe_lo).all() and (obs <= self.safe_hi).all()):
-            z = np.clip((obs - self.means) / self.stds, -self.clips, self.clips)  # (M, B, D)
-            h = self.fns[0](np.matmul(z, self.raw_w0) + self.raw_b0)
+        tanh = self.all_tanh  # the common case runs in place: these arrays are tiny, allocations count
+        if self.any_clip and np.maximum.reduce(np.abs(obs - self.safe_centre) * self.safe_inv_half, axis=None) > 1.0:
+            z = np.clip((obs - self.means) / self.stds, -self.clips, self.clips)  # (M, B, D), exact
+            h = np.matmul(z, self.raw_w0)
+            h += self.raw_b0
         else:
-            h = self.fns[0](obs @ self.w0 + self.b0)  # (B, M*H0)
+            h = obs @ self.w0  # normalisation folded in: one product for all peers, (B, M*H0)
+            h += self.b0
             h = h.reshape(batch, self.size, self.hidden0).transpose(1, 0, 2)  # (M, B, H0)
+        h = np.tanh(h, out=h) if tanh else self.fns[0](h)
         for w, b, fn in zip(self.ws, self.bs, self.fns[1:]):
-            h = fn(np.matmul(h, w) + b)
+            h = np.matmul(h, w)
+            h += b
+            h = np.tanh(h, out=h) if tanh else fn(h)
         if self.scale is not None:
             h = h * self.scale
         if self.offset is not None:

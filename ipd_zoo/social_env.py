@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from .constraint import UniquenessConstraint, VoteRule
-from .distances import action_distance, check_metric
+from .distances import check_metric
 from .peers import PeerGroup, as_peer
 
 __all__ = ["SocialInfluenceEnv", "ExternalPeer", "parallel_env", "env", "make_task", "LEARNER"]
@@ -227,7 +227,11 @@ class SocialInfluenceEnv(ParallelEnv):
         distances = None
         if self.num_peers:
             peer_actions = self._peer_actions(actions)  # (M, A) on s_t, before the task moves
-            distances = action_distance(peer_actions, mu, self.metric)[None, :]
+            diff = peer_actions - mu
+            if self.metric == "l2":
+                distances = np.sqrt(np.einsum("ij,ij->i", diff, diff))[None, :]
+            else:
+                distances = np.abs(diff).sum(axis=1)[None, :]
 
         obs, reward, task_terminated, truncated, task_info = self.task.step(action)
         self._obs = obs
@@ -338,7 +342,9 @@ class SocialInfluenceEnv(ParallelEnv):
             raise ValueError(f"{what} has shape {array.shape}, expected ({self.act_dim},)")
         if array.dtype.kind not in "fiu":
             raise TypeError(f"{what} must be numeric, got dtype {array.dtype}")
-        if not np.isfinite(array).all():
+        # One reduction instead of isfinite + all; the sum is only non-finite if an entry is
+        # (or on overflow, which the exact check below then clears).
+        if not math.isfinite(np.add.reduce(array, axis=None)) and not np.isfinite(array).all():
             raise ValueError(f"{what} contains NaN or infinite values: {array}")
         return array
 

@@ -1,0 +1,111 @@
+"""Step cost of the social-influence environment against the plain Gymnasium task.
+
+Measured side by side in one process, interleaved in rounds, so machine noise hits every
+variant alike; the ratio to the plain task is the figure that matters. Peers are 32-64 tanh
+MLP actors with observation normalisation (the project's frozen format). Only ``step`` is
+timed (resets are excluded), with the same random action sequence for every variant.
+
+    .venv/bin/python scripts/bench_env.py [--steps 3000] [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import ipd_zoo  # noqa: E402
+from ipd_zoo import FrozenMLP  # noqa: E402
+
+TASKS = ("Hopper-v5", "HalfCheetah-v5")
+PEER_COUNTS = (0, 1, 3, 9)
+
+
+def random_actor(obs_dim: int, act_dim: int, rng: np.random.Generator) -> FrozenMLP:
+    sizes = (obs_dim, 32, 64, act_dim)
+    weights = [rng.normal(size=(a, b)) / np.sqrt(a) for a, b in zip(sizes[:-1], sizes[1:])]
+    return FrozenMLP(
+        weights,
+        [0.1 * rng.normal(size=b) for b in sizes[1:]],
+        ("tanh", "tanh", "tanh"),
+        obs_mean=0.1 * rng.normal(size=obs_dim),
+        obs_std=1.0 + rng.random(obs_dim),
+        obs_clip=10.0,
+    )
+
+
+def time_plain(env: gym.Env, actions: np.ndarray, seed: int) -> float:
+    env.reset(seed=seed)
+    total = 0.0
+    for a in actions:
+        t = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(a)
+        total += time.perf_counter() - t
+        if terminated or truncated:
+            env.reset()
+    return total / len(actions)
+
+
+def time_social(env: ipd_zoo.SocialInfluenceEnv, actions: np.ndarray, seed: int) -> float:
+    env.reset(seed=seed)
+    total = 0.0
+    for a in actions:
+        step = {"learner": a}
+        t = time.perf_counter()
+        env.step(step, deterministic_action=a)
+        total += time.perf_counter() - t
+        if not env.agents:
+            env.reset()
+    return total / len(actions)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
+    parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (the median is reported)")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    rng = np.random.default_rng(0)
+    print(f"# bench_env: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}, numpy {np.__version__}, {time.strftime('%Y-%m-%d')}")
+    print(f"# {args.steps} steps x {args.rounds} rounds, median per-step time; ratio = social / plain\n")
+    print("| task | variant | us/step | ratio to plain |")
+    print("|---|---|---:|---:|")
+    for task in TASKS:
+        plain = gym.make(task)
+        obs_dim = plain.observation_space.shape[0]
+        act_dim = plain.action_space.shape[0]
+        actors = [random_actor(obs_dim, act_dim, rng) for _ in range(max(PEER_COUNTS))]
+        variants = {"plain gymnasium": None}
+        for m in PEER_COUNTS:
+            variants[f"ParallelEnv, {m} peers"] = ipd_zoo.parallel_env(task, actors[:m], threshold=0.1)
+        actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
+        times: dict[str, list[float]] = {name: [] for name in variants}
+        for r in range(args.rounds):
+            for name, env in variants.items():
+                if env is None:
+                    times[name].append(time_plain(plain, actions, seed=r))
+                else:
+                    times[name].append(time_social(env, actions, seed=r))
+        for name, ts in times.items():
+            med = statistics.median(ts)
+            # ratio: median over rounds of the per-round ratio (both measured in the same round)
+            ratio = statistics.median(t / p for t, p in zip(ts, times["plain gymnasium"]))
+            print(f"| {task} | {name} | {med * 1e6:.1f} | {ratio:.3f} |")
+        for env in variants.values():
+            if env is not None:
+                env.close()
+        plain.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""Training throughput: ipd-zoo's PPO (plain and IPD with 9 peers) against Stable-Baselines3.
+
+Whole training loop, sampling and updates, in env-steps per second, measured side by side in
+one process and interleaved in rounds (the ratio per round is what is reported). SB3 runs
+with its defaults (``MlpPolicy``, 1 env, n_steps 2048, batch 64, 10 epochs) and torch's
+default thread count, as a user would run it. Needs ``pip install -e .[bench]``.
+
+    .venv/bin/python scripts/bench_train.py [--env Hopper-v5] [--steps 20480] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from agents import PPO, PPOConfig  # noqa: E402
+from ipd_zoo import FrozenMLP, SocialInfluenceVectorEnv, make_vector_task  # noqa: E402
+
+
+def random_peers(obs_dim: int, act_dim: int, count: int, hidden=(64, 64), seed: int = 0) -> list[FrozenMLP]:
+    rng = np.random.default_rng(seed)
+    sizes = (obs_dim, *hidden, act_dim)
+    return [
+        FrozenMLP(
+            [rng.normal(size=(a, b)) / np.sqrt(a) for a, b in zip(sizes[:-1], sizes[1:])],
+            [np.zeros(b) for b in sizes[1:]],
+            ["tanh"] * (len(sizes) - 1),
+            obs_mean=np.zeros(obs_dim),
+            obs_std=np.ones(obs_dim),
+            obs_clip=10.0,
+        )
+        for _ in range(count)
+    ]
+
+
+def run_ours(env_id: str, steps: int, peers: list, seed: int) -> float:
+    cfg = PPOConfig()
+    envs = SocialInfluenceVectorEnv(
+        make_vector_task(env_id, cfg.num_envs, keep_task_info=False),
+        peers,
+        threshold=0.0,  # never fires: same dynamics as plain PPO, only the peers' cost is added
+    )
+    ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed)
+    t = time.perf_counter()
+    for _ in range(ppo.num_iterations):
+        ppo.train_iteration()
+    elapsed = time.perf_counter() - t
+    envs.close()
+    return ppo.global_step / elapsed
+
+
+def run_sb3(env_id: str, steps: int, seed: int) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import PPO as SB3PPO
+
+    model = SB3PPO("MlpPolicy", gym.make(env_id), n_steps=2048, batch_size=64, n_epochs=10, seed=seed, device="cpu")
+    t = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    elapsed = time.perf_counter() - t
+    model.env.close()
+    return model.num_timesteps / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--steps", type=int, default=20480, help="steps per variant per round (multiple of 2048)")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--peers", type=int, default=9)
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    import torch
+
+    probe = make_vector_task(args.env, 1)
+    obs_dim, act_dim = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
+    probe.close()
+    peers = random_peers(obs_dim, act_dim, args.peers)
+    results: dict[str, list[float]] = {"sb3": [], "ours": [], "ours_ipd": []}
+    for r in range(args.rounds):
+        results["sb3"].append(run_sb3(args.env, args.steps, seed=r))
+        results["ours"].append(run_ours(args.env, args.steps, [], seed=r))
+        results["ours_ipd"].append(run_ours(args.env, args.steps, peers, seed=r))
+        print(f"round {r}: " + ", ".join(f"{k} {v[-1]:.0f} sps" for k, v in results.items()), flush=True)
+    med = {k: statistics.median(v) for k, v in results.items()}
+    speedup = statistics.median(o / s for o, s in zip(results["ours"], results["sb3"]))
+    peer_cost = statistics.median(1 - i / o for i, o in zip(results["ours_ipd"], results["ours"]))
+    print(f"\n# bench_train: {args.env}, {args.steps} steps x {args.rounds} rounds, {os.cpu_count()} cores, "
+          f"torch {torch.__version__} (default threads {torch.get_num_threads()}), python {platform.python_version()}, "
+          f"{time.strftime('%Y-%m-%d')}")
+    print("| variant | env-steps/s (median) |")
+    print("|---|---:|")
+    print(f"| Stable-Baselines3 PPO (MlpPolicy, 1 env, n_steps 2048, batch 64, 10 epochs) | {med['sb3']:.0f} |")
+    print(f"| ipd-zoo PPO (8 envs x 256 steps, 32 minibatches, 10 epochs) | {med['ours']:.0f} |")
+    print(f"| ipd-zoo IPD, {args.peers} peers (64-64 actors) | {med['ours_ipd']:.0f} |")
+    print(f"\nspeed-up over SB3 (median of per-round ratios): {speedup:.2f}x")
+    print(f"cost of {args.peers} peers over plain PPO (median of per-round ratios): {100 * peer_cost:.1f}%")
+
+
+if __name__ == "__main__":
+    main()
