@@ -24,7 +24,6 @@ import csv
 import io
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ipd_zoo.atomic import atomic_write_bytes as _atomic_write_bytes
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.population import Population
 from ipd_zoo.vector import SocialInfluenceVectorEnv, make_vector_task
@@ -151,15 +151,6 @@ def auto_threshold(peers_store: Population, env_id: str, episodes: int = 3, seed
 
 
 # ---------------------------------------------------------------------- small file helpers
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _atomic_write_json(path: Path, obj: Any) -> None:
     _atomic_write_bytes(path, (json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n").encode())
 

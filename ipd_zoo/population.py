@@ -57,6 +57,9 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from ipd_zoo.atomic import TMP_PREFIX as _TMP
+from ipd_zoo.atomic import atomic_write_bytes as _atomic_write
+from ipd_zoo.atomic import fsync_dir as _fsync_dir
 from ipd_zoo.peers import FrozenMLP
 
 __all__ = ["Population", "Member", "PopulationError"]
@@ -67,7 +70,6 @@ MANIFEST = "manifest.json"
 MEMBERS_DIR = "members"
 WEIGHTS = "weights.npz"
 MEMBER_JSON = "member.json"
-_TMP = ".tmp-"
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}\Z")
 
 
@@ -565,35 +567,3 @@ def _npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write via a temp file in the same directory + flush + fsync + ``os.replace``."""
-    tmp = path.parent / f"{_TMP}{path.name}-{uuid.uuid4().hex[:12]}"
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
