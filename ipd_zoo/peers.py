@@ -377,8 +377,11 @@ class _StackedMLPs:
         self.any_clip = bool(np.any(np.isfinite(safe_lo)) or np.any(np.isfinite(safe_hi)))
         # No peer clips iff max |obs - centre| / half-width <= 1 (dims nobody clips get weight 0).
         finite = np.isfinite(safe_lo) & np.isfinite(safe_hi)
-        self.safe_centre = np.where(finite, 0.5 * (safe_lo + safe_hi), 0.0)
-        self.safe_inv_half = np.where(finite, 2.0 / np.where(finite, safe_hi - safe_lo, 1.0), 0.0)
+        lo0, hi0 = np.where(finite, safe_lo, 0.0), np.where(finite, safe_hi, 0.0)
+        # Peers' windows disjoint (or touching) in some dimension: every observation clips for some peer.
+        self.always_exact = bool(np.any(finite & (hi0 <= lo0)))
+        self.safe_centre = 0.5 * (lo0 + hi0)
+        self.safe_inv_half = np.where(hi0 > lo0, 2.0 / np.where(hi0 > lo0, hi0 - lo0, 1.0), 0.0)
         self.raw_w0 = np.stack([m.weights[0] for m in mlps])  # (M, D, H0), exact path only
         self.raw_b0 = np.stack([m.biases[0] for m in mlps])[:, None, :]
         self.means = np.stack([m.obs_mean if m.obs_mean is not None else np.zeros(dim) for m in mlps])[:, None]
@@ -403,7 +406,10 @@ class _StackedMLPs:
         """``(B, D)`` raw observations -> ``(M, B, A)`` actions."""
         batch = obs.shape[0]
         tanh = self.all_tanh  # the common case runs in place: these arrays are tiny, allocations count
-        if self.any_clip and np.maximum.reduce(np.abs(obs - self.safe_centre) * self.safe_inv_half, axis=None) > 1.0:
+        if self.any_clip and (
+            self.always_exact
+            or np.maximum.reduce(np.abs(obs - self.safe_centre) * self.safe_inv_half, axis=None) > 1.0
+        ):
             z = np.clip((obs - self.means) / self.stds, -self.clips, self.clips)  # (M, B, D), exact
             h = np.matmul(z, self.raw_w0)
             h += self.raw_b0

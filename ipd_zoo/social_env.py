@@ -222,7 +222,6 @@ class SocialInfluenceEnv(ParallelEnv):
             mu = self._pending_deterministic
         else:
             mu = self._one_hot(learner_action) if self.discrete else learner_action
-        self._pending_deterministic = None
 
         distances = None
         if self.num_peers:
@@ -232,6 +231,8 @@ class SocialInfluenceEnv(ParallelEnv):
                 distances = np.sqrt(np.einsum("ij,ij->i", diff, diff))[None, :]
             else:
                 distances = np.abs(diff).sum(axis=1)[None, :]
+        # Forgotten only once every check has passed: a refused step changes nothing.
+        self._pending_deterministic = None
 
         obs, reward, task_terminated, truncated, task_info = self.task.step(action)
         self._obs = obs

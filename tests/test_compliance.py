@@ -1,0 +1,127 @@
+"""PettingZoo compliance of SocialInfluenceEnv and whole-episode determinism under seeding."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import data_equivalence
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
+
+from ipd_zoo import LEARNER, env, parallel_env
+
+TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
+
+# Warnings the PettingZoo checkers raise that are expected by design: the learner's name is
+# fixed ("learner", not "<descriptor>_<number>") and MuJoCo observation spaces are unbounded.
+EXPECTED_WARNINGS = (
+    "We recommend agents to be named in the format",
+    "minimum observation space value is -infinity",
+    "maximum observation space value is infinity",
+)
+
+
+def _unexpected(caught) -> list[str]:
+    return [
+        str(w.message)
+        for w in caught
+        if not any(text in str(w.message) for text in EXPECTED_WARNINGS) and "settotalmass" not in str(w.message)
+    ]
+
+
+@pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
+@pytest.mark.parametrize("num_peers", [0, 1, 3])
+@pytest.mark.parametrize("task", TASKS)
+def test_pettingzoo_api(task, num_peers, threshold, peers_for, task_dims):
+    """parallel_api_test, api_test (AEC) and both seed tests, with and without constraint terminations."""
+    peers = peers_for(task, num_peers)
+    kwargs = dict(threshold=threshold, start_step=5)
+
+    def make_parallel():
+        return parallel_env(task, peers, **kwargs)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        par = make_parallel()
+        assert par.possible_agents == [LEARNER] + [f"peer_{j}" for j in range(num_peers)]
+        assert (par.obs_dim, par.act_dim) == task_dims[task]
+        parallel_api_test(par, num_cycles=60)
+        par.close()
+
+        aec = env(task, peers, **kwargs)
+        api_test(aec, num_cycles=20)
+        aec.close()
+
+        parallel_seed_test(make_parallel, num_cycles=20)
+        seed_test(lambda: env(task, peers, **kwargs), num_cycles=20)
+    assert _unexpected(caught) == []
+
+    if num_peers and threshold > 0:
+        # The "fires-at-tS" variant really ends episodes by the constraint (so the checkers above
+        # exercised that path): with r0 = 10 the cumulative margin is < -b at t = tS = 5.
+        par = make_parallel()
+        obs, _ = par.reset(seed=0)
+        for t in range(6):
+            assert par.agents, f"ended early at t={t - 1}"
+            _, _, terms, _, infos = par.step({LEARNER: np.zeros(par.act_dim, dtype=np.float32)})
+        assert infos[LEARNER]["constraint_terminated"] and all(terms.values()) and par.agents == []
+        par.close()
+
+
+# ---------------------------------------------------------------------- determinism
+def _run_episode(par, seed, action_seed, max_steps=400):
+    """One whole episode with seeded learner actions and a seeded deterministic action."""
+    rng = np.random.default_rng(action_seed)
+    trace = []
+    obs, infos = par.reset(seed=seed)
+    trace.append(("reset", obs, infos))
+    for _ in range(max_steps):
+        noise = rng.normal(scale=0.3, size=par.act_dim)
+        mu = np.tanh(rng.normal(scale=0.5, size=par.act_dim))
+        action = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+        out = par.step({LEARNER: action}, deterministic_action=mu)
+        trace.append(("step", *out))
+        if not par.agents:
+            break
+    return trace
+
+
+def _assert_same_trace(a, b):
+    assert len(a) == len(b), f"episode lengths differ: {len(a) - 1} vs {len(b) - 1} steps"
+    for t, (x, y) in enumerate(zip(a, b)):
+        assert x[0] == y[0]
+        for part, (u, v) in enumerate(zip(x[1:], y[1:])):
+            assert data_equivalence(u, v, exact=True), f"entry {t}, part {part}: {u} != {v}"
+
+
+@pytest.mark.parametrize(
+    "task, threshold, max_steps",
+    [("Hopper-v5", 1.2, 400), ("HalfCheetah-v5", 2.0, 150)],  # r0 tuned so both endings occur
+)
+def test_whole_episode_determinism(task, threshold, max_steps, peers_for):
+    """Two envs, same seeds and actions: identical observations, rewards, flags and infos over
+    several full episodes, including a repeated reset with the same seed and an unseeded reset."""
+    peers = peers_for(task, 2, seed=5)
+    kwargs = dict(threshold=threshold, start_step=10)
+    env1, env2 = parallel_env(task, peers, **kwargs), parallel_env(task, peers, **kwargs)
+    schedule = [(3, 0), (3, 0), (None, 1), (11, 2), (3, 3)]
+    traces1, traces2 = [], []
+    for seed, action_seed in schedule:
+        traces1.append(_run_episode(env1, seed, action_seed, max_steps))
+        traces2.append(_run_episode(env2, seed, action_seed, max_steps))
+    for a, b in zip(traces1, traces2):
+        _assert_same_trace(a, b)
+    # reset(seed=3) twice with the same actions replays the episode exactly
+    _assert_same_trace(traces1[0], traces1[1])
+    # ... while a different seed gives a different first observation
+    assert not np.array_equal(traces1[0][0][1][LEARNER], traces1[3][0][1][LEARNER])
+    # the schedule covers episodes ended by the constraint and episodes that were not
+    # (ended by the task for Hopper, or still running at the step cap for HalfCheetah)
+    by_constraint = [tr[-1][5][LEARNER]["constraint_terminated"] for tr in traces1]
+    assert any(by_constraint) and not all(by_constraint)
+    for tr, fired in zip(traces1, by_constraint):
+        if fired:
+            assert tr[-1][3][LEARNER] and not tr[-1][5][LEARNER]["task_terminated"]
+    env1.close()
+    env2.close()
