@@ -102,14 +102,16 @@ class UniquenessConstraint:
         self.vote_rule = check_vote_rule(vote_rule, self.num_peers)
         self.num_envs = int(num_envs)
         k, m = self.num_envs, self.num_peers
-        # Steps taken in the current episode, as a float column so it can divide directly.
-        self._count = np.zeros((k, 1))
+        # Every buffer is allocated once: at K=1 each numpy call costs more than its arithmetic.
+        self._count = np.zeros((k, 1))  # steps taken in the episode, a float column to divide by
         self._dist_sum = np.zeros((k, m))
         # Column m holds the learner's U, so one set of array ops serves peers and learner.
         self._ext = np.zeros((k, m + 1))
         self._margin = np.empty((k, m + 1))
         self._margin_sum = np.zeros((k, m + 1))
+        self._fired = np.zeros((k, m + 1), dtype=bool)
         self._active = np.zeros((k, 1), dtype=bool)
+        self._warm = False  # every episode is past the start step: no masking needed
         if isinstance(self.vote_rule, int):
             self._min_votes = self.vote_rule
         elif self.vote_rule == "majority":
@@ -118,8 +120,11 @@ class UniquenessConstraint:
             self._min_votes = m
         else:
             self._min_votes = 0  # "any": decided on U
+        self._terminated = self._fired[:, m] if self._min_votes == 0 else np.zeros(k, dtype=bool)
         # "average" and "instant" apply from t > tS, "cumulative" from t >= tS.
         self._first_count = self.start_step + (1 if rule == "cumulative" else 2)
+        # The result is a set of views into the buffers, refreshed by every step.
+        self._result = ConstraintStep(self._ext[:, :m], self._ext[:, m], self._fired[:, :m], self._terminated)
 
     @property
     def t(self) -> np.ndarray:
@@ -133,6 +138,7 @@ class UniquenessConstraint:
         self._count[mask] = 0.0
         self._dist_sum[mask] = 0.0
         self._margin_sum[mask] = 0.0
+        self._warm = False
 
     def step(self, distances: np.ndarray | None) -> ConstraintStep:
         """Account for the distances ``(K, M)`` of the current step and decide termination.
@@ -147,28 +153,33 @@ class UniquenessConstraint:
             k = self.num_envs
             empty = np.zeros((k, 0))
             return ConstraintStep(empty, np.full(k, np.inf), empty.astype(bool), np.zeros(k, dtype=bool))
-        ext = self._ext
+        result = self._result
         self._dist_sum += distances
-        np.divide(self._dist_sum, count, out=ext[:, :m])
-        np.minimum.reduce(ext[:, :m], axis=1, out=ext[:, m])
-        active = np.greater_equal(count, self._first_count, out=self._active)
-        r0 = self.threshold
+        np.divide(self._dist_sum, count, out=result.peer_uniqueness)
+        np.minimum.reduce(result.peer_uniqueness, axis=1, out=result.uniqueness)
+        if self._warm:
+            active = None
+        else:
+            active = np.greater_equal(count, self._first_count, out=self._active)
+            self._warm = bool(active.all())
+        r0, ext, fired = self.threshold, self._ext, self._fired
         if self.rule == "cumulative":
-            np.subtract(ext, r0, out=self._margin)
-            np.add(self._margin_sum, self._margin, out=self._margin_sum, where=active)
-            fired = self._margin_sum <= -self.bound  # sums stay 0 before tS, so never fire there
+            margin = np.subtract(ext, r0, out=self._margin)
+            if active is None:
+                self._margin_sum += margin
+            else:
+                np.add(self._margin_sum, margin, out=self._margin_sum, where=active)
+            np.less_equal(self._margin_sum, -self.bound, out=fired)  # sums stay 0 before tS: no firing
         else:
             if self.rule == "instant":
                 now = self._margin
                 now[:, :m] = distances
                 np.minimum.reduce(distances, axis=1, out=now[:, m])
-                fired = now < r0
+                np.less(now, r0, out=fired)
             else:
-                fired = ext < r0
-            fired &= active
-        votes = fired[:, :m]
-        if self._min_votes == 0:
-            terminated = fired[:, m]
-        else:
-            terminated = votes.sum(axis=1) >= self._min_votes
-        return ConstraintStep(ext[:, :m], ext[:, m], votes, terminated)
+                np.less(ext, r0, out=fired)
+            if active is not None:
+                fired &= active
+        if self._min_votes:
+            np.greater_equal(result.votes.sum(axis=1), self._min_votes, out=self._terminated)
+        return result

@@ -149,6 +149,7 @@ class SocialInfluenceEnv(ParallelEnv):
         self.state_space = obs_space
 
         self._external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
+        self._any_external = bool(self._external.any())
         held = [as_peer(p) for p in peers if not isinstance(p, ExternalPeer)]
         self._held_index = np.flatnonzero(~self._external)
         self._peers: PeerGroup | None = None
@@ -207,7 +208,7 @@ class SocialInfluenceEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any], deterministic_action: Any = None):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset() before step()")
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):  # the ABC check is slow
             raise TypeError(f"actions must be a dict keyed by agent name, got {type(actions).__name__}")
         if LEARNER not in actions:
             raise ValueError("actions has no entry for 'learner'")
@@ -305,7 +306,7 @@ class SocialInfluenceEnv(ParallelEnv):
                 out[self._held_index] = computed
         else:
             out = np.empty((self.num_peers, self.act_dim))
-        if len(actions) > 1 or self._external.any():
+        if len(actions) > 1 or self._any_external:
             for j, agent in enumerate(self.peer_agents):  # only when the caller supplies peer actions
                 if agent in actions:
                     out[j] = self._supplied_peer_action(actions[agent], agent)
