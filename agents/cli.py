@@ -102,28 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    config = PopulationConfig(
-        env=args.env,
-        method=args.method,
-        members=args.members,
-        timesteps=args.timesteps,
-        threshold=args.threshold,
-        start_step=args.start_step,
-        constraint=args.constraint,
-        bound=args.bound,
-        weight=args.weight,
-        hidden=args.hidden,
-        num_envs=args.num_envs,
-        num_steps=args.num_steps,
-        seed=args.seed,
-        out=args.out,
-        peers_from=args.peers_from,
-        select=args.select,
-        eval_episodes=args.eval_episodes,
-        checkpoint_every=args.checkpoint_every,
-        progress=not args.no_progress,
-        ppo=args.ppo,
-    )
+    settings = vars(args)  # flag names are the PopulationConfig field names
+    settings["progress"] = not settings.pop("no_progress")
+    config = PopulationConfig(**settings)
     try:
         run = PopulationRun(config)  # checks every setting before any training
     except (ValueError, FileNotFoundError) as exc:
