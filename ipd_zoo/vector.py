@@ -12,6 +12,7 @@ observation is in ``infos["final_obs"]`` (masked by ``infos["_final_obs"]``).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -22,6 +23,7 @@ from .constraint import UniquenessConstraint, VoteRule
 from .distances import action_distance, check_metric
 from .peers import PeerGroup
 from .social_env import make_task
+from .split_vector import SplitVectorEnv
 
 __all__ = ["SocialInfluenceVectorEnv", "make_vector_task"]
 
@@ -39,29 +41,36 @@ def make_vector_task(
     num_envs: int,
     *,
     vectorization: str = "sync",
+    workers: int = 2,
     keep_task_info: bool = True,
     **task_kwargs: Any,
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of the task in a ``SAME_STEP``-autoreset vector env.
 
-    :param vectorization: ``"sync"`` (one process; best for MuJoCo's ~50-100 us steps) or
-        ``"async"`` (one process per copy).
+    :param vectorization: ``"sync"`` (one process), ``"split"`` (the copies shared out over
+        ``workers`` processes, see :class:`~ipd_zoo.split_vector.SplitVectorEnv`; uses several
+        cores at one message per worker and step) or ``"async"`` (Gymnasium's one process per
+        copy; its messages cost more than a MuJoCo step).
+    :param workers: processes for ``"split"`` (the main one included).
     :param keep_task_info: keep the task's own ``step`` info (``x_velocity``, reward parts...);
         trainers that do not read it pass ``False`` to save the merging cost.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
 
-    def make() -> gym.Env:
-        made = make_task(task, **task_kwargs)
-        return made if keep_task_info else _DropStepInfo(made)
-
-    fns = [make] * num_envs
+    fns = [partial(_make_copy, task, keep_task_info, task_kwargs)] * num_envs  # picklable for workers
     if vectorization == "sync":
         return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+    if vectorization == "split":
+        return SplitVectorEnv(fns, workers=min(workers, num_envs))
     if vectorization == "async":
         return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
-    raise ValueError(f"unknown vectorization {vectorization!r}; expected 'sync' or 'async'")
+    raise ValueError(f"unknown vectorization {vectorization!r}; expected 'sync', 'split' or 'async'")
+
+
+def _make_copy(task: Any, keep_task_info: bool, task_kwargs: dict) -> gym.Env:
+    made = make_task(task, **task_kwargs)
+    return made if keep_task_info else _DropStepInfo(made)
 
 
 class SocialInfluenceVectorEnv:
