@@ -1,0 +1,86 @@
+"""Smoke tests: every command-line program runs on a tiny budget and says what it should."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.population import PopulationConfig, train_population
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name: str, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True, timeout=timeout
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    cfg = PopulationConfig(
+        env="Hopper-v5",
+        method="ipd",
+        members=2,
+        timesteps=512,
+        num_envs=2,
+        num_steps=256,
+        out=str(out),
+        eval_episodes=2,
+        progress=False,
+        ppo={"num_minibatches": 2, "update_epochs": 1},
+    )
+    train_population(cfg, log=lambda s: None)
+    return out
+
+
+@pytest.mark.slow
+def test_evaluate_population_against_a_reference(tiny_run, tmp_path):
+    out = tmp_path / "eval.json"
+    done = _script(
+        "evaluate_population.py",
+        str(tiny_run / "population"),
+        "--reference",
+        str(tiny_run / "population"),
+        "--episodes",
+        "2",
+        "--json",
+        str(out),
+    )
+    assert "Hopper-v5: 2 members" in done.stdout
+    figures = json.loads(out.read_text())
+    assert [m["name"] for m in figures["members"]] == ["member_000", "member_001"]
+    # Against itself the nearest reference member is the member itself: distance 0.
+    assert all(m["uniqueness_to_reference"] == 0.0 for m in figures["members"])
+    assert all(m["uniqueness_min"] > 0.0 for m in figures["members"])
+
+
+@pytest.mark.slow
+def test_plot_and_summarise(tiny_run, tmp_path):
+    png = tmp_path / "plot.png"
+    _script("plot_population.py", str(tiny_run), "--out", str(png))
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    table = _script("summarise_runs.py", str(tiny_run)).stdout
+    assert "| tiny | Hopper-v5 | ipd | 512 |" in table
+
+
+@pytest.mark.slow
+def test_bench_env_prints_every_variant():
+    done = _script("bench_env.py", "--steps", "30", "--rounds", "1")
+    for task in ("Hopper-v5", "HalfCheetah-v5"):
+        for variant in ("plain gymnasium", "0 peers", "1 peers", "3 peers", "9 peers"):
+            assert any(task in line and variant in line for line in done.stdout.splitlines()), (task, variant)
+
+
+@pytest.mark.slow
+def test_bench_train_runs_side_by_side():
+    pytest.importorskip("stable_baselines3")
+    done = _script("bench_train.py", "--steps", "2048", "--rounds", "1", timeout=600)
+    assert "speed-up over SB3" in done.stdout and "cost of 9 peers" in done.stdout
