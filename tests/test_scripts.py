@@ -84,3 +84,21 @@ def test_bench_train_runs_side_by_side():
     pytest.importorskip("stable_baselines3")
     done = _script("bench_train.py", "--steps", "2048", "--rounds", "1", timeout=600)
     assert "speed-up over SB3" in done.stdout and "cost of 9 peers" in done.stdout
+
+
+@pytest.mark.slow
+def test_examples_run():
+    external = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "external_peers.py")], capture_output=True, text=True, timeout=300
+    )
+    assert external.returncode == 0, external.stderr[-3000:]
+    assert "episode of" in external.stdout and "U =" in external.stdout
+    pytest.importorskip("stable_baselines3")
+    sb3 = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "sb3_learner.py"), "--timesteps", "2048"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert sb3.returncode == 0, sb3.stderr[-3000:]
+    assert "ended by the uniqueness constraint" in sb3.stdout
