@@ -258,3 +258,35 @@ def test_cli_smoke_run_prints_the_member_table(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert [m["index"] for m in summary["members"]] == [0, 1]
     assert (out / "tensorboard" / "member_001").is_dir()
+
+
+@pytest.mark.slow
+def test_sigkill_mid_run_then_same_command_resumes(tmp_path):
+    """Kill the real program while the second member trains, rerun the same command."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "killed"
+    args = [sys.executable, str(ROOT / "scripts" / "train_population.py"), "--members", "2", "--timesteps", "8192"]
+    args += ["--num-envs", "4", "--num-steps", "256", "--checkpoint-every", "1", "--eval-episodes", "2"]
+    args += ["--out", str(out), "--no-progress", "--ppo", '{"num_minibatches": 4, "update_epochs": 2}']
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    ckpt = out / "checkpoints" / "member_001.pt"
+    deadline = time.time() + 240
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert [m.name for m in Population(out / "population", create=False).members()] == ["member_000"]
+
+    done = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "member_000: already in the store, skipped" in done.stdout
+    assert "member_001: resuming at iteration" in done.stdout
+    store = Population(out / "population", create=False)
+    assert [m.name for m in store.members()] == ["member_000", "member_001"]
+    rows = _rows(out / "metrics.csv")
+    keys = [(r["member"], r["iteration"]) for r in rows]
+    assert keys == [(m, str(i)) for m in ("0", "1") for i in range(1, 9)]  # no gap, no duplicate
