@@ -8,7 +8,8 @@ The environment side of the project:
 * :mod:`ipd_zoo.social_env` - the PettingZoo ``ParallelEnv`` (:func:`parallel_env`, :func:`env`);
 * :mod:`ipd_zoo.single_agent` - a Gymnasium view of the learner for single-agent libraries;
 * :mod:`ipd_zoo.vector` - the batched path for trainers (``K`` envs, one peer call per step);
-* :mod:`ipd_zoo.population` - the on-disk population store.
+* :mod:`ipd_zoo.split_vector` - task copies shared out over worker processes;
+* :mod:`ipd_zoo.population` - the on-disk population store (:mod:`ipd_zoo.atomic`: crash-safe writes).
 """
 
 from .constraint import CONSTRAINTS, VOTE_RULES, UniquenessConstraint
@@ -17,6 +18,7 @@ from .peers import FrozenMLP, PeerGroup, as_peer
 from .population import Member, Population, PopulationError
 from .single_agent import LearnerEnv, learner_env
 from .social_env import LEARNER, ExternalPeer, SocialInfluenceEnv, env, parallel_env
+from .split_vector import SplitVectorEnv
 from .vector import SocialInfluenceVectorEnv, make_vector_task
 
 __version__ = "0.1.0"
@@ -34,6 +36,7 @@ __all__ = [
     "PopulationError",
     "SocialInfluenceEnv",
     "SocialInfluenceVectorEnv",
+    "SplitVectorEnv",
     "UniquenessConstraint",
     "action_distance",
     "as_peer",
