@@ -79,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hidden", type=_hidden, default=defaults.hidden, help="actor hidden sizes, e.g. 64,64 or the paper's 32,10")
     p.add_argument("--num-envs", type=int, default=defaults.num_envs, help="parallel environments per member")
     p.add_argument("--num-steps", type=int, default=defaults.num_steps, help="steps per environment per PPO iteration")
+    p.add_argument(
+        "--vectorization",
+        choices=("sync", "split"),
+        default=defaults.vectorization,
+        help="env copies in one process, or shared over two processes (same results, uses both cores)",
+    )
     p.add_argument("--seed", type=int, default=defaults.seed, help="run seed (member i uses seed*1000 + i)")
     p.add_argument("--out", default=defaults.out, help="run directory (population store, metrics, logs, checkpoints)")
     p.add_argument("--peers-from", default=None, help="population store whose members seed the peer set (must be the same task)")

@@ -73,7 +73,7 @@ METRIC_FIELDS = [
     "learning_rate",
 ]
 #: Settings that may change between a run and its resumption without changing its results.
-RESUMABLE_CHANGES = ("progress", "checkpoint_every")
+RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization")
 
 
 @dataclass
@@ -93,6 +93,8 @@ class PopulationConfig:
     hidden: tuple[int, ...] = (64, 64)
     num_envs: int = 8
     num_steps: int = 256
+    vectorization: str = "sync"
+    """how the env copies run: "sync" (one process) or "split" (shared over two processes)"""
     seed: int = 0
     out: str = "runs/population"
     peers_from: str | None = None
@@ -120,6 +122,8 @@ class PopulationConfig:
             )
         if self.start_step < 0:
             raise ValueError(f"--start-step must be >= 0, got {self.start_step}")
+        if self.vectorization not in ("sync", "split"):
+            raise ValueError(f"--vectorization must be 'sync' or 'split', got {self.vectorization!r}")
         if self.select not in ("best", "last"):
             raise ValueError(f"--select must be 'best' or 'last', got {self.select!r}")
         if self.threshold == "auto" and not self.peers_from:
@@ -293,7 +297,7 @@ class PopulationRun:
         cfg = self.cfg
         peers = self.peers_for(index)
         envs = SocialInfluenceVectorEnv(
-            make_vector_task(cfg.env, cfg.num_envs, keep_task_info=False),
+            make_vector_task(cfg.env, cfg.num_envs, vectorization=cfg.vectorization, keep_task_info=False),
             peers,
             threshold=self.threshold,
             start_step=cfg.start_step,

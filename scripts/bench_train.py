@@ -42,10 +42,10 @@ def random_peers(obs_dim: int, act_dim: int, count: int, hidden=(64, 64), seed: 
     ]
 
 
-def run_ours(env_id: str, steps: int, peers: list, seed: int) -> float:
+def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str) -> float:
     cfg = PPOConfig()
     envs = SocialInfluenceVectorEnv(
-        make_vector_task(env_id, cfg.num_envs, keep_task_info=False),
+        make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False),
         peers,
         threshold=0.0,  # never fires: same dynamics as plain PPO, only the peers' cost is added
     )
@@ -58,9 +58,12 @@ def run_ours(env_id: str, steps: int, peers: list, seed: int) -> float:
     return ppo.global_step / elapsed
 
 
-def run_sb3(env_id: str, steps: int, seed: int) -> float:
+def run_sb3(env_id: str, steps: int, seed: int, threads: int) -> float:
     import gymnasium as gym
+    import torch
     from stable_baselines3 import PPO as SB3PPO
+
+    torch.set_num_threads(threads)  # our PPO sets 1 thread; SB3 runs as a user would run it
 
     model = SB3PPO("MlpPolicy", gym.make(env_id), n_steps=2048, batch_size=64, n_epochs=10, seed=seed, device="cpu")
     t = time.perf_counter()
@@ -80,29 +83,46 @@ def main() -> None:
     warnings.filterwarnings("ignore")
     import torch
 
+    default_threads = torch.get_num_threads()
     probe = make_vector_task(args.env, 1)
     obs_dim, act_dim = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
     peers = random_peers(obs_dim, act_dim, args.peers)
-    results: dict[str, list[float]] = {"sb3": [], "ours": [], "ours_ipd": []}
+    variants = {
+        "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=default_threads),
+        "sync": lambda r: run_ours(args.env, args.steps, [], r, "sync"),
+        "split": lambda r: run_ours(args.env, args.steps, [], r, "split"),
+        "sync_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "sync"),
+        "split_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "split"),
+    }
+    results: dict[str, list[float]] = {k: [] for k in variants}
     for r in range(args.rounds):
-        results["sb3"].append(run_sb3(args.env, args.steps, seed=r))
-        results["ours"].append(run_ours(args.env, args.steps, [], seed=r))
-        results["ours_ipd"].append(run_ours(args.env, args.steps, peers, seed=r))
+        for name, run in variants.items():
+            results[name].append(run(r))
         print(f"round {r}: " + ", ".join(f"{k} {v[-1]:.0f} sps" for k, v in results.items()), flush=True)
+
+    def ratio(a: str, b: str) -> float:  # median over rounds of the per-round ratio
+        return statistics.median(x / y for x, y in zip(results[a], results[b]))
+
     med = {k: statistics.median(v) for k, v in results.items()}
-    speedup = statistics.median(o / s for o, s in zip(results["ours"], results["sb3"]))
-    peer_cost = statistics.median(1 - i / o for i, o in zip(results["ours_ipd"], results["ours"]))
     print(f"\n# bench_train: {args.env}, {args.steps} steps x {args.rounds} rounds, {os.cpu_count()} cores, "
-          f"torch {torch.__version__} (default threads {torch.get_num_threads()}), python {platform.python_version()}, "
+          f"torch {torch.__version__} (SB3 with torch's default {default_threads} threads, ours with 1), python {platform.python_version()}, "
           f"{time.strftime('%Y-%m-%d')}")
-    print("| variant | env-steps/s (median) |")
-    print("|---|---:|")
-    print(f"| Stable-Baselines3 PPO (MlpPolicy, 1 env, n_steps 2048, batch 64, 10 epochs) | {med['sb3']:.0f} |")
-    print(f"| ipd-zoo PPO (8 envs x 256 steps, 32 minibatches, 10 epochs) | {med['ours']:.0f} |")
-    print(f"| ipd-zoo IPD, {args.peers} peers (64-64 actors) | {med['ours_ipd']:.0f} |")
-    print(f"\nspeed-up over SB3 (median of per-round ratios): {speedup:.2f}x")
-    print(f"cost of {args.peers} peers over plain PPO (median of per-round ratios): {100 * peer_cost:.1f}%")
+    print("| variant | env-steps/s (median) | ratio to SB3 |")
+    print("|---|---:|---:|")
+    labels = {
+        "sb3": "Stable-Baselines3 PPO (MlpPolicy, 1 env, n_steps 2048, batch 64, 10 epochs)",
+        "sync": "ipd-zoo PPO, 8 envs in one process",
+        "split": "ipd-zoo PPO, 8 envs split over 2 processes",
+        "sync_ipd": f"ipd-zoo IPD, {args.peers} peers, one process",
+        "split_ipd": f"ipd-zoo IPD, {args.peers} peers, 2 processes",
+    }
+    for name, label in labels.items():
+        print(f"| {label} | {med[name]:.0f} | {ratio(name, 'sb3'):.2f} |")
+    for mode in ("sync", "split"):
+        print(f"cost of {args.peers} peers over plain PPO ({mode}, median of per-round ratios): "
+              f"{100 * (1 - ratio(mode + '_ipd', mode)):.1f}%")
+    print(f"speed-up over SB3 (best mode, median of per-round ratios): {max(ratio('sync', 'sb3'), ratio('split', 'sb3')):.2f}x")
 
 
 if __name__ == "__main__":
