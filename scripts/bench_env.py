@@ -68,6 +68,20 @@ def time_social(env: ipd_zoo.SocialInfluenceEnv, actions: np.ndarray, seed: int)
     return total / len(actions)
 
 
+def time_vector(envs, actions: np.ndarray, seed: int, social: bool) -> float:
+    """Per env-step time of a K-copy vector env (autoreset inside the timed step, as in training)."""
+    envs.reset(seed=seed)
+    k = envs.num_envs
+    batch = np.broadcast_to(actions[: len(actions) // k * k].reshape(-1, k, actions.shape[1]), (len(actions) // k, k, actions.shape[1]))
+    t = time.perf_counter()
+    for a in batch:
+        if social:
+            envs.step(a, deterministic_actions=a)
+        else:
+            envs.step(a)
+    return (time.perf_counter() - t) / (len(batch) * k)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
@@ -105,6 +119,27 @@ def main() -> None:
             if env is not None:
                 env.close()
         plain.close()
+        # The trainers' batched path: K copies, one peer evaluation per step for all of them.
+        k = 8
+        vec = {
+            f"SyncVectorEnv, {k} copies": (ipd_zoo.make_vector_task(task, k, keep_task_info=False), False),
+            f"SocialInfluenceVectorEnv, {k} copies, 9 peers": (
+                ipd_zoo.SocialInfluenceVectorEnv(
+                    ipd_zoo.make_vector_task(task, k, keep_task_info=False), actors[:9], threshold=0.1
+                ),
+                True,
+            ),
+        }
+        vtimes: dict[str, list[float]] = {name: [] for name in vec}
+        for r in range(args.rounds):
+            for name, (envs, social) in vec.items():
+                vtimes[name].append(time_vector(envs, actions, seed=r, social=social))
+        names = list(vec)
+        for name in names:
+            ratio = statistics.median(t / p for t, p in zip(vtimes[name], vtimes[names[0]]))
+            print(f"| {task} | {name} (per env-step) | {statistics.median(vtimes[name]) * 1e6:.1f} | {ratio:.3f} |")
+        for envs, _ in vec.values():
+            envs.close()
 
 
 if __name__ == "__main__":
