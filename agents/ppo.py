@@ -136,14 +136,14 @@ class ActorCritic(nn.Module):
     def actor_parameters(self) -> list[nn.Parameter]:
         return [*self.actor.parameters(), self.log_std]
 
-    def evaluate(self, obs: torch.Tensor, actions: torch.Tensor):
-        """Log-probabilities, entropies and values ``(B, num_values)`` of a batch."""
-        mean = self.actor(obs)
-        log_std = self.log_std.expand_as(mean)
-        z = (actions - mean) / log_std.exp()
-        logp = (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        entropy = (0.5 + 0.5 * math.log(2 * math.pi) + log_std).sum(-1)
-        return logp, entropy, self.critic(obs)
+    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Log-probabilities ``(B,)`` of ``actions`` (written for few ops: the update is op-bound)."""
+        z = (actions - self.actor(obs)) * torch.exp(-self.log_std)
+        return -0.5 * (z * z).sum(-1) - (self.log_std.sum() + 0.5 * z.shape[-1] * math.log(2 * math.pi))
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy of the policy; the std is state-independent, so it is the same for every state."""
+        return self.log_std.sum() + self.log_std.numel() * (0.5 + 0.5 * math.log(2 * math.pi))
 
 
 def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
@@ -340,38 +340,40 @@ class PPO:
     # ------------------------------------------------------------------ the update
     def _update(self, obs, actions, logp, advantages, returns, values, clip: float) -> dict[str, float]:
         cfg = self.cfg
-        n = cfg.batch_size
-        b_obs = torch.from_numpy(obs.reshape(n, -1))
-        b_act = torch.from_numpy(actions.reshape(n, -1))
-        b_logp = torch.from_numpy(logp.reshape(n))
-        b_adv = torch.from_numpy(advantages.reshape(n, -1))
-        b_ret = torch.from_numpy(returns.reshape(n, -1))
-        b_val = torch.from_numpy(values.reshape(n, -1))
+        n, size = cfg.batch_size, cfg.minibatch_size
+        batch = [
+            torch.from_numpy(x.reshape(n, -1))
+            for x in (obs, actions, logp[..., None], advantages, returns, values)
+        ]
         agent = self.agent
+        params = list(agent.parameters())
         actor_params = agent.actor_parameters()
         clipfracs, kls = [], []
         pg_loss = v_loss = entropy = torch.zeros(())
-        for _epoch in range(cfg.update_epochs):
+        for epoch in range(cfg.update_epochs):
+            # One gather per epoch; minibatches are then contiguous slices (views).
             order = torch.from_numpy(self.rng.permutation(n))
-            for start in range(0, n, cfg.minibatch_size):
-                idx = order[start : start + cfg.minibatch_size]
-                new_logp, ent, new_val = agent.evaluate(b_obs[idx], b_act[idx])
-                log_ratio = new_logp - b_logp[idx]
+            b_obs, b_act, b_logp, b_adv, b_ret, b_val = (x[order] for x in batch)
+            diagnose = cfg.target_kl is not None or epoch == cfg.update_epochs - 1
+            for start in range(0, n, size):
+                mb = slice(start, start + size)
+                log_ratio = agent.log_prob(b_obs[mb], b_act[mb]) - b_logp[mb, 0]
                 ratio = log_ratio.exp()
-                with torch.no_grad():  # kept as tensors: one conversion at the end, not per minibatch
-                    kls.append(((ratio - 1) - log_ratio).mean())
-                    clipfracs.append(((ratio - 1.0).abs() > clip).float().mean())
-                adv = b_adv[idx]
+                if diagnose:
+                    with torch.no_grad():  # kept as tensors: one conversion at the end
+                        kls.append(((ratio - 1) - log_ratio).mean())
+                        clipfracs.append(((ratio - 1.0).abs() > clip).float().mean())
+                adv = b_adv[mb]
                 if cfg.norm_adv:
                     adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
-                surrogate = torch.max(-adv * ratio[:, None], -adv * ratio.clamp(1 - clip, 1 + clip)[:, None])
-                pg_losses = surrogate.mean(0)  # one per reward stream
-                entropy = ent.mean()
-                v_loss = self._value_loss(new_val, b_ret[idx], b_val[idx], clip)
+                ratio = ratio[:, None]
+                pg_losses = -torch.min(adv * ratio, adv * ratio.clamp(1 - clip, 1 + clip)).mean(0)  # per stream
                 pg_loss = pg_losses[0]
+                entropy = agent.entropy()
+                v_loss = self._value_loss(agent.critic(b_obs[mb]), b_ret[mb], b_val[mb], clip)
                 self.optimizer.zero_grad(set_to_none=True)
                 if self.tnb:
-                    task_loss = pg_losses[0] - cfg.ent_coef * entropy
+                    task_loss = pg_loss - cfg.ent_coef * entropy
                     g_task = torch.autograd.grad(task_loss, actor_params, retain_graph=True)
                     g_nov = torch.autograd.grad(pg_losses[1], actor_params, retain_graph=True, allow_unused=True)
                     g_nov = [torch.zeros_like(p) if g is None else g for g, p in zip(g_nov, actor_params)]
@@ -379,13 +381,12 @@ class PPO:
                     (cfg.vf_coef * v_loss).backward()
                     _assign_flat(actor_params, direction)
                 else:
-                    loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-                    loss.backward()
-                nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+                    (pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss).backward()
+                _clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
             if cfg.target_kl is not None and float(torch.stack(kls[-cfg.num_minibatches :]).mean()) > cfg.target_kl:
                 break
-        y_pred, y_true = b_val[:, 0].numpy(), b_ret[:, 0].numpy()
+        y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
         var_y = np.var(y_true)
         return {
             "policy_loss": float(pg_loss.detach()),
@@ -460,6 +461,13 @@ def _gae(rewards, values, dones, last_value, gamma: float, lam: float) -> np.nda
         adv[t] = last
         next_value = values[t]
     return adv
+
+
+def _clip_grad_norm(params: Sequence[torch.Tensor], max_norm: float) -> None:
+    """``nn.utils.clip_grad_norm_`` in three foreach ops (it costs ~2x more per call here)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
 
 
 def _flat(grads: Sequence[torch.Tensor]) -> torch.Tensor:

@@ -11,6 +11,7 @@ the same seeds.
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 import traceback
 from typing import Any, Callable, Sequence
 
@@ -22,12 +23,27 @@ from gymnasium.vector.utils import batch_space
 __all__ = ["SplitVectorEnv"]
 
 
+#: How long a waiting side polls before it blocks. Waking a blocked process costs ~100 us on a
+#: VM, as much as a MuJoCo step; during a rollout the next message comes well within this.
+SPIN_SECONDS = 0.002
+
+
+def _wait(conn) -> None:
+    """Poll ``conn`` for up to SPIN_SECONDS, then block until a message arrives."""
+    deadline = time.perf_counter() + SPIN_SECONDS
+    while not conn.poll():
+        if time.perf_counter() > deadline:
+            conn.poll(None)
+            return
+
+
 def _worker(conn, env_fns: Sequence[Callable[[], gym.Env]]) -> None:
     envs = None
     try:
         envs = gym.vector.SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
         conn.send(("ok", None))
         while True:
+            _wait(conn)
             command, data = conn.recv()
             if command == "step":
                 conn.send(("ok", envs.step(data)))
@@ -114,6 +130,7 @@ class SplitVectorEnv(gym.vector.VectorEnv):
     @staticmethod
     def _receive(conn) -> Any:
         try:
+            _wait(conn)
             status, payload = conn.recv()
         except EOFError:
             raise RuntimeError("a SplitVectorEnv worker exited unexpectedly") from None
