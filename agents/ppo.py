@@ -35,6 +35,7 @@ from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.vector import SocialInfluenceVectorEnv
 
 from .normalization import RewardScaler, RunningMeanStd
+from .ppo_loss import FusedPPOLoss, gaussian_entropy, normalise_advantages, reference_ppo_loss
 
 __all__ = ["PPOConfig", "ActorCritic", "PPO", "bisector"]
 
@@ -136,14 +137,9 @@ class ActorCritic(nn.Module):
     def actor_parameters(self) -> list[nn.Parameter]:
         return [*self.actor.parameters(), self.log_std]
 
-    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Log-probabilities ``(B,)`` of ``actions`` (written for few ops: the update is op-bound)."""
-        z = (actions - self.actor(obs)) * torch.exp(-self.log_std)
-        return -0.5 * (z * z).sum(-1) - (self.log_std.sum() + 0.5 * z.shape[-1] * math.log(2 * math.pi))
-
     def entropy(self) -> torch.Tensor:
         """Entropy of the policy; the std is state-independent, so it is the same for every state."""
-        return self.log_std.sum() + self.log_std.numel() * (0.5 + 0.5 * math.log(2 * math.pi))
+        return gaussian_entropy(self.log_std)
 
 
 def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
@@ -349,7 +345,7 @@ class PPO:
         params = list(agent.parameters())
         actor_params = agent.actor_parameters()
         clipfracs, kls = [], []
-        pg_loss = v_loss = entropy = torch.zeros(())
+        pg_loss = v_loss = torch.zeros(())
         for epoch in range(cfg.update_epochs):
             # One gather per epoch; minibatches are then contiguous slices (views).
             order = torch.from_numpy(self.rng.permutation(n))
@@ -357,51 +353,46 @@ class PPO:
             diagnose = cfg.target_kl is not None or epoch == cfg.update_epochs - 1
             for start in range(0, n, size):
                 mb = slice(start, start + size)
-                log_ratio = agent.log_prob(b_obs[mb], b_act[mb]) - b_logp[mb, 0]
-                ratio = log_ratio.exp()
-                if diagnose:
-                    with torch.no_grad():  # kept as tensors: one conversion at the end
-                        kls.append(((ratio - 1) - log_ratio).mean())
-                        clipfracs.append(((ratio - 1.0).abs() > clip).float().mean())
-                adv = b_adv[mb]
-                if cfg.norm_adv:
-                    adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
-                ratio = ratio[:, None]
-                pg_losses = -torch.min(adv * ratio, adv * ratio.clamp(1 - clip, 1 + clip)).mean(0)  # per stream
-                pg_loss = pg_losses[0]
-                entropy = agent.entropy()
-                v_loss = self._value_loss(agent.critic(b_obs[mb]), b_ret[mb], b_val[mb], clip)
+                adv = normalise_advantages(b_adv[mb]) if cfg.norm_adv else b_adv[mb]
+                inputs = (agent.actor(b_obs[mb]), agent.log_std, agent.critic(b_obs[mb]), b_act[mb], b_logp[mb, 0])
+                settings = (clip, cfg.ent_coef, cfg.vf_coef, cfg.clip_vloss)
                 self.optimizer.zero_grad(set_to_none=True)
-                if self.tnb:
-                    task_loss = pg_loss - cfg.ent_coef * entropy
-                    g_task = torch.autograd.grad(task_loss, actor_params, retain_graph=True)
+                if self.tnb:  # two streams, two gradients: the plain autograd loss
+                    _, pg_losses, v_loss, entropy, log_ratio = reference_ppo_loss(
+                        *inputs, adv, b_ret[mb], b_val[mb], *settings
+                    )
+                    pg_loss = pg_losses[0]
+                    g_task = torch.autograd.grad(pg_loss - cfg.ent_coef * entropy, actor_params, retain_graph=True)
                     g_nov = torch.autograd.grad(pg_losses[1], actor_params, retain_graph=True, allow_unused=True)
                     g_nov = [torch.zeros_like(p) if g is None else g for g, p in zip(g_nov, actor_params)]
                     direction = bisector(_flat(g_task), _flat(g_nov))
                     (cfg.vf_coef * v_loss).backward()
                     _assign_flat(actor_params, direction)
                 else:
-                    (pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss).backward()
+                    total, pg_loss, v_loss, log_ratio = FusedPPOLoss.apply(
+                        *inputs, adv, b_ret[mb], b_val[mb], *settings
+                    )
+                    total.backward()
                 _clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
+                if diagnose:
+                    with torch.no_grad():  # kept as tensors: one conversion at the end
+                        log_ratio = log_ratio.detach()
+                        kls.append((log_ratio.exp() - 1 - log_ratio).mean())
+                        clipfracs.append(((log_ratio.exp() - 1.0).abs() > clip).float().mean())
             if cfg.target_kl is not None and float(torch.stack(kls[-cfg.num_minibatches :]).mean()) > cfg.target_kl:
                 break
+        entropy = agent.entropy().detach()
         y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
         var_y = np.var(y_true)
         return {
             "policy_loss": float(pg_loss.detach()),
             "value_loss": float(v_loss.detach()),
-            "entropy": float(entropy.detach()),
+            "entropy": float(entropy),
             "approx_kl": float(torch.stack(kls).mean()),
             "clipfrac": float(torch.stack(clipfracs).mean()),
             "explained_variance": float(1 - np.var(y_true - y_pred) / var_y) if var_y > 0 else math.nan,
         }
-
-    def _value_loss(self, new_val, ret, old_val, clip: float) -> torch.Tensor:
-        if not self.cfg.clip_vloss:
-            return 0.5 * (new_val - ret).pow(2).mean(0).sum()
-        clipped = old_val + (new_val - old_val).clamp(-clip, clip)
-        return 0.5 * torch.max((new_val - ret).pow(2), (clipped - ret).pow(2)).mean(0).sum()
 
     # ------------------------------------------------------------------ acting and freezing
     def deterministic_action(self, raw_obs: np.ndarray) -> np.ndarray:
