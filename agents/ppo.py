@@ -158,9 +158,7 @@ def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1
     """
     nf = task_grad.norm()
     ng = novelty_grad.norm()
-    if nf < eps:
-        return task_grad.clone()
-    if ng < eps:
+    if nf < eps or ng < eps:  # nothing to bisect: follow the task
         return task_grad.clone()
     cos = torch.dot(task_grad, novelty_grad) / (nf * ng)
     if cos > 0:
