@@ -9,9 +9,11 @@ The environment side of the project:
 * :mod:`ipd_zoo.single_agent` - a Gymnasium view of the learner for single-agent libraries;
 * :mod:`ipd_zoo.vector` - the batched path for trainers (``K`` envs, one peer call per step);
 * :mod:`ipd_zoo.split_vector` - task copies shared out over worker processes;
+* :mod:`ipd_zoo.checker` - :func:`check_peer`, for peers brought from elsewhere;
 * :mod:`ipd_zoo.population` - the on-disk population store (:mod:`ipd_zoo.atomic`: crash-safe writes).
 """
 
+from .checker import check_peer
 from .constraint import CONSTRAINTS, VOTE_RULES, UniquenessConstraint
 from .distances import action_distance, population_distance, tv_distance, uniqueness, uniqueness_matrix
 from .peers import FrozenMLP, PeerGroup, as_peer
@@ -39,6 +41,7 @@ __all__ = [
     "SplitVectorEnv",
     "UniquenessConstraint",
     "action_distance",
+    "check_peer",
     "as_peer",
     "env",
     "learner_env",
