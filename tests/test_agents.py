@@ -15,6 +15,7 @@ import torch
 
 from agents import PPO, PPOConfig, bisector
 from agents.population import PopulationConfig, PopulationRun, train_population
+from helpers import small_population_config
 from ipd_zoo import Population, SocialInfluenceVectorEnv, make_vector_task
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,21 +28,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _small(tmp_path: Path, **overrides) -> PopulationConfig:
-    settings = dict(
-        env="Hopper-v5",
-        method="ipd",
-        members=2,
-        timesteps=2048,
-        num_envs=4,
-        num_steps=256,
-        out=str(tmp_path / "run"),
-        eval_episodes=2,
-        checkpoint_every=1,
-        progress=False,
-        ppo={"num_minibatches": 4, "update_epochs": 2},
-    )
-    settings.update(overrides)
-    return PopulationConfig(**settings)
+    return small_population_config(tmp_path / "run", **overrides)
 
 
 # ---------------------------------------------------------------------- TNB's bisector

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.population import PopulationConfig, train_population
+from agents.population import train_population
+from helpers import small_population_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,18 +26,7 @@ def _script(name: str, *args: str, timeout: int = 300) -> subprocess.CompletedPr
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "tiny"
-    cfg = PopulationConfig(
-        env="Hopper-v5",
-        method="ipd",
-        members=2,
-        timesteps=512,
-        num_envs=2,
-        num_steps=256,
-        out=str(out),
-        eval_episodes=2,
-        progress=False,
-        ppo={"num_minibatches": 2, "update_epochs": 1},
-    )
+    cfg = small_population_config(out, timesteps=512, num_envs=2, ppo={"num_minibatches": 2, "update_epochs": 1})
     train_population(cfg, log=lambda s: None)
     return out
 

@@ -1,0 +1,26 @@
+"""Helpers shared by the test modules (pytest puts this folder on sys.path)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from agents.population import PopulationConfig
+
+
+def small_population_config(out: Path, **overrides) -> PopulationConfig:
+    """A 2-member Hopper IPD run of a few thousand steps, quiet and checkpointed every iteration."""
+    settings = dict(
+        env="Hopper-v5",
+        method="ipd",
+        members=2,
+        timesteps=2048,
+        num_envs=4,
+        num_steps=256,
+        out=str(out),
+        eval_episodes=2,
+        checkpoint_every=1,
+        progress=False,
+        ppo={"num_minibatches": 4, "update_epochs": 2},
+    )
+    settings.update(overrides)
+    return PopulationConfig(**settings)
