@@ -50,58 +50,37 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--env", default=defaults.env, help="Gymnasium task id (Box actions), e.g. Hopper-v5, Walker2d-v5, HalfCheetah-v5")
-    p.add_argument(
-        "--method",
-        choices=METHODS,
-        default=defaults.method,
-        help="ppo: independent seeds; ipd: constraint terminations; wsr: reward r + w(U - r0); tnb: task-novelty bisector",
-    )
-    p.add_argument("--members", type=int, default=defaults.members, help="number of policies to train")
-    p.add_argument("--timesteps", type=int, default=defaults.timesteps, help="environment steps per member")
-    p.add_argument(
-        "--threshold",
-        type=_threshold,
-        default=None,
-        help="uniqueness threshold r0; default per task "
-        + ", ".join(f"{k} {v}" for k, v in DEFAULT_THRESHOLDS.items())
-        + "; 'auto' = mean pairwise uniqueness of the --peers-from population",
-    )
-    p.add_argument("--start-step", type=int, default=defaults.start_step, help="steps of each episode before the constraint applies (tS)")
-    p.add_argument(
-        "--constraint",
-        choices=("cumulative", "average", "instant"),
-        default=defaults.constraint,
-        help="termination rule: cumulative margin (official code), running average (Algorithm 1), or per step (Eq. 7)",
-    )
-    p.add_argument("--bound", type=float, default=defaults.bound, help="b of the cumulative rule: end when the summed margin <= -b")
-    p.add_argument("--weight", type=float, default=defaults.weight, help="WSR weight w of the uniqueness margin")
-    p.add_argument("--hidden", type=_hidden, default=defaults.hidden, help="actor hidden sizes, e.g. 64,64 or the paper's 32,10")
-    p.add_argument("--num-envs", type=int, default=defaults.num_envs, help="parallel environments per member")
-    p.add_argument("--num-steps", type=int, default=defaults.num_steps, help="steps per environment per PPO iteration")
-    p.add_argument(
-        "--vectorization",
-        choices=("sync", "split"),
-        default=defaults.vectorization,
-        help="env copies in one process, or shared over two processes (same results, uses both cores)",
-    )
-    p.add_argument("--seed", type=int, default=defaults.seed, help="run seed (member i uses seed*1000 + i)")
-    p.add_argument("--out", default=defaults.out, help="run directory (population store, metrics, logs, checkpoints)")
-    p.add_argument("--peers-from", default=None, help="population store whose members seed the peer set (must be the same task)")
-    p.add_argument(
-        "--select",
-        choices=("best", "last"),
-        default=defaults.select,
-        help="checkpoint kept per member: best mean_return x (1 - early_ratio), or the last",
-    )
-    p.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes, help="deterministic evaluation episodes per member")
-    p.add_argument("--checkpoint-every", type=int, default=defaults.checkpoint_every, help="PPO iterations between checkpoints")
-    p.add_argument(
-        "--ppo",
-        type=_json_object,
-        default={},
-        help='extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'',
-    )
+    def flag(name: str, help: str, **kwargs) -> None:
+        """``--name``, defaulting to the PopulationConfig field of the same name."""
+        kwargs.setdefault("default", getattr(defaults, name.replace("-", "_")))
+        p.add_argument(f"--{name}", help=help, **kwargs)
+
+    thresholds = ", ".join(f"{k} {v}" for k, v in DEFAULT_THRESHOLDS.items())
+    flag("env", "Gymnasium task id (Box actions), e.g. Hopper-v5, Walker2d-v5, HalfCheetah-v5")
+    flag("method", "ppo: independent seeds; ipd: constraint terminations; wsr: reward r + w(U - r0); "
+         "tnb: task-novelty bisector", choices=METHODS)
+    flag("members", "number of policies to train", type=int)
+    flag("timesteps", "environment steps per member", type=int)
+    flag("threshold", f"uniqueness threshold r0; default per task ({thresholds}); "
+         "'auto' = mean pairwise uniqueness of the --peers-from population", type=_threshold)
+    flag("start-step", "steps of each episode before the constraint applies (tS)", type=int)
+    flag("constraint", "termination rule: cumulative margin (official code), running average (Algorithm 1), "
+         "or per step (Eq. 7)", choices=("cumulative", "average", "instant"))
+    flag("bound", "b of the cumulative rule: end when the summed margin <= -b", type=float)
+    flag("weight", "WSR weight w of the uniqueness margin", type=float)
+    flag("hidden", "actor hidden sizes, e.g. 64,64 or the paper's 32,10", type=_hidden)
+    flag("num-envs", "parallel environments per member", type=int)
+    flag("num-steps", "steps per environment per PPO iteration", type=int)
+    flag("vectorization", "env copies in one process, or shared over two processes (same results)",
+         choices=("sync", "split"))
+    flag("seed", "run seed (member i uses seed*1000 + i)", type=int)
+    flag("out", "run directory (population store, metrics, logs, checkpoints)")
+    flag("peers-from", "population store whose members seed the peer set (must be the same task)")
+    flag("select", "checkpoint kept per member: best mean_return x (1 - early_ratio), or the last",
+         choices=("best", "last"))
+    flag("eval-episodes", "deterministic evaluation episodes per member", type=int)
+    flag("checkpoint-every", "PPO iterations between checkpoints", type=int)
+    flag("ppo", 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', type=_json_object)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
