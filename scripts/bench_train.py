@@ -26,16 +26,36 @@ from agents import PPO, PPOConfig  # noqa: E402
 from ipd_zoo import FrozenMLP, SocialInfluenceVectorEnv, make_vector_task  # noqa: E402
 
 
-def random_peers(obs_dim: int, act_dim: int, count: int, hidden=(64, 64), seed: int = 0) -> list[FrozenMLP]:
+def observation_stats(env_id: str, steps: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std of the task's observations under random actions (what a trained peer carries)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    seen = [obs]
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset()
+        seen.append(obs)
+    env.close()
+    seen = np.asarray(seen)
+    return seen.mean(0), seen.std(0) + 1e-3
+
+
+def random_peers(env_id: str, obs_dim: int, act_dim: int, count: int, hidden=(64, 64), seed: int = 0) -> list[FrozenMLP]:
+    """Random 64-64 tanh actors with realistic normalisation statistics (clipping at 10 std)."""
     rng = np.random.default_rng(seed)
+    mean, std = observation_stats(env_id, seed=seed)
     sizes = (obs_dim, *hidden, act_dim)
     return [
         FrozenMLP(
             [rng.normal(size=(a, b)) / np.sqrt(a) for a, b in zip(sizes[:-1], sizes[1:])],
             [np.zeros(b) for b in sizes[1:]],
             ["tanh"] * (len(sizes) - 1),
-            obs_mean=np.zeros(obs_dim),
-            obs_std=np.ones(obs_dim),
+            obs_mean=mean,
+            obs_std=std,
             obs_clip=10.0,
         )
         for _ in range(count)
@@ -87,7 +107,7 @@ def main() -> None:
     probe = make_vector_task(args.env, 1)
     obs_dim, act_dim = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
-    peers = random_peers(obs_dim, act_dim, args.peers)
+    peers = random_peers(args.env, obs_dim, act_dim, args.peers)
     variants = {
         "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=default_threads),
         "sync": lambda r: run_ours(args.env, args.steps, [], r, "sync"),
