@@ -6,4 +6,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 exec .venv/bin/python scripts/train_population.py \
-    --env Hopper-v5 --method ipd --members 3 --timesteps 200000 --out runs/hopper-ipd "$@"
+    --env Hopper-v5 --method ipd --members 3 --timesteps 300000 --out runs/hopper-ipd "$@"
