@@ -7,8 +7,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ipd_zoo.distances import uniqueness_matrix
-from ipd_zoo.vector import make_vector_task
+from ipd_zoo.core.distances import uniqueness_matrix
+from ipd_zoo.envs.vector import make_vector_task
 
 __all__ = ["Evaluation", "evaluate_policy", "population_uniqueness", "mean_pairwise_uniqueness"]
 

@@ -33,10 +33,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ipd_zoo.atomic import atomic_write_bytes as _atomic_write_bytes
+from ipd_zoo.store.atomic import atomic_write_bytes as _atomic_write_bytes
 from ipd_zoo.peers import FrozenMLP
-from ipd_zoo.population import Population
-from ipd_zoo.vector import SocialInfluenceVectorEnv, make_vector_task
+from ipd_zoo.store.population import Population
+from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 
 from .evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
 from .ppo import PPO, PPOConfig

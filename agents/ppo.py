@@ -32,7 +32,7 @@ import torch
 import torch.nn as nn
 
 from ipd_zoo.peers import FrozenMLP
-from ipd_zoo.vector import SocialInfluenceVectorEnv
+from ipd_zoo.envs.vector import SocialInfluenceVectorEnv
 
 from .normalization import RewardScaler, RunningMeanStd
 from .ppo_loss import FusedPPOLoss, gaussian_entropy, normalise_advantages, reference_ppo_loss
@@ -176,7 +176,7 @@ class _Episodes:
 
 
 class PPO:
-    """PPO on a :class:`~ipd_zoo.vector.SocialInfluenceVectorEnv` (with or without peers).
+    """PPO on a :class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv` (with or without peers).
 
     :param envs: the vector environment; its peers and constraint define the method.
     :param config: hyper-parameters.

@@ -8,7 +8,7 @@ import torch
 import torch.nn as nn
 
 from ipd_zoo import LEARNER, FrozenMLP, PeerGroup, as_peer, parallel_env
-from ipd_zoo.peers import CallablePeer, TorchPeer
+from ipd_zoo.peers.frozen import CallablePeer, TorchPeer
 
 # Peer evaluation must be numerically clean: an overflow or 0/0 in the stacked path is a bug.
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")

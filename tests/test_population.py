@@ -11,7 +11,7 @@ import torch
 import torch.nn as nn
 
 from ipd_zoo.peers import FrozenMLP
-from ipd_zoo.population import Member, Population, PopulationError
+from ipd_zoo.store.population import Member, Population, PopulationError
 
 OBS, ACT = 5, 2
 TASK = "Hopper-v4"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ipd_zoo import SocialInfluenceVectorEnv, make_vector_task
-from ipd_zoo.split_vector import SplitVectorEnv
+from ipd_zoo.envs.split_vector import SplitVectorEnv
 
 
 def _roll(envs, actions):

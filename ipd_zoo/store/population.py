@@ -57,10 +57,10 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from ipd_zoo.atomic import TMP_PREFIX as _TMP
-from ipd_zoo.atomic import atomic_write_bytes as _atomic_write
-from ipd_zoo.atomic import fsync_dir as _fsync_dir
-from ipd_zoo.peers import FrozenMLP
+from .atomic import TMP_PREFIX as _TMP
+from .atomic import atomic_write_bytes as _atomic_write
+from .atomic import fsync_dir as _fsync_dir
+from ..peers.frozen import FrozenMLP
 
 __all__ = ["Population", "Member", "PopulationError"]
 

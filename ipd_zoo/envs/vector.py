@@ -1,7 +1,7 @@
 """The batched path for trainers: ``K`` copies of the task with one peer evaluation per step.
 
 :class:`SocialInfluenceVectorEnv` steps a Gymnasium vector env of the plain task and applies
-the same uniqueness constraint as :class:`~ipd_zoo.social_env.SocialInfluenceEnv`, but for all
+the same uniqueness constraint as :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`, but for all
 ``K`` episodes at once: the peers see the ``(K, obs_dim)`` batch in a single call, and the
 constraint's bookkeeping is one set of ``(K, M)`` array operations.
 
@@ -19,11 +19,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from .constraint import UniquenessConstraint, VoteRule
-from .distances import action_distance, check_metric
-from .peers import PeerGroup
-from .social_env import make_task
+from ..core.constraint import UniquenessConstraint, VoteRule
+from ..core.distances import action_distance, check_metric
+from ..peers import PeerGroup
 from .split_vector import SplitVectorEnv
+from .tasks import make_task
 
 __all__ = ["SocialInfluenceVectorEnv", "make_vector_task"]
 
@@ -80,7 +80,7 @@ class SocialInfluenceVectorEnv:
         (see :func:`make_vector_task`).
     :param peers: frozen peers (anything :class:`~ipd_zoo.peers.PeerGroup` accepts).
     :param threshold, start_step, constraint, bound, vote_rule: as in
-        :class:`~ipd_zoo.social_env.SocialInfluenceEnv`.
+        :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`.
     :param metric: ``"l2"`` or ``"l1"``.
     :param enforce: end episodes when the constraint fires (IPD). ``False`` still measures
         uniqueness and votes but never terminates (the reward-shaping baselines WSR and TNB).

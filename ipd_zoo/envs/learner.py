@@ -1,7 +1,7 @@
 """A single-agent Gymnasium view of the social-influence environment.
 
 For learners that are not multi-agent (Stable-Baselines3, CleanRL): the learner is the agent,
-the peers live inside. Semantics match :class:`~ipd_zoo.social_env.SocialInfluenceEnv`; the
+the peers live inside. Semantics match :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`; the
 info dict carries the learner's keys plus per-peer arrays.
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .social_env import LEARNER, SocialInfluenceEnv, parallel_env
+from .parallel import LEARNER, SocialInfluenceEnv, parallel_env
 
 __all__ = ["LearnerEnv", "learner_env"]
 

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .peers import as_peer
-from .social_env import make_task
+from ..envs.tasks import make_task
+from .frozen import as_peer
 
 __all__ = ["check_peer"]
 

@@ -4,7 +4,7 @@ The learner drives the task; each peer observes the same state and reports what 
 done. The environment measures how far the learner's deterministic action is from each peer's,
 keeps the running uniqueness, collects the peers' votes and ends the episode when the learner
 has been too similar for too long (Interior Policy Differentiation). See
-:mod:`ipd_zoo.constraint` for the exact rules.
+:mod:`ipd_zoo.core.constraint` for the exact rules.
 """
 
 from __future__ import annotations
@@ -18,42 +18,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
-from .constraint import UniquenessConstraint, VoteRule
-from .distances import check_metric
-from .peers import PeerGroup, as_peer
+from ..core.constraint import UniquenessConstraint, VoteRule
+from ..core.distances import check_metric
+from ..peers import ExternalPeer, PeerGroup, as_peer
+from .tasks import make_task
 
-__all__ = ["SocialInfluenceEnv", "ExternalPeer", "parallel_env", "env", "make_task", "LEARNER"]
+__all__ = ["SocialInfluenceEnv", "parallel_env", "env", "LEARNER"]
 
 LEARNER = "learner"
-
-
-class ExternalPeer:
-    """A peer whose actions the caller supplies at every step (e.g. RLlib runs it itself).
-
-    Pass instances in ``peers=``; ``step`` then requires an action for that ``peer_j``.
-    For Discrete tasks the supplied action may be a probability vector (used for D_TV) or an
-    integer (compared as a one-hot vector).
-    """
-
-    def __repr__(self) -> str:
-        return "ExternalPeer()"
-
-
-def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> gym.Env:
-    """Build the task from a Gymnasium id or a zero-argument factory."""
-    if isinstance(task, str):
-        try:
-            return gym.make(task, render_mode=render_mode, **task_kwargs)
-        except gym.error.Error as exc:
-            raise ValueError(f"cannot make task {task!r}: {exc}") from exc
-    if callable(task):
-        if task_kwargs:
-            raise ValueError("task_kwargs are only used with a Gymnasium id; pass them to your factory instead")
-        made = task()
-        if not isinstance(made, gym.Env):
-            raise TypeError(f"the task factory returned {type(made).__name__}, not a gymnasium.Env")
-        return made
-    raise TypeError(f"task must be a Gymnasium id or a zero-argument factory, got {type(task).__name__}")
 
 
 class SocialInfluenceEnv(ParallelEnv):
@@ -172,7 +144,7 @@ class SocialInfluenceEnv(ParallelEnv):
         self._obs: np.ndarray | None = None
         self._pending_deterministic: np.ndarray | None = None
         self._zeros = dict.fromkeys(self.peer_agents, 0.0)
-        #: distances ``(M,)`` and :class:`~ipd_zoo.constraint.ConstraintStep` of the last step
+        #: distances ``(M,)`` and :class:`~ipd_zoo.core.constraint.ConstraintStep` of the last step
         self.last_distances: np.ndarray | None = None
         self.last_decision = None
 
