@@ -23,12 +23,21 @@ vote; ``"all"`` when every peer votes; an integer ``k`` when at least ``k`` peer
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Union
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Mapping, Union
 
 import numpy as np
 
-__all__ = ["UniquenessConstraint", "ConstraintStep", "CONSTRAINTS", "VOTE_RULES", "check_vote_rule"]
+from .distances import check_metric
+
+__all__ = [
+    "ConstraintSpec",
+    "UniquenessConstraint",
+    "ConstraintStep",
+    "CONSTRAINTS",
+    "VOTE_RULES",
+    "check_vote_rule",
+]
 
 CONSTRAINTS = ("cumulative", "average", "instant")
 VOTE_RULES = ("any", "majority", "all")
@@ -50,6 +59,131 @@ def check_vote_rule(vote_rule: VoteRule, num_peers: int) -> VoteRule:
     return vote_rule
 
 
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """Every setting of the uniqueness constraint, validated once and passed through every layer.
+
+    Each field's ``metadata["help"]`` is its one documentation: the command line builds its
+    flags from it. ``vote_rule`` is checked against the number of peers where the peers are
+    known (:meth:`check_peers`).
+    """
+
+    threshold: float = field(default=0.0, metadata={"help": "minimal uniqueness r0 >= 0"})
+    start_step: int = field(
+        default=20, metadata={"help": "steps of each episode before the constraint applies (tS >= 0)"}
+    )
+    rule: str = field(
+        default="cumulative",
+        metadata={
+            "help": "termination rule: cumulative margin (official code), running average "
+            "(the paper's Algorithm 1) or per step (Eq. 7)",
+            "choices": CONSTRAINTS,
+        },
+    )
+    bound: float = field(
+        default=0.1, metadata={"help": "b > 0 of the cumulative rule: end when the summed margin <= -b"}
+    )
+    vote_rule: VoteRule = field(
+        default="any",
+        metadata={"help": "how peer votes end an episode: any, majority, all, or an integer k (at least k votes)"},
+    )
+    metric: str = field(
+        default="l2",
+        metadata={
+            "help": "distance between deterministic actions: l2 (official code) or l1; "
+            "Discrete tasks always use total variation",
+            "choices": ("l2", "l1"),
+        },
+    )
+    enforce: bool = field(
+        default=True,
+        metadata={
+            "help": "end episodes when the constraint fires (IPD); off, uniqueness and votes are "
+            "still measured (the reward-shaping baselines WSR and TNB)"
+        },
+    )
+
+    def __post_init__(self) -> None:
+        threshold = _as_float(self.threshold, "threshold")
+        if not np.isfinite(threshold) or threshold < 0:
+            raise ValueError(f"threshold must be a finite number >= 0, got {self.threshold}")
+        if isinstance(self.start_step, bool) or not _is_integral(self.start_step) or self.start_step < 0:
+            raise ValueError(f"start_step must be an integer >= 0, got {self.start_step!r}")
+        if self.rule not in CONSTRAINTS:
+            raise ValueError(f"unknown constraint {self.rule!r}; expected one of {CONSTRAINTS}")
+        bound = _as_float(self.bound, "bound")
+        if not np.isfinite(bound) or bound <= 0:
+            raise ValueError(f"bound must be a finite number > 0, got {self.bound}")
+        check_metric(self.metric)
+        vote_rule = check_vote_rule(self.vote_rule, 0)
+        if not isinstance(self.enforce, (bool, np.bool_)):
+            raise TypeError(f"enforce must be True or False, got {self.enforce!r}")
+        # Normalised values, so equal settings compare (and serialise) equal.
+        object.__setattr__(self, "threshold", threshold)
+        object.__setattr__(self, "start_step", int(self.start_step))
+        object.__setattr__(self, "bound", bound)
+        object.__setattr__(self, "vote_rule", vote_rule)
+        object.__setattr__(self, "enforce", bool(self.enforce))
+
+    def check_peers(self, num_peers: int) -> "ConstraintSpec":
+        """Raise if ``vote_rule`` cannot work with ``num_peers`` peers; return ``self``."""
+        check_vote_rule(self.vote_rule, num_peers)
+        return self
+
+    def replace(self, **changes: Any) -> "ConstraintSpec":
+        """A copy with some settings changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ConstraintSpec":
+        unknown = set(data) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown constraint settings {sorted(unknown)}")
+        return cls(**data)
+
+    @classmethod
+    def resolve(cls, constraint: "ConstraintSpec | str | None" = None, **settings: Any) -> "ConstraintSpec":
+        """The spec the envs use: ``constraint`` as a spec, or settings given one by one.
+
+        ``constraint`` may be a :class:`ConstraintSpec` (then no other setting may be given),
+        a rule name (``"average"``, kept for the envs' older keyword) or ``None``. Settings
+        given as ``None`` take their defaults.
+        """
+        settings = {k: v for k, v in settings.items() if v is not None}
+        if isinstance(constraint, ConstraintSpec):
+            if settings:
+                raise TypeError(
+                    f"pass the constraint either as a ConstraintSpec or as settings, not both (got {sorted(settings)})"
+                )
+            return constraint
+        if constraint is not None:
+            if not isinstance(constraint, str):
+                raise TypeError(f"constraint must be a ConstraintSpec or a rule name, got {type(constraint).__name__}")
+            if "rule" in settings and settings["rule"] != constraint:
+                raise TypeError(f"constraint={constraint!r} and rule={settings['rule']!r} disagree")
+            settings["rule"] = constraint
+        return cls.from_dict(settings)
+
+
+def _as_float(value: Any, name: str) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a number, not a bool")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {value!r}") from None
+
+
+def _is_integral(value: Any) -> bool:
+    try:
+        return int(value) == value
+    except (TypeError, ValueError):
+        return False
+
+
 @dataclass
 class ConstraintStep:
     """What one step of the constraint decided, for ``K`` episodes and ``M`` peers."""
@@ -63,43 +197,27 @@ class ConstraintStep:
 class UniquenessConstraint:
     """Per-episode bookkeeping of the uniqueness constraint for ``num_envs`` parallel episodes.
 
+    :param spec: the settings (threshold, start step, rule, bound, vote rule).
     :param num_peers: number of peers ``M`` (0 gives a constraint that never fires).
-    :param threshold: ``r0 >= 0``.
-    :param start_step: ``tS >= 0``.
-    :param rule: ``"cumulative"``, ``"average"`` or ``"instant"``.
-    :param bound: ``b > 0`` of the cumulative rule.
-    :param vote_rule: ``"any"``, ``"majority"``, ``"all"`` or an integer ``k``.
     :param num_envs: ``K``, number of episodes tracked side by side.
+
+    ``enforce`` and ``metric`` of the spec are the caller's business: this class decides
+    whether the rule fires; the views decide what firing does.
     """
 
-    def __init__(
-        self,
-        num_peers: int,
-        threshold: float,
-        start_step: int = 20,
-        rule: str = "cumulative",
-        bound: float = 0.1,
-        vote_rule: VoteRule = "any",
-        num_envs: int = 1,
-    ):
-        threshold = float(threshold)
-        if not np.isfinite(threshold) or threshold < 0:
-            raise ValueError(f"threshold must be a finite number >= 0, got {threshold}")
-        if isinstance(start_step, bool) or int(start_step) != start_step or start_step < 0:
-            raise ValueError(f"start_step must be an integer >= 0, got {start_step}")
-        if rule not in CONSTRAINTS:
-            raise ValueError(f"unknown constraint {rule!r}; expected one of {CONSTRAINTS}")
-        bound = float(bound)
-        if not np.isfinite(bound) or bound <= 0:
-            raise ValueError(f"bound must be a finite number > 0, got {bound}")
+    def __init__(self, spec: ConstraintSpec, num_peers: int, num_envs: int = 1):
+        if not isinstance(spec, ConstraintSpec):
+            raise TypeError(f"spec must be a ConstraintSpec, got {type(spec).__name__}")
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        spec.check_peers(num_peers)
+        self.spec = spec
         self.num_peers = int(num_peers)
-        self.threshold = threshold
-        self.start_step = int(start_step)
-        self.rule = rule
-        self.bound = bound
-        self.vote_rule = check_vote_rule(vote_rule, self.num_peers)
+        self.threshold = spec.threshold
+        self.start_step = spec.start_step
+        self.rule = spec.rule
+        self.bound = spec.bound
+        self.vote_rule = spec.vote_rule
         self.num_envs = int(num_envs)
         k, m = self.num_envs, self.num_peers
         # Every buffer is allocated once: at K=1 each numpy call costs more than its arithmetic.
@@ -122,14 +240,9 @@ class UniquenessConstraint:
             self._min_votes = 0  # "any": decided on U
         self._terminated = self._fired[:, m] if self._min_votes == 0 else np.zeros(k, dtype=bool)
         # "average" and "instant" apply from t > tS, "cumulative" from t >= tS.
-        self._first_count = self.start_step + (1 if rule == "cumulative" else 2)
+        self._first_count = self.start_step + (1 if self.rule == "cumulative" else 2)
         # The result is a set of views into the buffers, refreshed by every step.
         self._result = ConstraintStep(self._ext[:, :m], self._ext[:, m], self._fired[:, :m], self._terminated)
-
-    @property
-    def t(self) -> np.ndarray:
-        """``(K,)`` steps taken so far in each episode."""
-        return self._count[:, 0].astype(np.int64)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start new episodes: all of them, or those where ``mask`` is true."""

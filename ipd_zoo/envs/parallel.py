@@ -18,8 +18,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
-from ..core.constraint import UniquenessConstraint, VoteRule
-from ..core.distances import check_metric
+from ..core.constraint import ConstraintSpec, UniquenessConstraint, VoteRule
 from ..peers import ExternalPeer, PeerGroup, as_peer
 from .tasks import make_task
 
@@ -73,21 +72,29 @@ class SocialInfluenceEnv(ParallelEnv):
         task: Any,
         peers: Sequence[Any] = (),
         *,
-        threshold: float,
-        start_step: int = 20,
-        constraint: str = "cumulative",
-        bound: float = 0.1,
-        metric: str = "l2",
-        vote_rule: VoteRule = "any",
+        constraint: ConstraintSpec | str | None = None,
+        threshold: float | None = None,
+        start_step: int | None = None,
+        bound: float | None = None,
+        metric: str | None = None,
+        vote_rule: VoteRule | None = None,
+        enforce: bool | None = None,
         render_mode: str | None = None,
         **task_kwargs: Any,
     ):
-        check_metric(metric)
+        spec = ConstraintSpec.resolve(
+            constraint,
+            threshold=threshold,
+            start_step=start_step,
+            bound=bound,
+            metric=metric,
+            vote_rule=vote_rule,
+            enforce=enforce,
+        )
         peers = list(peers)
         # Validate the constraint before building anything heavy.
-        self._constraint = UniquenessConstraint(
-            len(peers), threshold, start_step, constraint, bound, vote_rule, num_envs=1
-        )
+        self._constraint = UniquenessConstraint(spec, len(peers), num_envs=1)
+        self.spec = spec
         self.task = make_task(task, render_mode=render_mode, **task_kwargs)
         self.task_id = task if isinstance(task, str) else getattr(self.task.spec, "id", None)
         self.render_mode = self.task.render_mode
@@ -110,7 +117,7 @@ class SocialInfluenceEnv(ParallelEnv):
             self.act_dim = int(act_space.n)
         else:
             raise ValueError(f"the task's action space must be a 1-D Box or Discrete, got {act_space}")
-        self.metric = "tv" if self.discrete else metric
+        self.metric = "tv" if self.discrete else spec.metric
         self.obs_dim = int(obs_space.shape[0])
 
         self.num_peers = len(peers)
@@ -345,32 +352,9 @@ class SocialInfluenceEnv(ParallelEnv):
             raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
 
 
-def parallel_env(
-    task: Any,
-    peers: Sequence[Any] = (),
-    *,
-    threshold: float,
-    start_step: int = 20,
-    constraint: str = "cumulative",
-    bound: float = 0.1,
-    metric: str = "l2",
-    vote_rule: VoteRule = "any",
-    render_mode: str | None = None,
-    **task_kwargs: Any,
-) -> SocialInfluenceEnv:
+def parallel_env(task: Any, peers: Sequence[Any] = (), **kwargs: Any) -> SocialInfluenceEnv:
     """Make a :class:`SocialInfluenceEnv` (arguments documented there)."""
-    return SocialInfluenceEnv(
-        task,
-        peers,
-        threshold=threshold,
-        start_step=start_step,
-        constraint=constraint,
-        bound=bound,
-        metric=metric,
-        vote_rule=vote_rule,
-        render_mode=render_mode,
-        **task_kwargs,
-    )
+    return SocialInfluenceEnv(task, peers, **kwargs)
 
 
 def env(task: Any, peers: Sequence[Any] = (), **kwargs: Any):

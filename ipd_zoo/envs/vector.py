@@ -19,8 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from ..core.constraint import UniquenessConstraint, VoteRule
-from ..core.distances import action_distance, check_metric
+from ..core.constraint import ConstraintSpec, UniquenessConstraint, VoteRule
+from ..core.distances import action_distance
 from ..peers import PeerGroup
 from .split_vector import SplitVectorEnv
 from .tasks import make_task
@@ -96,20 +96,26 @@ class SocialInfluenceVectorEnv:
         envs: gym.vector.VectorEnv,
         peers: Sequence[Any] = (),
         *,
-        threshold: float = 0.0,
-        start_step: int = 20,
-        constraint: str = "cumulative",
-        bound: float = 0.1,
-        metric: str = "l2",
-        vote_rule: VoteRule = "any",
-        enforce: bool = True,
+        constraint: ConstraintSpec | str | None = None,
+        threshold: float | None = None,
+        start_step: int | None = None,
+        bound: float | None = None,
+        metric: str | None = None,
+        vote_rule: VoteRule | None = None,
+        enforce: bool | None = None,
     ):
+        spec = ConstraintSpec.resolve(
+            constraint,
+            threshold=threshold,
+            start_step=start_step,
+            bound=bound,
+            metric=metric,
+            vote_rule=vote_rule,
+            enforce=enforce,
+        )
         mode = envs.metadata.get("autoreset_mode")
         if mode is not None and mode != AutoresetMode.SAME_STEP:
             raise ValueError(f"the vector env must use AutoresetMode.SAME_STEP, got {mode}")
-        check_metric(metric)
-        if metric == "tv":
-            raise ValueError("the vector path supports Box tasks only (metric 'l2' or 'l1')")
         self.envs = envs
         self.num_envs = envs.num_envs
         self.single_observation_space = envs.single_observation_space
@@ -120,13 +126,12 @@ class SocialInfluenceVectorEnv:
         self.action_space = envs.action_space
         self.obs_dim = int(self.single_observation_space.shape[0])
         self.act_dim = int(self.single_action_space.shape[0])
-        self.metric = metric
-        self.enforce = bool(enforce)
+        self.spec = spec
+        self.metric = spec.metric
+        self.enforce = spec.enforce
         self.peers = PeerGroup(peers, self.obs_dim, self.act_dim)
         self.num_peers = len(self.peers)
-        self.constraint = UniquenessConstraint(
-            self.num_peers, threshold, start_step, constraint, bound, vote_rule, num_envs=self.num_envs
-        )
+        self.constraint = UniquenessConstraint(spec, self.num_peers, num_envs=self.num_envs)
         self._obs: np.ndarray | None = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
