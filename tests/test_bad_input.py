@@ -122,7 +122,7 @@ BAD_CONFIGS = [
     (dict(threshold=0.5, metric="cosine"), ValueError, "unknown metric 'cosine'"),
     (dict(threshold=0.5, vote_rule="most"), ValueError, "unknown vote_rule 'most'"),
     (dict(threshold=0.5, vote_rule=3), ValueError, r"vote_rule=3 needs 1 <= k <= number of peers \(2\)"),
-    (dict(threshold=0.5, vote_rule=0), ValueError, r"vote_rule=0 needs 1 <= k <= number of peers \(2\)"),
+    (dict(threshold=0.5, vote_rule=0), ValueError, r"vote_rule=0 must be at least 1"),
     (dict(threshold=0.5, vote_rule=-1), ValueError, "vote_rule=-1"),
     (dict(threshold=0.5, vote_rule=True), TypeError, "vote_rule must be .* not a bool"),
 ]
