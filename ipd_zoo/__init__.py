@@ -12,6 +12,7 @@ The environment side of the project, one subpackage a job:
 
 from .core import (
     CONSTRAINTS,
+    ConstraintSpec,
     VOTE_RULES,
     UniquenessConstraint,
     action_distance,
@@ -21,8 +22,10 @@ from .core import (
     uniqueness_matrix,
 )
 from .envs import (
+    EXECUTED,
     LEARNER,
     LearnerEnv,
+    SocialInfluenceAECEnv,
     SocialInfluenceEnv,
     SocialInfluenceVectorEnv,
     SplitVectorEnv,
@@ -30,6 +33,7 @@ from .envs import (
     learner_env,
     make_vector_task,
     parallel_env,
+    register_learner_env,
 )
 from .peers import ExternalPeer, FrozenMLP, PeerGroup, as_peer, check_peer
 from .store import Member, Population, PopulationError
@@ -38,6 +42,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CONSTRAINTS",
+    "ConstraintSpec",
+    "EXECUTED",
     "VOTE_RULES",
     "LEARNER",
     "ExternalPeer",
@@ -47,6 +53,7 @@ __all__ = [
     "PeerGroup",
     "Population",
     "PopulationError",
+    "SocialInfluenceAECEnv",
     "SocialInfluenceEnv",
     "SocialInfluenceVectorEnv",
     "SplitVectorEnv",
@@ -58,6 +65,7 @@ __all__ = [
     "learner_env",
     "make_vector_task",
     "parallel_env",
+    "register_learner_env",
     "population_distance",
     "tv_distance",
     "uniqueness",

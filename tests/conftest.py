@@ -34,7 +34,8 @@ class TinyTask(gym.Env):
     env's seeded RNG at reset (so seeding matters, but ``s_t[0]`` is known exactly).
     The reward is ``a[0] + 0.5`` for the executed action ``a``. It never terminates by itself
     unless ``terminate_at`` is given (then it terminates once ``t`` reaches that value).
-    ``num_steps`` counts every call to ``step`` over the env's life.
+    ``num_steps`` counts the calls to ``step`` since the last reset (the envs probe one step
+    at construction to learn the task's info keys).
     """
 
     metadata = {"render_modes": [], "render_fps": 30}
@@ -53,6 +54,7 @@ class TinyTask(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.t = 0
+        self.num_steps = 0
         self.z = float(self.np_random.uniform(-1.0, 1.0))
         return self._obs(), {"tiny_reset": True}
 

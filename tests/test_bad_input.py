@@ -11,8 +11,8 @@ from ipd_zoo import LEARNER, ExternalPeer, parallel_env
 
 @pytest.fixture
 def hopper(peers_for):
-    """A Hopper ParallelEnv with two held peers, reset; plus a probe of its MuJoCo clock."""
-    par = parallel_env("Hopper-v5", peers_for("Hopper-v5", 2), threshold=0.5)
+    """A Hopper ParallelEnv with a held peer and a caller-run one, reset; plus a probe of its MuJoCo clock."""
+    par = parallel_env("Hopper-v5", [*peers_for("Hopper-v5", 1), ExternalPeer()], threshold=0.5)
     par.reset(seed=0)
     data = par.task.unwrapped.data
     yield par, lambda: (float(data.time), data.qpos.copy())
@@ -20,6 +20,7 @@ def hopper(peers_for):
 
 
 GOOD = np.zeros(3, dtype=np.float32)
+EXT = {"peer_1": GOOD}  # peer_1 is an ExternalPeer: every step supplies its action
 
 BAD_STEPS = [
     # (actions, step kwargs, exception, message)
@@ -42,8 +43,10 @@ BAD_STEPS = [
      r"deterministic action has shape \(2,\), expected \(3,\)"),
     ({LEARNER: GOOD}, {"deterministic_action": ["x"] * 3}, TypeError, "deterministic action must be numeric"),
     ({LEARNER: GOOD, "peer_1": np.zeros(5)}, {}, ValueError, r"peer_1's action has shape \(5,\), expected \(3,\)"),
-    ({LEARNER: GOOD, "peer_0": np.array([np.nan] * 3)}, {}, ValueError, "peer_0's action contains NaN"),
-    ({LEARNER: GOOD, "peer_0": ["a"] * 3}, {}, TypeError, "peer_0's action must be numeric"),
+    ({LEARNER: GOOD, "peer_1": np.array([np.nan] * 3)}, {}, ValueError, "peer_1's action contains NaN"),
+    ({LEARNER: GOOD, "peer_1": ["a"] * 3}, {}, TypeError, "peer_1's action must be numeric"),
+    ({LEARNER: GOOD, "peer_1": None}, {}, ValueError, "peer_1 is an ExternalPeer: its action must be supplied"),
+    ({LEARNER: GOOD}, {}, ValueError, "peer_1 is an ExternalPeer: its action must be supplied"),
 ]
 
 
@@ -56,7 +59,7 @@ def test_bad_step_raises_before_the_physics_moves(hopper, actions, kwargs, exc, 
     after = clock()
     assert after[0] == before[0] and np.array_equal(after[1], before[1])  # MuJoCo did not step
     assert par.agents == par.possible_agents  # the episode goes on
-    par.step({LEARNER: GOOD})  # and a good step still works
+    par.step({LEARNER: GOOD, **EXT})  # and a good step still works
 
 
 def test_a_failed_step_leaves_no_trace(tiny, const_peer):

@@ -36,7 +36,8 @@ def _unexpected(caught) -> list[str]:
 def test_pettingzoo_api(task, num_peers, threshold, peers_for, task_dims):
     """parallel_api_test, api_test (AEC) and both seed tests, with and without constraint terminations."""
     peers = peers_for(task, num_peers)
-    kwargs = dict(threshold=threshold, start_step=5)
+    # The checkers send random actions with no deterministic action: compare those on purpose.
+    kwargs = dict(threshold=threshold, start_step=5, learner_policy="executed") if num_peers else dict(start_step=5)
 
     def make_parallel():
         return parallel_env(task, peers, **kwargs)

@@ -43,20 +43,48 @@ def test_set_deterministic_action_applies_to_the_next_step_only(tiny, const_peer
     assert infos["peer_0"]["distance"] == 5.0
 
 
-def test_supplied_peer_actions_override_held_peers(tiny, const_peer):
-    """Held peers at [0, 0] and [1, 0]; learner at [0.5, 0]. Supplying peer_1's action [2, 0]
-    makes d_1 = 1.5 (not 0.5) while peer_0 keeps its own answer (d_0 = 0.5)."""
+def test_held_peers_are_never_overridden(tiny, const_peer):
+    """Held peers at [0, 0] and [1, 0]; learner at [0.5, 0]. Whatever a library sends for a held
+    peer (an action, garbage, None) is ignored: d stays [0.5, 0.5] and each peer's info carries
+    its own action."""
     par = parallel_env(tiny(), [const_peer([0.0, 0.0]), const_peer([1.0, 0.0])], threshold=0.1)
     par.reset(seed=0)
-    _, _, _, _, infos = _step(par, [0.5, 0.0])
-    assert [infos["peer_0"]["distance"], infos["peer_1"]["distance"]] == [0.5, 0.5]
-    _, _, _, _, infos = _step(par, [0.5, 0.0], peer_1=np.array([2.0, 0.0]))
-    assert [infos["peer_0"]["distance"], infos["peer_1"]["distance"]] == [0.5, 1.5]
-    _, _, _, _, infos = _step(par, [0.5, 0.0], peer_0=np.array([0.5, 0.0]), peer_1=np.array([0.5, 3.0]))
-    assert [infos["peer_0"]["distance"], infos["peer_1"]["distance"]] == [0.0, 3.0]
-    # the running uniqueness accounts for the supplied actions: u_1 = (0.5 + 1.5 + 3) / 3
-    assert infos["peer_1"]["uniqueness"] == pytest.approx(5.0 / 3)
-    assert infos["peer_0"]["uniqueness"] == pytest.approx(1.0 / 3)
+    sent = [
+        {},
+        {"peer_1": np.array([2.0, 0.0])},
+        {"peer_0": np.array([0.5, 0.0]), "peer_1": np.array([0.5, 3.0])},
+        {"peer_0": None, "peer_1": "not an action"},
+    ]
+    for extra in sent:
+        _, _, _, _, infos = _step(par, [0.5, 0.0], **extra)
+        assert [infos["peer_0"]["distance"], infos["peer_1"]["distance"]] == [0.5, 0.5]
+        assert infos["peer_0"]["action"].tolist() == [0.0, 0.0]
+        assert infos["peer_1"]["action"].tolist() == [1.0, 0.0]
+    assert infos["peer_1"]["uniqueness"] == pytest.approx(0.5)
+
+
+def test_sampling_every_agent_gives_the_same_episode_as_the_learner_alone(peers_for):
+    """A generic MARL loop samples an action for every agent; only the learner's may matter."""
+    peers = peers_for("Hopper-v5", 3, seed=3)
+    runs = []
+    for send_all in (False, True):
+        par = parallel_env("Hopper-v5", peers, threshold=1.0, start_step=5, learner_policy="executed")
+        par.reset(seed=11)
+        for agent in par.possible_agents:
+            par.action_space(agent).seed(5)
+        rng = np.random.default_rng(2)
+        trace = []
+        while par.agents:
+            actions = {LEARNER: rng.uniform(-1, 1, 3)}
+            if send_all:
+                actions.update({a: par.action_space(a).sample() for a in par.agents if a != LEARNER})
+            obs, rewards, terms, truncs, infos = par.step(actions)
+            trace.append((obs[LEARNER].copy(), rewards[LEARNER], terms[LEARNER], truncs[LEARNER],
+                          infos[LEARNER]["uniqueness"], [infos[f"peer_{j}"]["distance"] for j in range(3)]))
+        runs.append(trace)
+    assert len(runs[0]) == len(runs[1]) > 5
+    for a, b in zip(*runs):
+        assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
 
 
 def test_external_peer_needs_a_supplied_action(tiny, const_peer):

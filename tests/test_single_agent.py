@@ -11,13 +11,14 @@ from gymnasium.utils.env_checker import check_env
 
 from ipd_zoo import LEARNER, ExternalPeer, LearnerEnv, learner_env, parallel_env
 
-LEARNER_KEYS = {"uniqueness", "constraint_terminated", "task_terminated"}
-PEER_KEYS = {"peer_distance", "peer_uniqueness", "peer_vote"}
+LEARNER_KEYS = {"uniqueness", "constraint_terminated", "constraint_violated", "task_terminated"}
+PEER_KEYS = {"distance", "uniqueness", "vote", "action"}
 
 
 @pytest.mark.parametrize("num_peers", [0, 2])
 def test_check_env_passes(num_peers, peers_for):
-    env = learner_env("Hopper-v5", peers=peers_for("Hopper-v5", num_peers), threshold=0.5)
+    peers = peers_for("Hopper-v5", num_peers)
+    env = learner_env("Hopper-v5", peers=peers, threshold=0.5 if num_peers else None, learner_policy="executed")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env, skip_render_check=True)
@@ -27,19 +28,20 @@ def test_check_env_passes(num_peers, peers_for):
     assert [f for f in findings if "infinity" not in f] == []
     assert isinstance(env, gym.Env) and env.observation_space.shape == (11,) and env.action_space.shape == (3,)
 
-    obs, info = env.reset(seed=0)
+    obs, reset_info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert isinstance(reward, float) and isinstance(terminated, bool) and isinstance(truncated, bool)
-    assert LEARNER_KEYS <= set(info)
+    assert LEARNER_KEYS <= set(info) and set(reset_info) == set(info)  # one set of keys throughout
+    assert set(info["peers"]) == PEER_KEYS
+    for key in ("distance", "uniqueness", "vote"):
+        assert info["peers"][key].shape == (num_peers,)
+    assert info["peers"]["action"].shape == (num_peers, 3)
+    assert "x_position" in info and "x_velocity" in info  # the task's own keys are kept
     if num_peers:
-        assert PEER_KEYS <= set(info)
-        for key in PEER_KEYS:
-            assert info[key].shape == (num_peers,)
-        assert info["uniqueness"] == pytest.approx(info["peer_uniqueness"].min())
-        assert "x_position" in info  # the task's own keys are kept
+        assert info["uniqueness"] == pytest.approx(info["peers"]["uniqueness"].min())
     else:
-        assert not PEER_KEYS & set(info) and info["uniqueness"] == float("inf")
+        assert info["uniqueness"] == float("inf")
     env.close()
 
 
@@ -63,9 +65,9 @@ def test_learner_env_matches_the_parallel_env(peers_for):
         for key in LEARNER_KEYS:
             assert info_s[key] == info_p[LEARNER][key]
         for j in range(2):
-            assert info_s["peer_distance"][j] == info_p[f"peer_{j}"]["distance"]
-            assert info_s["peer_uniqueness"][j] == info_p[f"peer_{j}"]["uniqueness"]
-            assert info_s["peer_vote"][j] == info_p[f"peer_{j}"]["vote"]
+            for key in ("distance", "uniqueness", "vote"):
+                assert info_s["peers"][key][j] == info_p[f"peer_{j}"][key]
+            assert np.array_equal(info_s["peers"]["action"][j], info_p[f"peer_{j}"]["action"])
         if term_s or trunc_s:
             break
     assert term_s  # Hopper with random actions falls, or the constraint ends it, well before 200
@@ -77,9 +79,10 @@ def test_deterministic_action_through_wrappers(tiny, const_peer):
     env.reset(seed=0)
     env.unwrapped.set_deterministic_action(np.array([0.375, 0.5]))
     _, reward, _, _, info = env.step(np.array([3.0, 4.0]))
-    assert info["peer_distance"][0] == 0.625 and reward == 3.5
+    assert info["peers"]["distance"][0] == 0.625 and reward == 3.5
+    env.unwrapped.set_learner_policy(lambda obs: np.array([0.0, obs[0]]))  # s_1 = [1, z]: mu = [0, 1]
     _, _, _, _, info = env.step(np.array([3.0, 4.0]))
-    assert info["peer_distance"][0] == 5.0
+    assert info["peers"]["distance"][0] == 1.0
 
 
 def test_constraint_termination_in_the_single_agent_view(tiny, const_peer):
@@ -88,12 +91,12 @@ def test_constraint_termination_in_the_single_agent_view(tiny, const_peer):
     flags = []
     for _ in range(3):
         _, _, terminated, truncated, info = env.step(np.zeros(2))
-        flags.append((terminated, truncated, info["constraint_terminated"], bool(info["peer_vote"][0])))
+        flags.append((terminated, truncated, info["constraint_terminated"], bool(info["peers"]["vote"][0])))
     assert flags == [(False, False, False, False), (False, False, False, False), (True, False, True, True)]
 
 
 def test_learner_env_refuses_external_peers(tiny):
     with pytest.raises(ValueError, match="ExternalPeer"):
         learner_env(tiny(), peers=[ExternalPeer()], threshold=0.1)
-    with pytest.raises(ValueError, match="ExternalPeer"):
+    with pytest.raises(ValueError, match="learner-only view"):
         LearnerEnv(parallel_env(tiny(), [ExternalPeer()], threshold=0.1))

@@ -1,21 +1,41 @@
-"""The views of a learner among frozen peers: PettingZoo ParallelEnv and AEC env, a
-single-agent Gymnasium env, and the batched vector env trainers use."""
+"""The views of a learner among frozen peers, all built on one step pipeline
+(:mod:`~ipd_zoo.envs.pipeline`) and one info packer (:mod:`~ipd_zoo.envs.infos`):
 
+* :mod:`~ipd_zoo.envs.parallel` - the PettingZoo ``ParallelEnv`` (:func:`parallel_env`), also
+  learner-only (``peers_as_agents=False``);
+* :mod:`~ipd_zoo.envs.aec` - the native AEC env (:func:`env`), peers' turns first;
+* :mod:`~ipd_zoo.envs.learner` - a single-agent Gymnasium env (:func:`learner_env`), registered
+  as ``ipd_zoo/<task id>`` (:mod:`~ipd_zoo.envs.registration`);
+* :mod:`~ipd_zoo.envs.vector` - the batched ``gymnasium.vector.VectorEnv`` trainers use, with
+  :mod:`~ipd_zoo.envs.split_vector` to share task copies over processes;
+* :mod:`~ipd_zoo.envs.tasks` - building the task from an id or a factory.
+"""
+
+from .aec import SocialInfluenceAECEnv, env
 from .learner import LearnerEnv, learner_env
-from .parallel import LEARNER, SocialInfluenceEnv, env, parallel_env
+from .parallel import LEARNER, SocialInfluenceEnv, parallel_env
+from .pipeline import EXECUTED, StepPipeline, StepResult
+from .registration import register_all, register_learner_env
 from .split_vector import SplitVectorEnv
 from .tasks import make_task
 from .vector import SocialInfluenceVectorEnv, make_vector_task
 
+register_all()
+
 __all__ = [
+    "EXECUTED",
     "LEARNER",
     "LearnerEnv",
+    "SocialInfluenceAECEnv",
     "SocialInfluenceEnv",
     "SocialInfluenceVectorEnv",
     "SplitVectorEnv",
+    "StepPipeline",
+    "StepResult",
     "env",
     "learner_env",
     "make_task",
     "make_vector_task",
     "parallel_env",
+    "register_learner_env",
 ]

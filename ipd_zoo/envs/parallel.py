@@ -3,26 +3,28 @@
 The learner drives the task; each peer observes the same state and reports what it would have
 done. The environment measures how far the learner's deterministic action is from each peer's,
 keeps the running uniqueness, collects the peers' votes and ends the episode when the learner
-has been too similar for too long (Interior Policy Differentiation). See
-:mod:`ipd_zoo.core.constraint` for the exact rules.
+has been too similar for too long (Interior Policy Differentiation). The exact rules are in
+:mod:`ipd_zoo.core.constraint`; the per-step work is :class:`~ipd_zoo.envs.pipeline.StepPipeline`,
+shared with every other view.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+import os
+from typing import Any, Callable, Mapping, Sequence
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils import parallel_to_aec
 
-from ..core.constraint import ConstraintSpec, UniquenessConstraint, VoteRule
-from ..peers import ExternalPeer, PeerGroup, as_peer
-from .tasks import make_task
+from ..core.constraint import ConstraintSpec, VoteRule
+from ..peers import ExternalPeer
+from . import infos as packing
+from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
+from .tasks import make_task, probe_step_info
 
-__all__ = ["SocialInfluenceEnv", "parallel_env", "env", "LEARNER"]
+__all__ = ["SocialInfluenceEnv", "parallel_env", "LEARNER"]
 
 LEARNER = "learner"
 
@@ -30,34 +32,46 @@ LEARNER = "learner"
 class SocialInfluenceEnv(ParallelEnv):
     """A learner and ``M`` frozen peers on one Gymnasium task.
 
-    =====================  ======================================================================
-    argument               meaning
-    =====================  ======================================================================
-    ``task``               Gymnasium id (``"Hopper-v5"``) or zero-argument factory of a ``gym.Env``
-    ``peers``              frozen peers: callables ``(B, obs) -> (B, act)``, torch modules,
-                           :class:`~ipd_zoo.peers.FrozenMLP`, or :class:`ExternalPeer`
-    ``threshold``          ``r0 >= 0``, the minimal uniqueness
-    ``start_step``         ``tS >= 0``, steps before the constraint applies (default 20)
-    ``constraint``         ``"cumulative"`` (default), ``"average"`` or ``"instant"``
-    ``bound``              ``b > 0`` of the cumulative rule (default 0.1)
-    ``metric``             ``"l2"`` (default) or ``"l1"``; Discrete tasks always use D_TV
-    ``vote_rule``          ``"any"`` (default), ``"majority"``, ``"all"`` or an integer ``k``
-    ``render_mode``        passed to the task (``"rgb_array"``, ...)
-    ``**task_kwargs``      passed to ``gymnasium.make``
-    =====================  ======================================================================
+    =======================  ====================================================================
+    argument                 meaning
+    =======================  ====================================================================
+    ``task``                 Gymnasium id (``"Hopper-v5"``) or zero-argument factory of a ``gym.Env``
+    ``peers``                frozen peers: callables ``(B, obs) -> (B, act)``, torch modules,
+                             :class:`~ipd_zoo.peers.FrozenMLP`, :class:`~ipd_zoo.peers.ExternalPeer`,
+                             or the path of a population store (its members become the peers)
+    ``constraint``           a :class:`~ipd_zoo.core.constraint.ConstraintSpec`, or the rule's name
+                             (``"cumulative"`` default, ``"average"``, ``"instant"``); the settings
+                             below may be given one by one instead of a spec
+    ``threshold``            ``r0 >= 0``, the minimal uniqueness (required when there are peers)
+    ``start_step``           ``tS >= 0``, steps before the constraint applies (default 20)
+    ``bound``                ``b > 0`` of the cumulative rule (default 0.1)
+    ``metric``               ``"l2"`` (default) or ``"l1"``; Discrete tasks always use D_TV
+    ``vote_rule``            ``"any"`` (default), ``"majority"``, ``"all"`` or an integer ``k``
+    ``enforce``              end episodes when the constraint fires (default ``True``); ``False``
+                             only measures (reward-shaping methods)
+    ``peers_as_agents``      ``True`` (default): peers are agents ``peer_j``; ``False``: the only
+                             agent is the learner and the peers' figures are in
+                             ``infos["learner"]["peers"]`` (for libraries that train every agent)
+    ``learner_policy``       ``fn(obs) -> deterministic action`` the env calls on ``s_t``, or
+                             ``"executed"`` to compare the executed action on purpose
+    ``max_cycles``           episode limit in learner steps (a truncation), on top of the task's own
+    ``render_mode``          passed to the task (``"rgb_array"``, ``"depth_array"``; ``"human"``
+                             needs a display)
+    ``**task_kwargs``        passed to ``gymnasium.make``
+    =======================  ====================================================================
 
     Agents are ``["learner", "peer_0", ..., "peer_{M-1}"]``; every agent observes the task
-    observation (one shared array) and has the task's action space. The learner's action
-    drives the task; a held peer's action is computed by the environment (a supplied one
-    overrides it). The learner's *deterministic* action is what gets compared: pass it as
-    ``step(actions, deterministic_action=mu)`` or call :meth:`set_deterministic_action` before
-    ``step`` (the way through wrappers); without it the executed action is compared.
+    observation and has the task's action space. The learner's action drives the task. A held
+    peer's action is always the env's own: an entry for it in ``actions`` (any value, ``None``
+    included) is accepted and ignored; only :class:`~ipd_zoo.peers.ExternalPeer` peers take the
+    supplied action. The learner's *deterministic* action is what gets compared, found in this
+    order: ``step(actions, deterministic_action=mu)``, :meth:`set_deterministic_action`,
+    ``learner_policy`` (see :meth:`set_learner_policy`), else the executed action with a
+    one-time warning.
 
-    Info keys: ``infos["learner"]`` has ``"uniqueness"`` (``U_t``, ``inf`` with no peers),
-    ``"constraint_terminated"``, ``"task_terminated"`` and the task's own info;
-    ``infos["peer_j"]`` has ``"distance"``, ``"uniqueness"`` and ``"vote"``.
-    A constraint termination is a true terminal for every agent; the reward is the task's
-    (peers get 0.0); the task's time limit stays a truncation.
+    Info keys are listed in :mod:`ipd_zoo.envs.infos`; reset infos have the same keys as step
+    infos. A constraint termination is a true terminal for every agent; the reward is the
+    task's (peers get 0.0); time limits (the task's and ``max_cycles``) stay truncations.
     """
 
     metadata = {
@@ -70,7 +84,7 @@ class SocialInfluenceEnv(ParallelEnv):
     def __init__(
         self,
         task: Any,
-        peers: Sequence[Any] = (),
+        peers: Sequence[Any] | str | os.PathLike = (),
         *,
         constraint: ConstraintSpec | str | None = None,
         threshold: float | None = None,
@@ -79,81 +93,52 @@ class SocialInfluenceEnv(ParallelEnv):
         metric: str | None = None,
         vote_rule: VoteRule | None = None,
         enforce: bool | None = None,
+        peers_as_agents: bool = True,
+        learner_policy: Callable[[np.ndarray], Any] | str | None = None,
+        max_cycles: int | None = None,
         render_mode: str | None = None,
         **task_kwargs: Any,
     ):
-        spec = ConstraintSpec.resolve(
-            constraint,
-            threshold=threshold,
-            start_step=start_step,
-            bound=bound,
-            metric=metric,
-            vote_rule=vote_rule,
-            enforce=enforce,
-        )
-        peers = list(peers)
-        # Validate the constraint before building anything heavy.
-        self._constraint = UniquenessConstraint(spec, len(peers), num_envs=1)
+        spec = _resolve_spec(peers, constraint, threshold, start_step, bound, metric, vote_rule, enforce)
+        if max_cycles is not None and (isinstance(max_cycles, bool) or int(max_cycles) != max_cycles or max_cycles < 1):
+            raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
+        _check_render_mode(render_mode)
+        peers = resolve_peers(peers, task if isinstance(task, str) else None)
+        if not peers_as_agents and any(isinstance(p, ExternalPeer) for p in peers):
+            raise ValueError("peers_as_agents=False needs every peer held by the env (no ExternalPeer)")
+        spec.check_peers(len(peers))  # before building anything heavy
         self.spec = spec
         self.task = make_task(task, render_mode=render_mode, **task_kwargs)
         self.task_id = task if isinstance(task, str) else getattr(self.task.spec, "id", None)
         self.render_mode = self.task.render_mode
-        self.metadata = dict(self.metadata)
-        task_meta = getattr(self.task, "metadata", {}) or {}
-        self.metadata["render_modes"] = list(task_meta.get("render_modes", ["rgb_array"]))
-        self.metadata["render_fps"] = task_meta.get("render_fps", 30)
+        self.metadata = _metadata(self.task)
 
-        obs_space = self.task.observation_space
-        act_space = self.task.action_space
+        obs_space, act_space = self.task.observation_space, self.task.action_space
         if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"the task's observation space must be a 1-D Box, got {obs_space}")
-        if isinstance(act_space, spaces.Box):
-            if len(act_space.shape) != 1:
-                raise ValueError(f"the task's action space must be a 1-D Box or Discrete, got {act_space}")
-            self.discrete = False
-            self.act_dim = int(act_space.shape[0])
-        elif isinstance(act_space, spaces.Discrete):
-            self.discrete = True
-            self.act_dim = int(act_space.n)
-        else:
-            raise ValueError(f"the task's action space must be a 1-D Box or Discrete, got {act_space}")
-        self.metric = "tv" if self.discrete else spec.metric
+        self.discrete, self.act_dim = check_action_space(act_space)
         self.obs_dim = int(obs_space.shape[0])
-
+        self._pipeline = StepPipeline(peers, spec, obs_dim=self.obs_dim, action_space=act_space)
+        self.metric = self._pipeline.metric
         self.num_peers = len(peers)
-        self.possible_agents = [LEARNER] + [f"peer_{j}" for j in range(self.num_peers)]
-        self.peer_agents = self.possible_agents[1:]
+        self.peers = self._pipeline.peers
+        self.peers_as_agents = bool(peers_as_agents)
+        self.max_cycles = None if max_cycles is None else int(max_cycles)
+        self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=False)
+
+        self.peer_agents = [f"peer_{j}" for j in range(self.num_peers)]
+        self.possible_agents = [LEARNER] + (self.peer_agents if self.peers_as_agents else [])
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: act_space for a in self.possible_agents}
+        self._known = set(self._obs_spaces) | set(self.peer_agents)
+        self._external_names = {self.peer_agents[j]: j for j in np.flatnonzero(self._pipeline.external)}
         self.state_space = obs_space
-
-        self._external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
-        self._any_external = bool(self._external.any())
-        held = [as_peer(p) for p in peers if not isinstance(p, ExternalPeer)]
-        self._held_index = np.flatnonzero(~self._external)
-        self._peers: PeerGroup | None = None
-        self._discrete_peers: list[Any] = []
-        if self.discrete:
-            for j, peer in zip(self._held_index, held):
-                if not hasattr(peer, "action_probabilities"):
-                    raise ValueError(
-                        f"peer_{j}: on a Discrete task a held peer must provide action_probabilities(obs)"
-                    )
-            self._discrete_peers = held
-        elif held:
-            self._peers = PeerGroup(held, self.obs_dim, self.act_dim)
-            self._check_peer_outputs()
-        self.peers = [peers[j] if self._external[j] else None for j in range(self.num_peers)]
-        for j, p in zip(self._held_index, held):
-            self.peers[j] = p
+        self._step_keys = probe_step_info(self.task)
 
         self.agents: list[str] = []
         self._obs: np.ndarray | None = None
-        self._pending_deterministic: np.ndarray | None = None
-        self._zeros = dict.fromkeys(self.peer_agents, 0.0)
-        #: distances ``(M,)`` and :class:`~ipd_zoo.core.constraint.ConstraintStep` of the last step
-        self.last_distances: np.ndarray | None = None
-        self.last_decision = None
+        self._t = 0
+        self._zeros = dict.fromkeys(self.possible_agents[1:], 0.0)
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -168,21 +153,35 @@ class SocialInfluenceEnv(ParallelEnv):
         except KeyError:
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}") from None
 
+    # ------------------------------------------------------------------ the learner's action
+    def set_deterministic_action(self, action: Any) -> None:
+        """Give the learner's deterministic action for the next ``step`` (then forgotten)."""
+        self._learner_action.pending = self._check_mu(action, "deterministic action")
+
+    def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
+        """``policy(obs) -> deterministic action``, called by the env on ``s_t`` at every step
+        (``"executed"``: compare the executed action on purpose; ``None``: no policy)."""
+        self._learner_action.set_policy(policy)
+
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, task_info = self.task.reset(seed=seed, options=options)
-        self._obs = obs
-        self._constraint.reset()
-        self._pending_deterministic = None
+        self._obs = np.array(obs, copy=True)  # ours: a caller editing what we return changes nothing
+        self._pipeline.reset()
+        self._learner_action.pending = None
+        self._t = 0
         self.agents = self.possible_agents[:]
         observations = dict.fromkeys(self.agents, obs)
-        infos = {a: {} for a in self.agents}
-        infos[LEARNER] = dict(task_info)
+        learner = packing.reset_learner_info(task_info, self._step_keys)
+        supplied = {j: np.full((1, self.act_dim), np.nan) for j in self._external_names.values()}
+        peer_actions = self._pipeline.peer_actions(self._obs[None], supplied)[:, 0]
+        if self.peers_as_agents:
+            infos = packing.reset_peer_infos(self.peer_agents, peer_actions)
+        else:
+            learner["peers"] = packing.reset_peers_summary(peer_actions)
+            infos = {}
+        infos[LEARNER] = learner
         return observations, infos
-
-    def set_deterministic_action(self, action: Any) -> None:
-        """Give the learner's deterministic action for the next ``step`` (then forgotten)."""
-        self._pending_deterministic = self._check_vector(action, "deterministic action")
 
     def step(self, actions: Mapping[str, Any], deterministic_action: Any = None):
         if not self.agents:
@@ -191,64 +190,41 @@ class SocialInfluenceEnv(ParallelEnv):
             raise TypeError(f"actions must be a dict keyed by agent name, got {type(actions).__name__}")
         if LEARNER not in actions:
             raise ValueError("actions has no entry for 'learner'")
-        if len(actions) > 1:
-            self._check_agent_names(actions)
         action = actions[LEARNER]
-        learner_action = self._check_learner_action(action)
+        executed = self._check_learner_action(action)
+        explicit = None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
+        supplied = self._supplied_peer_actions(actions) if len(actions) > 1 or self._external_names else None
+        obs = self._obs
+        mu = self._learner_action.resolve(executed, obs, explicit)
+        if mu is None:
+            mu = self._one_hot(executed) if self.discrete else executed
+        elif explicit is None and mu is not self._learner_action.pending:
+            mu = self._check_mu(mu, "learner_policy's action")
+        result = self._pipeline.step(obs[None], mu, supplied)
+        self._learner_action.pending = None  # forgotten only once every check has passed
 
-        if deterministic_action is not None:
-            mu = self._check_vector(deterministic_action, "deterministic action")
-        elif self._pending_deterministic is not None:
-            mu = self._pending_deterministic
-        else:
-            mu = self._one_hot(learner_action) if self.discrete else learner_action
-
-        distances = None
-        if self.num_peers:
-            peer_actions = self._peer_actions(actions)  # (M, A) on s_t, before the task moves
-            diff = peer_actions - mu
-            if self.metric == "l2":
-                distances = np.sqrt(np.einsum("ij,ij->i", diff, diff))[None, :]
-            else:
-                distances = np.abs(diff).sum(axis=1)[None, :]
-        # Forgotten only once every check has passed: a refused step changes nothing.
-        self._pending_deterministic = None
-
-        obs, reward, task_terminated, truncated, task_info = self.task.step(action)
-        self._obs = obs
-
-        if distances is not None:
-            decided = self._constraint.step(distances)
-            self.last_distances = distances[0]
-            self.last_decision = decided  # views, refreshed by the next step
-            fired = bool(decided.terminated[0])
-            uniqueness = float(decided.uniqueness[0])
-        else:
-            self._constraint.step(None)
-            fired = False
-            uniqueness = math.inf
+        next_obs, reward, task_terminated, truncated, task_info = self.task.step(action)
+        self._obs = np.array(next_obs, copy=True)
+        self._t += 1
+        fired = bool(result.terminated[0])
         terminated = bool(task_terminated) or fired
-        truncated = bool(truncated)
+        truncated = bool(truncated) or (self.max_cycles is not None and self._t >= self.max_cycles)
+        return self._pack(next_obs, float(reward), terminated, truncated, task_info, bool(task_terminated), result)
 
+    def _pack(self, obs, reward, terminated, truncated, task_info, task_terminated, result):
         agents = self.agents
         observations = dict.fromkeys(agents, obs)
         rewards = dict(self._zeros)
-        rewards[LEARNER] = float(reward)
+        rewards[LEARNER] = reward
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        learner_info = dict(task_info)
-        learner_info["uniqueness"] = uniqueness
-        learner_info["constraint_terminated"] = fired
-        learner_info["task_terminated"] = bool(task_terminated)
-        infos = {LEARNER: learner_info}
-        if distances is not None:
-            for name, d, u, v in zip(
-                self.peer_agents,
-                distances[0].tolist(),
-                decided.peer_uniqueness[0].tolist(),
-                decided.votes[0].tolist(),
-            ):
-                infos[name] = {"distance": d, "uniqueness": u, "vote": v}
+        learner = packing.learner_info(task_info, result, 0, task_terminated)
+        if self.peers_as_agents:
+            infos = packing.peer_infos(self.peer_agents, result, 0) if self.num_peers else {}
+        else:
+            learner["peers"] = packing.peers_summary(result, 0)
+            infos = {}
+        infos[LEARNER] = learner
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
@@ -257,9 +233,10 @@ class SocialInfluenceEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         if self._obs is None:
             raise RuntimeError("call reset() before state()")
-        return np.array(self._obs, copy=True)
+        return self._obs.copy()
 
-    def render(self):
+    def render(self, *args: Any, **kwargs: Any):
+        """The task's frame (PettingZoo and RLlib callers may pass a mode; the env's own is used)."""
         return self.task.render()
 
     def close(self) -> None:
@@ -269,43 +246,25 @@ class SocialInfluenceEnv(ParallelEnv):
     def unwrapped(self) -> "SocialInfluenceEnv":
         return self
 
-    # ------------------------------------------------------------------ helpers
-    def _peer_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
-        obs = self._obs[None, :]
-        if self.discrete:
-            out = np.empty((self.num_peers, self.act_dim))
-            for j, peer in zip(self._held_index, self._discrete_peers):
-                out[j] = self._check_probabilities(peer.action_probabilities(obs)[0], f"peer_{j}")
-        elif self._peers is not None:
-            computed = self._peers(obs)[:, 0, :]
-            if len(self._held_index) == self.num_peers:
-                out = computed
-            else:
-                out = np.empty((self.num_peers, self.act_dim))
-                out[self._held_index] = computed
-        else:
-            out = np.empty((self.num_peers, self.act_dim))
-        if len(actions) > 1 or self._any_external:
-            for j, agent in enumerate(self.peer_agents):  # only when the caller supplies peer actions
-                if agent in actions:
-                    out[j] = self._supplied_peer_action(actions[agent], agent)
-                elif self._external[j]:
-                    raise ValueError(f"{agent} is an ExternalPeer: its action must be supplied in actions")
-        return out
+    # ------------------------------------------------------------------ checks
+    def _supplied_peer_actions(self, actions: Mapping[str, Any]) -> dict[int, np.ndarray]:
+        unknown = [a for a in actions if a not in self._known]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
+        supplied = {}
+        for name, j in self._external_names.items():
+            if name not in actions or actions[name] is None:
+                raise ValueError(f"{name} is an ExternalPeer: its action must be supplied in actions")
+            supplied[j] = self._external_action(actions[name], name)[None]
+        return supplied  # held peers' entries are ignored: their actions are the env's
 
-    def _supplied_peer_action(self, action: Any, agent: str) -> np.ndarray:
+    def _external_action(self, action: Any, agent: str) -> np.ndarray:
         if self.discrete:
             array = np.asarray(action)
             if array.ndim == 0:
-                self._check_learner_action(action, agent)
-                return self._one_hot(int(array))
+                return self._one_hot(self._check_learner_action(action, agent))
             return self._check_probabilities(array, agent)
         return self._check_vector(action, f"{agent}'s action")
-
-    def _check_agent_names(self, actions: Mapping[str, Any]) -> None:
-        unknown = [a for a in actions if a not in self._obs_spaces]
-        if unknown:
-            raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
 
     def _check_learner_action(self, action: Any, agent: str = LEARNER) -> np.ndarray:
         if self.discrete:
@@ -316,6 +275,11 @@ class SocialInfluenceEnv(ParallelEnv):
                 raise ValueError(f"{agent}'s action {int(array)} is outside Discrete({self.act_dim})")
             return array
         return self._check_vector(action, f"{agent}'s action")
+
+    def _check_mu(self, action: Any, what: str) -> np.ndarray:
+        if self.discrete:
+            return self._check_probabilities(action, what)
+        return self._check_vector(action, what)
 
     def _check_vector(self, action: Any, what: str) -> np.ndarray:
         array = np.asarray(action)
@@ -340,23 +304,59 @@ class SocialInfluenceEnv(ParallelEnv):
         out[int(action)] = 1.0
         return out
 
-    def _check_peer_outputs(self) -> None:
-        probe = np.zeros((2, self.obs_dim))
-        try:
-            out = self._peers(probe)
-        except (ValueError, TypeError):
-            raise
-        except Exception as exc:
-            raise ValueError(f"a peer failed on observations of shape {probe.shape}: {exc}") from exc
-        if out.shape != (len(self._peers), 2, self.act_dim):
-            raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
+
+def _resolve_spec(peers, constraint, threshold, start_step, bound, metric, vote_rule, enforce) -> ConstraintSpec:
+    """The spec, requiring a threshold whenever there are peers to compare with."""
+    if not isinstance(constraint, ConstraintSpec) and threshold is None and _has_peers(peers):
+        raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
+    if threshold is not None and not isinstance(constraint, ConstraintSpec) and not _has_peers(peers):
+        import warnings
+
+        warnings.warn(
+            "a threshold was given but there are no peers: the constraint never fires and this is the plain "
+            "task (check the peers you meant to pass)",
+            UserWarning,
+            stacklevel=4,
+        )
+    return ConstraintSpec.resolve(
+        constraint,
+        threshold=threshold,
+        start_step=start_step,
+        bound=bound,
+        metric=metric,
+        vote_rule=vote_rule,
+        enforce=enforce,
+    )
 
 
-def parallel_env(task: Any, peers: Sequence[Any] = (), **kwargs: Any) -> SocialInfluenceEnv:
+def _has_peers(peers: Any) -> bool:
+    if isinstance(peers, (str, os.PathLike)):
+        return True
+    try:
+        return len(peers) > 0
+    except TypeError:
+        return True
+
+
+def _check_render_mode(render_mode: str | None) -> None:
+    if render_mode == "human" and os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ValueError(
+            "render_mode='human' needs a display (DISPLAY is not set); use render_mode='rgb_array' "
+            "and save the frames, or run under a display server"
+        )
+
+
+def _metadata(task: Any) -> dict[str, Any]:
+    meta = dict(SocialInfluenceEnv.metadata)
+    task_meta = getattr(task, "metadata", {}) or {}
+    modes = list(task_meta.get("render_modes", ["rgb_array"]))
+    if os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        modes = [m for m in modes if m != "human"]  # advertise only what can work here
+    meta["render_modes"] = modes
+    meta["render_fps"] = task_meta.get("render_fps", 30)
+    return meta
+
+
+def parallel_env(task: Any, peers: Sequence[Any] | str | os.PathLike = (), **kwargs: Any) -> SocialInfluenceEnv:
     """Make a :class:`SocialInfluenceEnv` (arguments documented there)."""
     return SocialInfluenceEnv(task, peers, **kwargs)
-
-
-def env(task: Any, peers: Sequence[Any] = (), **kwargs: Any):
-    """The AEC version of :func:`parallel_env` (through ``pettingzoo.utils.parallel_to_aec``)."""
-    return parallel_to_aec(parallel_env(task, peers, **kwargs))

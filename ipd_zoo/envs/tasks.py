@@ -5,8 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
-__all__ = ["make_task"]
+__all__ = ["make_task", "probe_step_info"]
 
 
 def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> gym.Env:
@@ -24,3 +25,24 @@ def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> 
             raise TypeError(f"the task factory returned {type(made).__name__}, not a gymnasium.Env")
         return made
     raise TypeError(f"task must be a Gymnasium id or a zero-argument factory, got {type(task).__name__}")
+
+
+def probe_step_info(task: gym.Env) -> dict[str, Any]:
+    """The keys (and example values) of ``task.step``'s info, from one step of a throw-away reset.
+
+    Views fill the step-only keys at reset so reset and step infos have the same keys. The
+    probe reseeds nothing the caller relies on: every view resets the task before use.
+    """
+    space = task.action_space
+    if isinstance(space, gym.spaces.Box):
+        low = np.where(np.isfinite(space.low), space.low, -1.0)
+        high = np.where(np.isfinite(space.high), space.high, 1.0)
+        action = ((low + high) / 2).astype(space.dtype)
+    else:
+        action = space.sample()
+    try:
+        task.reset()
+        _, _, _, _, info = task.step(action)
+    except Exception:  # a task that cannot be probed keeps its reset keys only
+        return {}
+    return dict(info)

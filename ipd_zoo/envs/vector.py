@@ -13,15 +13,16 @@ observation is in ``infos["final_obs"]`` (masked by ``infos["_final_obs"]``).
 from __future__ import annotations
 
 from functools import partial
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from ..core.constraint import ConstraintSpec, UniquenessConstraint, VoteRule
-from ..core.distances import action_distance
-from ..peers import PeerGroup
+from ..core.constraint import ConstraintSpec, VoteRule
+from ..peers import ExternalPeer
+from .infos import vector_infos
+from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .split_vector import SplitVectorEnv
 from .tasks import make_task
 
@@ -73,28 +74,39 @@ def _make_copy(task: Any, keep_task_info: bool, task_kwargs: dict) -> gym.Env:
     return made if keep_task_info else _DropStepInfo(made)
 
 
-class SocialInfluenceVectorEnv:
+class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
     """A vector env of the task, with the peers and the constraint applied to all copies.
 
-    :param envs: a Gymnasium vector env of the plain task in ``SAME_STEP`` autoreset mode
-        (see :func:`make_vector_task`).
-    :param peers: frozen peers (anything :class:`~ipd_zoo.peers.PeerGroup` accepts).
-    :param threshold, start_step, constraint, bound, vote_rule: as in
-        :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`.
-    :param metric: ``"l2"`` or ``"l1"``.
-    :param enforce: end episodes when the constraint fires (IPD). ``False`` still measures
-        uniqueness and votes but never terminates (the reward-shaping baselines WSR and TNB).
+    ======================  ====================================================================
+    argument                meaning
+    ======================  ====================================================================
+    ``envs``                a Gymnasium vector env of the plain task in ``SAME_STEP`` autoreset
+                            mode (see :func:`make_vector_task`)
+    ``peers``               frozen peers (as for :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`,
+                            a store path included; no ``ExternalPeer``)
+    ``constraint``          a :class:`~ipd_zoo.core.constraint.ConstraintSpec` or a rule name; or
+                            the settings one by one (``threshold``, ``start_step``, ``bound``,
+                            ``metric``, ``vote_rule``, ``enforce``)
+    ``learner_policy``      ``fn(obs) -> deterministic actions``, ``(K, obs_dim) -> (K, A)``, called
+                            on ``s_t``; or ``"executed"`` to compare the executed actions on purpose
+    ======================  ====================================================================
 
-    ``step(actions, deterministic_actions)`` returns the usual vector-env tuple; ``infos`` adds
-    ``"uniqueness"`` ``(K,)``, ``"constraint_terminated"`` ``(K,)``, ``"constraint_violated"``
-    ``(K,)`` (the rule fired, whether or not ``enforce`` ended the episode), ``"task_terminated"``
-    ``(K,)``, ``"peer_distance"``, ``"peer_uniqueness"`` and ``"peer_vote"`` ``(K, M)``.
+    ``enforce=False`` still measures uniqueness and votes but never terminates (the
+    reward-shaping baselines WSR and TNB). The learner's deterministic actions are found as in
+    the single env: ``step(actions, deterministic_actions)``, :meth:`set_deterministic_actions`
+    (reachable through Gymnasium's vector wrappers with ``.unwrapped``), ``learner_policy``, else
+    the executed actions with a one-time warning.
+
+    ``infos`` adds the arrays of :data:`ipd_zoo.envs.infos.VECTOR_KEYS`. An episode the
+    constraint ended is autoreset like one the task ended: its last observation is in
+    ``infos["final_obs"]`` and its step's figures in ``infos["final_info"]`` (masked by
+    ``"_final_obs"`` / ``"_final_info"``).
     """
 
     def __init__(
         self,
         envs: gym.vector.VectorEnv,
-        peers: Sequence[Any] = (),
+        peers: Sequence[Any] | str = (),
         *,
         constraint: ConstraintSpec | str | None = None,
         threshold: float | None = None,
@@ -103,7 +115,17 @@ class SocialInfluenceVectorEnv:
         metric: str | None = None,
         vote_rule: VoteRule | None = None,
         enforce: bool | None = None,
+        learner_policy: Callable[[np.ndarray], Any] | str | None = None,
     ):
+        mode = envs.metadata.get("autoreset_mode")
+        if mode is not None and mode != AutoresetMode.SAME_STEP:
+            raise ValueError(f"the vector env must use AutoresetMode.SAME_STEP, got {mode}")
+        task_id = getattr(getattr(envs, "spec", None), "id", None)
+        peers = resolve_peers(peers, task_id)
+        if any(isinstance(p, ExternalPeer) for p in peers):
+            raise ValueError("the vector env needs every peer held by the env (no ExternalPeer)")
+        if not isinstance(constraint, ConstraintSpec) and threshold is None and peers:
+            raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
         spec = ConstraintSpec.resolve(
             constraint,
             threshold=threshold,
@@ -113,81 +135,111 @@ class SocialInfluenceVectorEnv:
             vote_rule=vote_rule,
             enforce=enforce,
         )
-        mode = envs.metadata.get("autoreset_mode")
-        if mode is not None and mode != AutoresetMode.SAME_STEP:
-            raise ValueError(f"the vector env must use AutoresetMode.SAME_STEP, got {mode}")
         self.envs = envs
         self.num_envs = envs.num_envs
         self.single_observation_space = envs.single_observation_space
         self.single_action_space = envs.single_action_space
-        if not isinstance(self.single_action_space, gym.spaces.Box):
-            raise ValueError(f"the vector path needs a Box action space, got {self.single_action_space}")
         self.observation_space = envs.observation_space
         self.action_space = envs.action_space
+        self.metadata = dict(getattr(envs, "metadata", {}) or {}, autoreset_mode=AutoresetMode.SAME_STEP)
+        self.render_mode = getattr(envs, "render_mode", None)
+        self.spec = getattr(envs, "spec", None)
         self.obs_dim = int(self.single_observation_space.shape[0])
-        self.act_dim = int(self.single_action_space.shape[0])
-        self.spec = spec
-        self.metric = spec.metric
+        self.discrete, self.act_dim = check_action_space(self.single_action_space)
+        self._pipeline = StepPipeline(
+            peers, spec, obs_dim=self.obs_dim, action_space=self.single_action_space, num_envs=self.num_envs
+        )
+        self.constraint_spec = spec
+        #: the per-episode bookkeeping (:class:`~ipd_zoo.core.constraint.UniquenessConstraint`)
+        self.constraint = self._pipeline.constraint
+        self.metric = self._pipeline.metric
         self.enforce = spec.enforce
-        self.peers = PeerGroup(peers, self.obs_dim, self.act_dim)
-        self.num_peers = len(self.peers)
-        self.constraint = UniquenessConstraint(spec, self.num_peers, num_envs=self.num_envs)
+        self.peers = self._pipeline.peers
+        self.num_peers = len(peers)
+        self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=True)
         self._obs: np.ndarray | None = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         obs, infos = self.envs.reset(seed=seed, options=options)
-        self.constraint.reset()
-        self._obs = obs
+        self._pipeline.reset()
+        self._learner_action.pending = None
+        self._obs = np.array(obs, copy=True)
         return obs, infos
 
+    def set_deterministic_actions(self, actions: Any) -> None:
+        """The learner's deterministic actions ``(K, A)`` for the next ``step`` (then forgotten)."""
+        self._learner_action.pending = self._check_mu(np.asarray(actions), "deterministic actions")
+
+    def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
+        """``policy(obs) -> deterministic actions``, ``(K, obs_dim) -> (K, A)``, called on ``s_t``."""
+        self._learner_action.set_policy(policy)
+
     def step(self, actions: np.ndarray, deterministic_actions: np.ndarray | None = None):
-        """Step all copies. ``deterministic_actions`` (default: ``actions``) is what is compared."""
+        """Step all copies. ``deterministic_actions`` (see the class doc) is what is compared."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        k = self.num_envs
         actions = np.asarray(actions)
-        mu = actions if deterministic_actions is None else np.asarray(deterministic_actions)
-        for name, array in (("actions", actions), ("deterministic_actions", mu)):
-            if array.shape != (k, self.act_dim):
-                raise ValueError(f"{name} has shape {array.shape}, expected {(k, self.act_dim)}")
-            if not np.isfinite(array).all():
-                raise ValueError(f"{name} contains NaN or infinite values")
-
-        if self.num_peers:
-            peer_actions = self.peers(self._obs)  # (M, K, A) on s_t
-            distances = action_distance(peer_actions, mu, self.metric).T  # (K, M)
-        else:
-            distances = np.zeros((k, 0))
+        executed = self._check_actions(actions)
+        explicit = None if deterministic_actions is None else self._check_mu(np.asarray(deterministic_actions), "deterministic_actions")
+        mu = self._learner_action.resolve(executed, self._obs, explicit)
+        if mu is None:
+            mu = executed
+        elif explicit is None and mu is not self._learner_action.pending:
+            mu = self._check_mu(mu, "learner_policy's actions")
+        result = self._pipeline.step(self._obs, mu)
+        self._learner_action.pending = None
 
         obs, rewards, task_terminated, truncated, infos = self.envs.step(actions)
-        decided = self.constraint.step(distances)
-        fired = decided.terminated.copy() if self.enforce else np.zeros(k, dtype=bool)
-        terminated = task_terminated | fired
-
-        # Episodes the constraint ended but the task did not: reset them here.
-        restart = fired & ~(task_terminated | truncated)
+        terminated = task_terminated | result.terminated
+        restart = result.terminated & ~(task_terminated | truncated)
         if restart.any():
-            final_obs = infos.get("final_obs")
-            if final_obs is None:
-                final_obs = np.empty(k, dtype=object)
-                infos["final_obs"] = final_obs
-                infos["_final_obs"] = np.zeros(k, dtype=bool)
-            for i in np.flatnonzero(restart):
-                final_obs[i] = obs[i].copy()
-            infos["_final_obs"] = infos["_final_obs"] | restart
-            new_obs, _ = self.envs.reset(options={"reset_mask": restart})
-            obs = np.where(restart[:, None], new_obs, obs)
-        self.constraint.reset(terminated | truncated)
-        self._obs = obs
-
-        infos["uniqueness"] = decided.uniqueness.copy()
-        infos["constraint_terminated"] = fired.copy()
-        infos["constraint_violated"] = decided.terminated.copy()  # fired, enforced or not
-        infos["task_terminated"] = task_terminated
-        infos["peer_distance"] = distances
-        infos["peer_uniqueness"] = decided.peer_uniqueness.copy()
-        infos["peer_vote"] = decided.votes.copy()
+            obs = self._restart(obs, restart, infos, result, task_terminated)
+        self._pipeline.reset(terminated | truncated)
+        self._obs = np.array(obs, copy=True)
+        vector_infos(infos, result, task_terminated)
         return obs, rewards, terminated, truncated, infos
 
-    def close(self) -> None:
+    def _restart(self, obs, restart, infos, result, task_terminated) -> np.ndarray:
+        """Autoreset the episodes only the constraint ended, as the task's own ends are."""
+        k = self.num_envs
+        if "final_obs" not in infos:
+            infos["final_obs"] = np.empty(k, dtype=object)
+            infos["_final_obs"] = np.zeros(k, dtype=bool)
+        for i in np.flatnonzero(restart):
+            infos["final_obs"][i] = obs[i].copy()
+        infos["_final_obs"] = infos["_final_obs"] | restart
+        final_info = infos.get("final_info", {})
+        figures = vector_infos({}, result, task_terminated)
+        for i in np.flatnonzero(restart):
+            final_info = self._add_info(final_info, {key: value[i] for key, value in figures.items()}, int(i))
+        infos["final_info"] = final_info
+        infos["_final_info"] = infos.get("_final_info", np.zeros(k, dtype=bool)) | restart
+        new_obs, _ = self.envs.reset(options={"reset_mask": restart})
+        return np.where(restart[:, None], new_obs, obs)
+
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        k = self.num_envs
+        if self.discrete:
+            if actions.shape != (k,) or not np.issubdtype(actions.dtype, np.integer):
+                raise ValueError(f"actions must be {k} integers, got shape {actions.shape} dtype {actions.dtype}")
+            if ((actions < 0) | (actions >= self.act_dim)).any():
+                raise ValueError(f"actions outside Discrete({self.act_dim}): {actions}")
+            return np.eye(self.act_dim)[actions]
+        if actions.shape != (k, self.act_dim):
+            raise ValueError(f"actions has shape {actions.shape}, expected {(k, self.act_dim)}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions contains NaN or infinite values")
+        return actions
+
+    def _check_mu(self, mu: np.ndarray, what: str) -> np.ndarray:
+        if mu.shape != (self.num_envs, self.act_dim):
+            raise ValueError(f"{what} has shape {mu.shape}, expected {(self.num_envs, self.act_dim)}")
+        if not np.isfinite(mu).all():
+            raise ValueError(f"{what} contains NaN or infinite values")
+        return mu
+
+    def render(self):
+        return self.envs.render()
+
+    def close_extras(self, **kwargs: Any) -> None:
         self.envs.close()

@@ -1,0 +1,136 @@
+"""One place that packs a :class:`~ipd_zoo.envs.pipeline.StepResult` into each view's infos.
+
+Per-agent views (ParallelEnv, AEC):
+
+* ``infos["learner"]``: the task's own info plus ``uniqueness`` (``U_t``; ``inf`` with no
+  peers and at reset), ``constraint_terminated`` (the constraint ended the episode),
+  ``constraint_violated`` (the rule fired, enforced or not) and ``task_terminated``;
+* ``infos["peer_j"]``: ``distance``, ``uniqueness``, ``vote`` and ``action`` (the peer's own
+  action on ``s_t``);
+* learner-only views (``peers_as_agents=False``, the single-agent env) put the peers' figures
+  into ``infos["learner"]["peers"]`` as arrays: ``distance`` ``(M,)``, ``uniqueness`` ``(M,)``,
+  ``vote`` ``(M,)`` and ``action`` ``(M, A)``.
+
+Reset infos carry the same keys as step infos (placeholders: ``inf`` distances and
+uniqueness, as nothing has been measured yet; no votes; the task's step-only keys as zeros), so libraries that build specs
+from the first info (TorchRL) see one shape.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .pipeline import StepResult
+
+__all__ = [
+    "learner_info",
+    "peer_infos",
+    "peers_summary",
+    "reset_learner_info",
+    "reset_peer_infos",
+    "reset_peers_summary",
+    "vector_infos",
+    "VECTOR_KEYS",
+]
+
+
+def learner_info(task_info: Mapping[str, Any], result: StepResult, k: int, task_terminated: bool) -> dict[str, Any]:
+    info = dict(task_info)
+    info["uniqueness"] = float(result.uniqueness[k])
+    info["constraint_terminated"] = bool(result.terminated[k])
+    info["constraint_violated"] = bool(result.violated[k])
+    info["task_terminated"] = bool(task_terminated)
+    return info
+
+
+def peer_infos(names: Sequence[str], result: StepResult, k: int) -> dict[str, dict[str, Any]]:
+    actions = result.peer_actions[:, k]
+    return {
+        name: {"distance": d, "uniqueness": u, "vote": v, "action": a}
+        for name, d, u, v, a in zip(
+            names,
+            result.distances[k].tolist(),
+            result.peer_uniqueness[k].tolist(),
+            result.votes[k].tolist(),
+            actions.copy(),
+        )
+    }
+
+
+def peers_summary(result: StepResult, k: int) -> dict[str, np.ndarray]:
+    return {
+        "distance": result.distances[k].copy(),
+        "uniqueness": result.peer_uniqueness[k].copy(),
+        "vote": result.votes[k].copy(),
+        "action": result.peer_actions[:, k].copy(),
+    }
+
+
+def reset_learner_info(task_info: Mapping[str, Any], step_keys: Mapping[str, Any]) -> dict[str, Any]:
+    """The learner's reset info with every step key: the task's step-only keys as zeros."""
+    info = {key: _zero_like(value) for key, value in step_keys.items()}
+    info.update(task_info)
+    info["uniqueness"] = math.inf  # nothing measured yet (and with no peers, never)
+    info["constraint_terminated"] = False
+    info["constraint_violated"] = False
+    info["task_terminated"] = False
+    return info
+
+
+def reset_peer_infos(names: Sequence[str], peer_actions: np.ndarray) -> dict[str, dict[str, Any]]:
+    """``peer_actions`` ``(M, A)``: each peer's action on ``s_0``."""
+    return {
+        name: {"distance": math.inf, "uniqueness": math.inf, "vote": False, "action": action.copy()}
+        for name, action in zip(names, peer_actions)
+    }
+
+
+def reset_peers_summary(peer_actions: np.ndarray) -> dict[str, np.ndarray]:
+    m = peer_actions.shape[0]
+    return {
+        "distance": np.full(m, math.inf),
+        "uniqueness": np.full(m, math.inf),
+        "vote": np.zeros(m, dtype=bool),
+        "action": peer_actions.copy(),
+    }
+
+
+#: keys :func:`vector_infos` adds, with their per-episode shapes
+VECTOR_KEYS = (
+    "uniqueness",  # (K,)
+    "constraint_terminated",  # (K,)
+    "constraint_violated",  # (K,)
+    "task_terminated",  # (K,)
+    "peer_distance",  # (K, M)
+    "peer_uniqueness",  # (K, M)
+    "peer_vote",  # (K, M)
+    "peer_action",  # (K, M, A)
+)
+
+
+def vector_infos(infos: dict[str, Any], result: StepResult, task_terminated: np.ndarray) -> dict[str, Any]:
+    """Add the batched figures to a vector env's ``infos`` (in place; returned for chaining)."""
+    infos["uniqueness"] = result.uniqueness.copy()
+    infos["constraint_terminated"] = result.terminated.copy()
+    infos["constraint_violated"] = result.violated.copy()
+    infos["task_terminated"] = task_terminated
+    infos["peer_distance"] = result.distances.copy()
+    infos["peer_uniqueness"] = result.peer_uniqueness.copy()
+    infos["peer_vote"] = result.votes.copy()
+    infos["peer_action"] = result.peer_actions.transpose(1, 0, 2).copy()
+    return infos
+
+
+def _zero_like(value: Any) -> Any:
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, (int, np.integer)):
+        return 0
+    if isinstance(value, (float, np.floating)):
+        return 0.0
+    if isinstance(value, np.ndarray):
+        return np.zeros_like(value)
+    return value

@@ -1,0 +1,261 @@
+"""The one step pipeline every view calls: peer actions -> distances -> constraint -> result.
+
+Every view (the PettingZoo ParallelEnv and AEC env, the learner-only and single-agent views,
+the batched vector env) owns one :class:`StepPipeline` for its ``K`` episodes (``K = 1``
+except in the vector env) and packs the :class:`StepResult` into its own infos
+(:mod:`ipd_zoo.envs.infos`). So distances, votes, ``enforce``, Discrete tasks, caller-run
+peers and the learner's deterministic action behave the same everywhere.
+
+:class:`LearnerActionSource` decides which action of the learner is compared: an explicit
+deterministic action, one set before the step, the ``learner_policy`` called on ``s_t``, or,
+as a last resort (with a warning), the executed action.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from gymnasium import spaces
+
+from ..core.constraint import ConstraintSpec, UniquenessConstraint
+from ..peers import ExternalPeer, PeerGroup
+
+__all__ = ["StepPipeline", "StepResult", "LearnerActionSource", "EXECUTED", "check_action_space", "resolve_peers"]
+
+#: ``learner_policy=EXECUTED`` compares the executed action on purpose (no warning).
+EXECUTED = "executed"
+
+
+def check_action_space(space: spaces.Space) -> tuple[bool, int]:
+    """``(discrete, act_dim)`` of a 1-D Box or Discrete action space; anything else raises."""
+    if isinstance(space, spaces.Box) and len(space.shape) == 1:
+        return False, int(space.shape[0])
+    if isinstance(space, spaces.Discrete):
+        return True, int(space.n)
+    raise ValueError(f"the task's action space must be a 1-D Box or Discrete, got {space}")
+
+
+@dataclass
+class StepResult:
+    """What the peers and the constraint made of one step, for ``K`` episodes and ``M`` peers.
+
+    The arrays may be views into the pipeline's buffers, valid until its next step: copy
+    what you keep.
+    """
+
+    peer_actions: np.ndarray  #: ``(M, K, A)`` each peer's action on ``s_t`` (probabilities if Discrete)
+    distances: np.ndarray  #: ``(K, M)`` ``d_j,t``
+    peer_uniqueness: np.ndarray  #: ``(K, M)`` ``u_j,t``
+    uniqueness: np.ndarray  #: ``(K,)`` ``U_t`` (``inf`` with no peers)
+    votes: np.ndarray  #: ``(K, M)`` bool, each peer's vote
+    violated: np.ndarray  #: ``(K,)`` bool, the rule fired
+    terminated: np.ndarray  #: ``(K,)`` bool, the constraint ends the episode (``violated`` if enforced)
+
+
+class StepPipeline:
+    """Peers, distances and the constraint for ``num_envs`` episodes of one task.
+
+    :param peers: held peers (anything :func:`~ipd_zoo.peers.as_peer` accepts; on Discrete
+        tasks objects with ``action_probabilities(obs)``) and :class:`~ipd_zoo.peers.ExternalPeer`.
+    :param spec: the constraint's settings.
+    :param obs_dim: the task's observation size.
+    :param action_space: the task's (single-copy) action space, 1-D Box or Discrete.
+    :param num_envs: ``K``.
+    """
+
+    def __init__(
+        self,
+        peers: Sequence[Any],
+        spec: ConstraintSpec,
+        *,
+        obs_dim: int,
+        action_space: spaces.Space,
+        num_envs: int = 1,
+    ):
+        peers = list(peers)
+        self.spec = spec
+        self.constraint = UniquenessConstraint(spec, len(peers), num_envs=num_envs)
+        self.discrete, self.act_dim = check_action_space(action_space)
+        self.metric = "tv" if self.discrete else spec.metric
+        self.obs_dim = int(obs_dim)
+        self.num_envs = int(num_envs)
+        self.num_peers = len(peers)
+        self.external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
+        self.any_external = bool(self.external.any())
+        self.held_index = np.flatnonzero(~self.external)
+        held = [p for p in peers if not isinstance(p, ExternalPeer)]
+        self._group: PeerGroup | None = None
+        self._discrete_peers: list[Any] = []
+        if self.discrete:
+            for j, peer in zip(self.held_index, held):
+                if not hasattr(peer, "action_probabilities"):
+                    raise ValueError(f"peer_{j}: on a Discrete task a held peer must provide action_probabilities(obs)")
+            self._discrete_peers = held
+        elif held:
+            self._group = PeerGroup(held, self.obs_dim, self.act_dim)
+            self._check_peer_outputs()
+        #: the peers as given, held ones converted (``None`` never appears)
+        self.peers = [p if isinstance(p, ExternalPeer) else None for p in peers]
+        converted = self._group.peers if self._group is not None else held
+        for j, p in zip(self.held_index, converted):
+            self.peers[j] = p
+        k, m = self.num_envs, self.num_peers
+        self._all_held_box = self._group is not None and len(self.held_index) == m
+        self._actions = np.zeros((m, k, self.act_dim))
+        self._never = np.zeros(k, dtype=bool)
+        self._no_peers = StepResult(
+            np.zeros((0, k, self.act_dim)),
+            np.zeros((k, 0)),
+            np.zeros((k, 0)),
+            np.full(k, math.inf),
+            np.zeros((k, 0), dtype=bool),
+            self._never,
+            self._never,
+        )
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start new episodes: all of them, or those where ``mask`` is true."""
+        self.constraint.reset(mask)
+
+    def peer_actions(self, obs: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None) -> np.ndarray:
+        """``(M, K, A)`` actions of every peer on ``obs`` ``(K, obs_dim)``.
+
+        :param supplied: actions ``(K, A)`` of the :class:`~ipd_zoo.peers.ExternalPeer` peers,
+            by peer index (already checked by the view); required for each of them.
+        """
+        if self._all_held_box:
+            return self._group(obs)
+        out = self._actions
+        if self._group is not None:
+            out[self.held_index] = self._group(obs)
+        for j, peer in zip(self.held_index, self._discrete_peers):
+            out[j] = _checked_probabilities(peer.action_probabilities(obs), (self.num_envs, self.act_dim), f"peer_{j}")
+        if self.any_external:
+            for j in np.flatnonzero(self.external):
+                if supplied is None or j not in supplied:
+                    raise ValueError(f"peer_{j} is an ExternalPeer: its action must be supplied")
+                out[j] = supplied[j]
+        return out
+
+    def step(
+        self, obs: np.ndarray, mu: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None
+    ) -> StepResult:
+        """Measure ``mu`` ``(K, A)`` (the learner's deterministic actions on ``obs``) and decide.
+
+        Call it before the task moves: ``obs`` is ``s_t``, the observation ``mu`` answers.
+        """
+        if not self.num_peers:
+            self.constraint.step(None)
+            return self._no_peers
+        actions = self.peer_actions(obs, supplied)  # (M, K, A)
+        diff = actions - mu
+        if self.metric == "l2":
+            distances = np.sqrt(np.einsum("mka,mka->km", diff, diff))
+        else:
+            distances = np.abs(diff).sum(axis=2).T
+        decided = self.constraint.step(distances)
+        terminated = decided.terminated if self.spec.enforce else self._never
+        return StepResult(
+            actions,
+            distances,
+            decided.peer_uniqueness,
+            decided.uniqueness,
+            decided.votes,
+            decided.terminated,
+            terminated,
+        )
+
+    def _check_peer_outputs(self) -> None:
+        probe = np.zeros((2, self.obs_dim))
+        try:
+            out = self._group(probe)
+        except (ValueError, TypeError):
+            raise
+        except Exception as exc:
+            raise ValueError(f"a peer failed on observations of shape {probe.shape}: {exc}") from exc
+        if out.shape != (len(self._group), 2, self.act_dim):
+            raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
+
+
+def _checked_probabilities(probs: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    array = np.asarray(probs, dtype=np.float64)
+    if array.shape != shape:
+        raise ValueError(f"{what} gave probabilities of shape {array.shape}, expected {shape}")
+    if not np.isfinite(array).all() or (array < 0).any() or (np.abs(array.sum(axis=-1) - 1.0) > 1e-5).any():
+        raise ValueError(f"{what} probabilities must be finite, non-negative and sum to 1, got {array}")
+    return array
+
+
+class LearnerActionSource:
+    """Which action of the learner is compared with the peers, in order of precedence.
+
+    1. an action given with the step (``step(..., deterministic_action=)``);
+    2. one set before the step (:meth:`set`, the way through wrappers), used once;
+    3. ``learner_policy(obs)`` called by the env on ``s_t``;
+    4. the executed action, with a one-time ``UserWarning`` when peers are present, unless
+       ``learner_policy == "executed"`` says it is on purpose.
+
+    :param learner_policy: ``None``, a callable, or ``"executed"``.
+    :param num_peers: warn only when there is someone to compare with.
+    :param batched: the vector env's policy maps ``(K, obs_dim) -> (K, A)``; otherwise
+        ``(obs_dim,) -> (A,)``.
+    """
+
+    def __init__(self, learner_policy: Callable[[np.ndarray], Any] | str | None, num_peers: int, batched: bool):
+        self.num_peers = num_peers
+        self.batched = batched
+        self.pending: np.ndarray | None = None
+        self._warned = False
+        self.set_policy(learner_policy)
+
+    def set_policy(self, learner_policy: Callable[[np.ndarray], Any] | str | None) -> None:
+        if learner_policy is not None and learner_policy != EXECUTED and not callable(learner_policy):
+            raise TypeError(
+                f"learner_policy must be a callable obs -> deterministic action, 'executed' or None, "
+                f"got {type(learner_policy).__name__}"
+            )
+        self.policy = learner_policy
+
+    def resolve(self, executed: np.ndarray, obs: np.ndarray, explicit: np.ndarray | None) -> np.ndarray | None:
+        """The action to compare, or ``None`` when it must be the executed one.
+
+        ``explicit`` and the pending action are already checked; what the policy returns is
+        returned raw for the view to check.
+        """
+        if explicit is not None:
+            return explicit
+        if self.pending is not None:
+            return self.pending
+        policy = self.policy
+        if policy is not None and policy != EXECUTED:
+            return np.asarray(policy(obs))
+        if policy is None and self.num_peers and not self._warned:
+            self._warned = True
+            warnings.warn(
+                "no deterministic action for the learner: the executed (noisy) action is compared with the "
+                "peers, which inflates uniqueness. Pass learner_policy=fn (fn(obs) -> deterministic action), "
+                "call env.unwrapped.set_learner_policy(fn) or set_deterministic_action(mu) before step, or "
+                "learner_policy='executed' if comparing the executed action is what you want.",
+                UserWarning,
+                stacklevel=4,
+            )
+        return None
+
+
+def resolve_peers(peers: Any, task_id: str | None) -> list[Any]:
+    """The peer list from ``peers=``: a sequence, or a population-store path whose members become peers."""
+    if isinstance(peers, (str, os.PathLike)):
+        from ..store import Population
+
+        store = Population(peers, create=False)
+        if task_id is not None and store.task is not None and store.task != task_id:
+            raise ValueError(f"the population store {os.fspath(peers)!r} holds peers for {store.task}, not {task_id}")
+        return list(store.peers())
+    if isinstance(peers, (np.ndarray, dict)) or not hasattr(peers, "__iter__"):
+        raise TypeError(f"peers must be a sequence of policies or a population-store path, got {type(peers).__name__}")
+    return list(peers)
