@@ -1,6 +1,5 @@
-"""PPO for continuous control, vectorised over K environments, with the IPD hooks built in.
-
-One readable algorithm file in the spirit of CleanRL's ``ppo_continuous_action.py``:
+"""PPO for continuous control, vectorised over K environments, in the spirit of CleanRL's
+``ppo_continuous_action.py``:
 
 * actor MLP (tanh) with a tanh-squashed mean and a state-independent log-std; critic MLP;
   orthogonal initialisation;
@@ -11,13 +10,15 @@ One readable algorithm file in the spirit of CleanRL's ``ppo_continuous_action.p
 * time limits bootstrap (``truncated``), terminations do not; a constraint termination is a
   true terminal.
 
-The population methods only change what the environment and the loss see:
+One iteration is :meth:`PPO.collect` (a batch of ``num_steps`` steps in each env) then
+:meth:`PPO.update`. A population method changes PPO through two hooks only
+(:mod:`agents.methods`): ``reward_streams`` maps each step's task reward and uniqueness to
+the rewards the value heads learn from, and ``gradient_step`` turns a minibatch's loss into
+gradients (:mod:`agents.gradient_steps`).
 
-* ``ppo`` / ``ipd``: plain PPO; for IPD the environment ends episodes by the constraint and
-  the deterministic action is passed for the distance.
-* ``wsr``: reward ``r + w * (U_t - r0)``.
-* ``tnb``: a second value head for the novelty return ``sum (U_t - r0)``, a second surrogate,
-  and the actor's update along the bisector of the two gradients (:func:`bisector`).
+PPO trains on any Gymnasium vector env with Box actions in ``SAME_STEP`` autoreset mode. On a
+:class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv` it hands over the deterministic action
+(the tanh mean) each step, which the env compares with the peers' actions.
 """
 
 from __future__ import annotations
@@ -25,19 +26,22 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
+import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
+from gymnasium.vector import AutoresetMode
 
-from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv
+from ipd_zoo.peers import FrozenMLP
 
+from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
 from .normalization import RewardScaler, RunningMeanStd
-from .ppo_loss import FusedPPOLoss, gaussian_entropy, normalise_advantages, reference_ppo_loss
+from .ppo_loss import gaussian_entropy, normalise_advantages
 
-__all__ = ["PPOConfig", "ActorCritic", "PPO", "bisector"]
+__all__ = ["PPOConfig", "ActorCritic", "PPO", "Rollout", "bisector", "task_reward"]
 
 
 @dataclass
@@ -72,10 +76,6 @@ class PPOConfig:
     obs_clip: float = 10.0
     norm_reward: bool = True
     log_std_init: float = 0.0
-    uniqueness_weight: float = 0.0
-    """WSR: reward r + w * (U_t - r0); 0 disables"""
-    novelty_bisector: bool = False
-    """TNB: novelty value head, novelty surrogate, bisector update"""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these small networks)"""
 
@@ -88,6 +88,7 @@ class PPOConfig:
         return self.batch_size // self.num_minibatches
 
     def validate(self) -> "PPOConfig":
+        """Raise ``ValueError`` on an impossible setting; return ``self``."""
         for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -126,7 +127,7 @@ def _mlp(n_in: int, hidden: Sequence[int], n_out: int, out_std: float, squash: b
 
 
 class ActorCritic(nn.Module):
-    """Gaussian policy with a tanh-squashed mean, and a critic with one or two value heads."""
+    """Gaussian policy with a tanh-squashed mean, and a critic with one value head per reward stream."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1):
         super().__init__()
@@ -142,52 +143,79 @@ class ActorCritic(nn.Module):
         return gaussian_entropy(self.log_std)
 
 
-def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """TNB's update direction (paper Eq. 17) from the task and novelty gradients.
-
-    With ``c = cos(g_f, g_g)``:
-
-    * ``c > 0``: ``g_f + |g_f| / |g_g| * g_g``, i.e. ``|g_f|`` times the sum of the unit vectors,
-      which points along the bisector of the two;
-    * ``c <= 0``: ``g_f - |g_f| / |g_g| * c * g_g``, the task gradient with its component along
-      the novelty gradient removed, so the step no longer decreases novelty. (The paper prints
-      this branch with a "+"; only the "-" reading satisfies its own feasibility condition,
-      Eq. 14, ``g_g . p >= 0``, so that is what is implemented.)
-
-    Works for ascent directions and for loss gradients alike (the rule commutes with negation).
-    """
-    nf = task_grad.norm()
-    ng = novelty_grad.norm()
-    if nf < eps or ng < eps:  # nothing to bisect: follow the task
-        return task_grad.clone()
-    cos = torch.dot(task_grad, novelty_grad) / (nf * ng)
-    if cos > 0:
-        return task_grad + (nf / ng) * novelty_grad
-    return task_grad - (nf / ng) * cos * novelty_grad
+def task_reward(reward: np.ndarray, uniqueness: np.ndarray) -> list[np.ndarray]:
+    """The default reward-stream hook: learn from the task reward alone."""
+    return [reward]
 
 
 @dataclass
-class _Episodes:
-    """Training episodes finished during one iteration."""
+class Rollout:
+    """One iteration's batch, ``(T, K, ...)`` arrays, and what its episodes did."""
 
-    returns: list = field(default_factory=list)
-    lengths: list = field(default_factory=list)
-    early: int = 0
+    obs: np.ndarray
+    actions: np.ndarray
+    logp: np.ndarray
+    rewards: np.ndarray  #: ``(T, K, V)`` scaled streams, time-limit bootstraps added
+    dones: np.ndarray
+    values: np.ndarray  #: ``(T, K, V)``
+    last_value: np.ndarray | None = None  #: ``(K, V)`` value of the observation after the batch
+    episode_returns: list = field(default_factory=list)
+    episode_lengths: list = field(default_factory=list)
+    early_ends: int = 0  #: episodes the constraint ended
+    uniqueness_sum: float = 0.0
+    uniqueness_count: int = 0
+
+    @classmethod
+    def empty(cls, steps: int, envs: int, obs_dim: int, act_dim: int, num_values: int) -> "Rollout":
+        return cls(
+            obs=np.zeros((steps, envs, obs_dim), dtype=np.float32),
+            actions=np.zeros((steps, envs, act_dim), dtype=np.float32),
+            logp=np.zeros((steps, envs), dtype=np.float32),
+            rewards=np.zeros((steps, envs, num_values), dtype=np.float32),
+            dones=np.zeros((steps, envs), dtype=np.float32),
+            values=np.zeros((steps, envs, num_values), dtype=np.float32),
+        )
+
+    def episode_metrics(self) -> dict[str, float]:
+        n = len(self.episode_returns)
+        return {
+            "episode_return_mean": float(np.mean(self.episode_returns)) if n else math.nan,
+            "episode_length_mean": float(np.mean(self.episode_lengths)) if n else math.nan,
+            "episodes": n,
+            "early_ratio": self.early_ends / n if n else math.nan,
+            "uniqueness_mean": self.uniqueness_sum / self.uniqueness_count if self.uniqueness_count else math.nan,
+        }
+
+
+StepFn = Callable[[np.ndarray, np.ndarray], tuple]
 
 
 class PPO:
-    """PPO on a :class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv` (with or without peers).
+    """PPO on a Gymnasium vector env with Box actions (``SAME_STEP`` autoreset).
 
-    :param envs: the vector environment; its peers and constraint define the method.
+    :param envs: the vector environment, e.g. a :class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv`.
     :param config: hyper-parameters.
-    :param total_timesteps: budget, used to anneal the learning rate.
+    :param total_timesteps: budget, rounded down to whole iterations; anneals the learning rate.
     :param seed: seeds torch, the sampling noise, minibatch order and the environments.
+    :param reward_streams: ``(task reward (K,), uniqueness (K,)) -> [stream (K,), ...]``, one
+        stream per value head; uniqueness is ``nan`` where the env does not measure it.
+    :param num_values: value heads (reward streams).
+    :param gradient_step: turns a minibatch's loss into gradients (:mod:`agents.gradient_steps`).
     """
 
-    def __init__(self, envs: SocialInfluenceVectorEnv, config: PPOConfig, total_timesteps: int, seed: int = 0):
+    def __init__(
+        self,
+        envs: gym.vector.VectorEnv | SocialInfluenceVectorEnv,
+        config: PPOConfig,
+        total_timesteps: int,
+        seed: int = 0,
+        *,
+        reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]] = task_reward,
+        num_values: int = 1,
+        gradient_step: GradientStep = ppo_gradient,
+    ):
         self.cfg = config.validate()
-        if envs.num_envs != config.num_envs:
-            raise ValueError(f"envs has {envs.num_envs} copies, config.num_envs is {config.num_envs}")
+        _check_vector_env(envs, config.num_envs)
         if total_timesteps < config.batch_size:
             raise ValueError(f"total_timesteps={total_timesteps} is less than one batch ({config.batch_size})")
         torch.set_num_threads(config.torch_threads)
@@ -195,22 +223,24 @@ class PPO:
         self.envs = envs
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        self.obs_dim, self.act_dim = envs.obs_dim, envs.act_dim
+        self.obs_dim = int(envs.single_observation_space.shape[0])
+        self.act_dim = int(envs.single_action_space.shape[0])
         self.num_iterations = total_timesteps // config.batch_size
-        self.threshold = envs.constraint.threshold
-        self.tnb = config.novelty_bisector
-        self.num_values = 2 if self.tnb else 1
-        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, self.num_values)
+        self.reward_streams = reward_streams
+        self.num_values = num_values
+        self.gradient_step = gradient_step
+        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values)
         self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, fused=True)
         self.obs_rms = RunningMeanStd((self.obs_dim,))
-        k = config.num_envs
-        self.reward_scalers = [RewardScaler(k, config.gamma) for _ in range(self.num_values)]
+        self.reward_scalers = [RewardScaler(config.num_envs, config.gamma) for _ in range(num_values)]
         low, high = envs.single_action_space.low, envs.single_action_space.high
         self.action_low, self.action_high = low.astype(np.float32), high.astype(np.float32)
+        self._step_envs = _bind_step(envs)
         self.iteration = 0
         self.global_step = 0
-        self._episode_return = np.zeros(k)
-        self._episode_length = np.zeros(k, dtype=np.int64)
+        self._episode_return = np.zeros(config.num_envs)
+        self._episode_length = np.zeros(config.num_envs, dtype=np.int64)
+        self._no_uniqueness = np.full(config.num_envs, np.nan)
         self._next_obs: np.ndarray | None = None
 
     # ------------------------------------------------------------------ observation handling
@@ -235,168 +265,141 @@ class PPO:
     # ------------------------------------------------------------------ one iteration
     def train_iteration(self) -> dict[str, float]:
         """Collect one batch and update. Returns the iteration's metrics."""
-        if self._next_obs is None:
-            self.reset_envs()
-        cfg = self.cfg
         t_start = time.perf_counter()
-        T, K, A, D, V = cfg.num_steps, cfg.num_envs, self.act_dim, self.obs_dim, self.num_values
-        obs_buf = np.zeros((T, K, D), dtype=np.float32)
-        act_buf = np.zeros((T, K, A), dtype=np.float32)
-        logp_buf = np.zeros((T, K), dtype=np.float32)
-        rew_buf = np.zeros((T, K, V), dtype=np.float32)
-        done_buf = np.zeros((T, K), dtype=np.float32)
-        val_buf = np.zeros((T, K, V), dtype=np.float32)
-        episodes = _Episodes()
-        uniq_sum, uniq_n = 0.0, 0
-
-        frac = 1.0 - self.iteration / self.num_iterations
-        lr = cfg.learning_rate * (frac if cfg.anneal_lr else 1.0)
-        clip = cfg.clip_coef * (frac if cfg.anneal_clip else 1.0)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
-
-        agent = self.agent
-        std = np.exp(agent.log_std.detach().numpy()).astype(np.float32)
-        log_norm = float(agent.log_std.detach().sum()) + 0.5 * A * math.log(2 * math.pi)
-        next_obs = self._next_obs
-        for step in range(T):
-            obs_buf[step] = next_obs
-            with torch.no_grad():
-                x = torch.from_numpy(next_obs)
-                mean = agent.actor(x).numpy()
-                val_buf[step] = agent.critic(x).numpy()
-            noise = self.rng.standard_normal((K, A), dtype=np.float32)
-            action = mean + std * noise
-            act_buf[step] = action
-            logp_buf[step] = -0.5 * np.square(noise).sum(axis=1) - log_norm
-            raw_obs, reward, terminated, truncated, infos = self.envs.step(
-                np.clip(action, self.action_low, self.action_high), deterministic_actions=mean
-            )
-            done = terminated | truncated
-            self._track_episodes(reward, done, infos, episodes)
-            uniqueness = infos["uniqueness"]
-            finite = np.isfinite(uniqueness)
-            if finite.any():
-                uniq_sum += float(uniqueness[finite].sum())
-                uniq_n += int(finite.sum())
-            margin = np.where(finite, uniqueness - self.threshold, 0.0)
-            streams = [reward + cfg.uniqueness_weight * margin if cfg.uniqueness_weight else reward]
-            if self.tnb:
-                streams.append(margin)
-            for v, (scaler, stream) in enumerate(zip(self.reward_scalers, streams)):
-                rew_buf[step, :, v] = scaler(stream, done) if cfg.norm_reward else stream
-            # Time limits bootstrap from the value of the final observation; terminations don't.
-            cut = truncated & ~terminated
-            if cut.any():
-                final = np.stack(infos["final_obs"][cut]).astype(np.float64)
-                with torch.no_grad():
-                    final_v = agent.critic(torch.from_numpy(self._normalise(final))).numpy()
-                rew_buf[step, cut] += cfg.gamma * final_v
-            done_buf[step] = done
-            next_obs = self._observe(raw_obs)
-        self._next_obs = next_obs
-        self.global_step += T * K
+        lr, clip = self._anneal()
+        rollout = self.collect()
         t_sample = time.perf_counter() - t_start
-
-        with torch.no_grad():
-            last_value = agent.critic(torch.from_numpy(next_obs)).numpy()
-        advantages = _gae(rew_buf, val_buf, done_buf, last_value, cfg.gamma, cfg.gae_lambda)
-        returns = advantages + val_buf
-        stats = self._update(obs_buf, act_buf, logp_buf, advantages, returns, val_buf, clip)
+        stats = self.update(rollout, clip)
         self.iteration += 1
         elapsed = time.perf_counter() - t_start
-        n_ep = len(episodes.returns)
+        steps = self.cfg.batch_size
         return {
             "iteration": self.iteration,
             "global_step": self.global_step,
-            "episode_return_mean": float(np.mean(episodes.returns)) if n_ep else math.nan,
-            "episode_length_mean": float(np.mean(episodes.lengths)) if n_ep else math.nan,
-            "episodes": n_ep,
-            "early_ratio": episodes.early / n_ep if n_ep else math.nan,
-            "uniqueness_mean": uniq_sum / uniq_n if uniq_n else math.nan,
-            "sps": T * K / elapsed,
+            **rollout.episode_metrics(),
+            "sps": steps / elapsed,
             "sample_time_s": t_sample,
             "update_time_s": elapsed - t_sample,
             "learning_rate": lr,
             **stats,
         }
 
-    def _track_episodes(self, reward: np.ndarray, done: np.ndarray, infos: dict, episodes: _Episodes) -> None:
+    def _anneal(self) -> tuple[float, float]:
+        """Set this iteration's learning rate; return it and the clip range."""
+        cfg = self.cfg
+        frac = 1.0 - self.iteration / self.num_iterations
+        lr = cfg.learning_rate * (frac if cfg.anneal_lr else 1.0)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        return lr, cfg.clip_coef * (frac if cfg.anneal_clip else 1.0)
+
+    def collect(self) -> Rollout:
+        """Step every env ``num_steps`` times with the current policy; return the batch."""
+        if self._next_obs is None:
+            self.reset_envs()
+        cfg, agent = self.cfg, self.agent
+        T, K, A = cfg.num_steps, cfg.num_envs, self.act_dim
+        batch = Rollout.empty(T, K, self.obs_dim, A, self.num_values)
+        std = np.exp(agent.log_std.detach().numpy()).astype(np.float32)
+        log_norm = float(agent.log_std.detach().sum()) + 0.5 * A * math.log(2 * math.pi)
+        next_obs = self._next_obs
+        for step in range(T):
+            batch.obs[step] = next_obs
+            with torch.no_grad():
+                x = torch.from_numpy(next_obs)
+                mean = agent.actor(x).numpy()
+                batch.values[step] = agent.critic(x).numpy()
+            noise = self.rng.standard_normal((K, A), dtype=np.float32)
+            action = mean + std * noise
+            batch.actions[step] = action
+            batch.logp[step] = -0.5 * np.square(noise).sum(axis=1) - log_norm
+            raw_obs, reward, terminated, truncated, infos = self._step_envs(
+                np.clip(action, self.action_low, self.action_high), mean
+            )
+            self._record(batch, step, reward, terminated, truncated, infos)
+            next_obs = self._observe(raw_obs)
+        self._next_obs = next_obs
+        self.global_step += T * K
+        with torch.no_grad():
+            batch.last_value = agent.critic(torch.from_numpy(next_obs)).numpy()
+        return batch
+
+    def _record(self, batch: Rollout, step: int, reward, terminated, truncated, infos: dict) -> None:
+        """Store the step's reward streams (scaled, time limits bootstrapped) and its episode stats."""
+        done = terminated | truncated
+        batch.dones[step] = done
+        self._track_episodes(batch, reward, done, infos)
+        uniqueness = infos.get("uniqueness", self._no_uniqueness)
+        finite = np.isfinite(uniqueness)
+        if finite.any():
+            batch.uniqueness_sum += float(uniqueness[finite].sum())
+            batch.uniqueness_count += int(finite.sum())
+        streams = self.reward_streams(reward, uniqueness)
+        if len(streams) != self.num_values:
+            raise ValueError(f"reward_streams returned {len(streams)} streams for {self.num_values} value heads")
+        for v, (scaler, stream) in enumerate(zip(self.reward_scalers, streams)):
+            batch.rewards[step, :, v] = scaler(stream, done) if self.cfg.norm_reward else stream
+        # Time limits bootstrap from the value of the final observation; terminations don't.
+        cut = truncated & ~terminated
+        if cut.any():
+            final = np.stack(infos["final_obs"][cut]).astype(np.float64)
+            with torch.no_grad():
+                final_v = self.agent.critic(torch.from_numpy(self._normalise(final))).numpy()
+            batch.rewards[step, cut] += self.cfg.gamma * final_v
+
+    def _track_episodes(self, batch: Rollout, reward: np.ndarray, done: np.ndarray, infos: dict) -> None:
         self._episode_return += reward
         self._episode_length += 1
         if done.any():
-            episodes.returns.extend(self._episode_return[done].tolist())
-            episodes.lengths.extend(self._episode_length[done].tolist())
-            episodes.early += int((infos["constraint_terminated"] & done).sum())
+            batch.episode_returns.extend(self._episode_return[done].tolist())
+            batch.episode_lengths.extend(self._episode_length[done].tolist())
+            ended_by_constraint = infos.get("constraint_terminated")
+            if ended_by_constraint is not None:
+                batch.early_ends += int((ended_by_constraint & done).sum())
             self._episode_return[done] = 0.0
             self._episode_length[done] = 0
 
     # ------------------------------------------------------------------ the update
-    def _update(self, obs, actions, logp, advantages, returns, values, clip: float) -> dict[str, float]:
-        cfg = self.cfg
+    def update(self, batch: Rollout, clip: float) -> dict[str, float]:
+        """``update_epochs`` passes of minibatch gradient steps over the batch; returns loss diagnostics.
+
+        :param batch: from :meth:`collect`.
+        :param clip: this iteration's clip range.
+        """
+        cfg, agent = self.cfg, self.agent
+        advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
+        returns = advantages + batch.values
         n, size = cfg.batch_size, cfg.minibatch_size
-        batch = [
+        flat = [
             torch.from_numpy(x.reshape(n, -1))
-            for x in (obs, actions, logp[..., None], advantages, returns, values)
+            for x in (batch.obs, batch.actions, batch.logp[..., None], advantages, returns, batch.values)
         ]
-        agent = self.agent
         params = list(agent.parameters())
-        actor_params = agent.actor_parameters()
+        settings = LossSettings(clip, cfg.ent_coef, cfg.vf_coef, cfg.clip_vloss)
         clipfracs, kls = [], []
         pg_loss = v_loss = torch.zeros(())
         for epoch in range(cfg.update_epochs):
             # One gather per epoch; minibatches are then contiguous slices (views).
             order = torch.from_numpy(self.rng.permutation(n))
-            b_obs, b_act, b_logp, b_adv, b_ret, b_val = (x[order] for x in batch)
+            b_obs, b_act, b_logp, b_adv, b_ret, b_val = (x[order] for x in flat)
             diagnose = cfg.target_kl is not None or epoch == cfg.update_epochs - 1
             for start in range(0, n, size):
                 mb = slice(start, start + size)
                 adv = normalise_advantages(b_adv[mb]) if cfg.norm_adv else b_adv[mb]
-                inputs = (agent.actor(b_obs[mb]), agent.log_std, agent.critic(b_obs[mb]), b_act[mb], b_logp[mb, 0])
-                settings = (clip, cfg.ent_coef, cfg.vf_coef, cfg.clip_vloss)
+                obs = b_obs[mb]
+                loss_inputs = (agent.actor(obs), agent.log_std, agent.critic(obs), b_act[mb], b_logp[mb, 0],
+                               adv, b_ret[mb], b_val[mb])
                 self.optimizer.zero_grad(set_to_none=True)
-                if self.tnb:  # two streams, two gradients: the plain autograd loss
-                    _, pg_losses, v_loss, entropy, log_ratio = reference_ppo_loss(
-                        *inputs, adv, b_ret[mb], b_val[mb], *settings
-                    )
-                    pg_loss = pg_losses[0]
-                    g_task = torch.autograd.grad(pg_loss - cfg.ent_coef * entropy, actor_params, retain_graph=True)
-                    g_nov = torch.autograd.grad(pg_losses[1], actor_params, retain_graph=True, allow_unused=True)
-                    g_nov = [torch.zeros_like(p) if g is None else g for g, p in zip(g_nov, actor_params)]
-                    direction = bisector(_flat(g_task), _flat(g_nov))
-                    (cfg.vf_coef * v_loss).backward()
-                    _assign_flat(actor_params, direction)
-                else:
-                    total, pg_loss, v_loss, log_ratio = FusedPPOLoss.apply(
-                        *inputs, adv, b_ret[mb], b_val[mb], *settings
-                    )
-                    total.backward()
+                pg_loss, v_loss, log_ratio = self.gradient_step(agent, loss_inputs, settings)
                 _clip_grad_norm(params, cfg.max_grad_norm)
                 self.optimizer.step()
                 if diagnose:
-                    with torch.no_grad():  # kept as tensors: one conversion at the end
-                        log_ratio = log_ratio.detach()
-                        kls.append((log_ratio.exp() - 1 - log_ratio).mean())
-                        clipfracs.append(((log_ratio.exp() - 1.0).abs() > clip).float().mean())
+                    _record_kl(log_ratio, clip, kls, clipfracs)
             if cfg.target_kl is not None and float(torch.stack(kls[-cfg.num_minibatches :]).mean()) > cfg.target_kl:
                 break
-        entropy = agent.entropy().detach()
-        y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
-        var_y = np.var(y_true)
-        return {
-            "policy_loss": float(pg_loss.detach()),
-            "value_loss": float(v_loss.detach()),
-            "entropy": float(entropy),
-            "approx_kl": float(torch.stack(kls).mean()),
-            "clipfrac": float(torch.stack(clipfracs).mean()),
-            "explained_variance": float(1 - np.var(y_true - y_pred) / var_y) if var_y > 0 else math.nan,
-        }
+        return _update_metrics(pg_loss, v_loss, agent.entropy(), kls, clipfracs, batch.values, returns)
 
-    # ------------------------------------------------------------------ acting and freezing
-    def deterministic_action(self, raw_obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return self.agent.actor(torch.from_numpy(self._normalise(np.asarray(raw_obs)))).numpy()
-
+    # ------------------------------------------------------------------ freezing
     def freeze(self) -> FrozenMLP:
         """The current deterministic policy, with its normalisation, as a framework-free peer."""
         if self.cfg.norm_obs:
@@ -437,6 +440,44 @@ class PPO:
         self._next_obs = None
 
 
+def _check_vector_env(envs: Any, num_envs: int) -> None:
+    """Refuse envs PPO cannot train on, naming what is wrong."""
+    space = envs.single_action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"PPO needs Box (continuous) actions, got {space}")
+    metadata = getattr(envs, "metadata", None) or getattr(getattr(envs, "envs", None), "metadata", None) or {}
+    mode = metadata.get("autoreset_mode")
+    if mode != AutoresetMode.SAME_STEP:
+        raise ValueError(
+            f"PPO needs a vector env made with autoreset_mode=AutoresetMode.SAME_STEP (got {mode}), "
+            "so that infos['final_obs'] holds the last observation of each episode"
+        )
+    if envs.num_envs != num_envs:
+        raise ValueError(f"envs has {envs.num_envs} copies, config.num_envs is {num_envs}")
+
+
+def _bind_step(envs: Any) -> StepFn:
+    """``step(actions, deterministic_actions)`` for this env; only social envs use the second."""
+    set_deterministic = getattr(getattr(envs, "unwrapped", envs), "set_deterministic_actions", None)
+    if set_deterministic is not None:
+
+        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
+            set_deterministic(mean)
+            return envs.step(actions)
+
+    elif isinstance(envs, SocialInfluenceVectorEnv):
+
+        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
+            return envs.step(actions, deterministic_actions=mean)
+
+    else:
+
+        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
+            return envs.step(actions)
+
+    return step
+
+
 def _gae(rewards, values, dones, last_value, gamma: float, lam: float) -> np.ndarray:
     """Generalised advantage estimates ``(T, K, V)``; ``dones[t]`` ends the episode after step t."""
     T = rewards.shape[0]
@@ -452,20 +493,29 @@ def _gae(rewards, values, dones, last_value, gamma: float, lam: float) -> np.nda
     return adv
 
 
+def _record_kl(log_ratio: torch.Tensor, clip: float, kls: list, clipfracs: list) -> None:
+    with torch.no_grad():  # kept as tensors: one conversion at the end
+        log_ratio = log_ratio.detach()
+        kls.append((log_ratio.exp() - 1 - log_ratio).mean())
+        clipfracs.append(((log_ratio.exp() - 1.0).abs() > clip).float().mean())
+
+
+def _update_metrics(pg_loss, v_loss, entropy, kls, clipfracs, values: np.ndarray, returns: np.ndarray) -> dict:
+    n = values.shape[0] * values.shape[1]
+    y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
+    var_y = np.var(y_true)
+    return {
+        "policy_loss": float(pg_loss.detach()),
+        "value_loss": float(v_loss.detach()),
+        "entropy": float(entropy.detach()),
+        "approx_kl": float(torch.stack(kls).mean()),
+        "clipfrac": float(torch.stack(clipfracs).mean()),
+        "explained_variance": float(1 - np.var(y_true - y_pred) / var_y) if var_y > 0 else math.nan,
+    }
+
+
 def _clip_grad_norm(params: Sequence[torch.Tensor], max_norm: float) -> None:
     """``nn.utils.clip_grad_norm_`` in three foreach ops (it costs ~2x more per call here)."""
     grads = [p.grad for p in params if p.grad is not None]
     total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
     torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
-
-
-def _flat(grads: Sequence[torch.Tensor]) -> torch.Tensor:
-    return torch.cat([g.reshape(-1) for g in grads])
-
-
-def _assign_flat(params: Sequence[torch.Tensor], flat: torch.Tensor) -> None:
-    offset = 0
-    for p in params:
-        n = p.numel()
-        p.grad = flat[offset : offset + n].view_as(p).clone()
-        offset += n

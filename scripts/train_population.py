@@ -3,12 +3,9 @@
 Example: python scripts/train_population.py --env Hopper-v5 --method ipd --members 3 --timesteps 100000
 """
 
-import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from agents.cli import main  # noqa: E402
+from agents.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

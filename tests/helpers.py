@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.population import PopulationConfig
+from agents.training import PopulationConfig
 
 
 def small_population_config(out: Path, **overrides) -> PopulationConfig:

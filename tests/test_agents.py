@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from agents import PPO, PPOConfig, bisector
-from agents.population import PopulationConfig, PopulationRun, train_population
+from agents.training import PopulationConfig, PopulationRun, train_population
 from helpers import small_population_config
 from ipd_zoo import Population, SocialInfluenceVectorEnv, make_vector_task
 
@@ -204,7 +204,7 @@ def test_bad_settings_are_refused(tmp_path, overrides, message):
 
 
 def test_peers_from_another_task_is_refused(tmp_path):
-    other = Population(tmp_path / "walkers", task="Walker2d-v5")
+    other = Population(tmp_path / "walkers", task="Walker2d-v5", create=True)
     rng = np.random.default_rng(0)
     from ipd_zoo import FrozenMLP
 

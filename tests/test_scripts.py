@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.population import train_population
+from agents.training import train_population
 from helpers import small_population_config
 
 ROOT = Path(__file__).resolve().parents[1]

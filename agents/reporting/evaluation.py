@@ -10,11 +10,24 @@ import numpy as np
 from ipd_zoo.core.distances import uniqueness_matrix
 from ipd_zoo.envs.vector import make_vector_task
 
-__all__ = ["Evaluation", "evaluate_policy", "population_uniqueness", "mean_pairwise_uniqueness"]
+__all__ = ["Evaluation", "evaluate_policy", "evaluation_seed", "population_uniqueness", "mean_pairwise_uniqueness"]
+
+#: Evaluation episodes are seeded apart from the training ones (a member's seed plus this).
+EVALUATION_SEED_OFFSET = 10_000
+
+
+def evaluation_seed(member_seed: int) -> int:
+    """The seed of a member's deterministic evaluation, from its training seed (one rule everywhere).
+
+    :param member_seed: the seed the member trained with (``metadata["seed"]`` in the store).
+    """
+    return EVALUATION_SEED_OFFSET + int(member_seed)
 
 
 @dataclass
 class Evaluation:
+    """What :func:`evaluate_policy` saw."""
+
     returns: np.ndarray  #: ``(episodes,)`` undiscounted task returns
     lengths: np.ndarray  #: ``(episodes,)``
     states: np.ndarray  #: ``(N, obs_dim)`` observations the policy visited (its rho)

@@ -1,0 +1,114 @@
+"""A run's summary: each member's evaluation return and uniqueness, and a plain-text table of it."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ipd_zoo.store.population import Member, Population
+
+from .evaluation import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
+
+__all__ = ["summarise", "summary_table"]
+
+
+def summarise(
+    store: Population,
+    *,
+    env: str,
+    method: str,
+    threshold: float,
+    config: Mapping[str, Any],
+    visited_states: Callable[[Member], np.ndarray | None],
+    eval_episodes: int,
+    default_seed: Callable[[int], int],
+) -> dict[str, Any]:
+    """The figures written to ``summary.json``.
+
+    :param store: the run's population.
+    :param env: the task.
+    :param method: the method's name.
+    :param threshold: the run's r0.
+    :param config: the run's settings, copied into the summary.
+    :param visited_states: a member's saved evaluation states, or ``None`` to evaluate it again.
+    :param eval_episodes: episodes of such a new evaluation.
+    :param default_seed: the training seed of member ``index`` when its metadata lacks one.
+    """
+    members = store.members()
+    states = []
+    for m in members:
+        saved = visited_states(m)
+        if saved is None:  # evaluated elsewhere (e.g. a store copied in): measure again
+            seed = evaluation_seed(m.metadata.get("seed", default_seed(m.index)))
+            saved = evaluate_policy(m.policy, env, eval_episodes, seed=seed).states
+        states.append(saved)
+    matrix = population_uniqueness([m.policy for m in members], states) if members else np.zeros((0, 0))
+    rows = [_member_row(m, i, matrix) for i, m in enumerate(members)]
+    returns = np.array([r["eval_return_mean"] for r in rows], dtype=float)
+    return {
+        "env": env,
+        "method": method,
+        "threshold": threshold,
+        "members": rows,
+        "population": {
+            "return_mean": _finite_or_none(float(returns.mean())) if len(rows) else None,
+            "return_std": _finite_or_none(float(returns.std())) if len(rows) else None,
+            "uniqueness_mean": _finite_or_none(mean_pairwise_uniqueness(matrix)),
+        },
+        "uniqueness_matrix": matrix.tolist(),
+        "config": dict(config),
+    }
+
+
+def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
+    """One member's figures; uniqueness is row ``i`` of the matrix (on the member's own states)."""
+    others = [j for j in range(len(matrix)) if j != i]
+    earlier = list(range(i))
+    md = member.metadata
+    return {
+        "index": member.index,
+        "name": member.name,
+        "eval_return_mean": md.get("final_return"),
+        "eval_return_std": md.get("eval_return_std"),
+        "uniqueness_min": float(matrix[i, others].min()) if others else None,
+        "uniqueness_mean": float(matrix[i, others].mean()) if others else None,
+        "uniqueness_nearest_earlier": float(matrix[i, earlier].min()) if earlier else None,
+        "early_ratio": md.get("early_ratio"),
+        "steps": md.get("steps"),
+        "wall_time_s": md.get("wall_time_s"),
+        "selected_iteration": md.get("selected_iteration"),
+        "seed": md.get("seed"),
+    }
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def summary_table(summary: Mapping[str, Any]) -> str:
+    """A plain-text table of the members: return, uniqueness to the nearest earlier member, early ratio.
+
+    :param summary: from :func:`summarise` (or ``summary.json``).
+    """
+
+    def fmt(x: Any, spec: str) -> str:
+        return "-" if x is None else format(x, spec)
+
+    lines = [
+        f"{summary['method'].upper()} population on {summary['env']} (threshold r0 = {summary['threshold']:.3g})",
+        f"{'member':>8} {'return':>16} {'U nearest earlier':>18} {'U min (all)':>12} {'early ratio':>12}",
+    ]
+    for r in summary["members"]:
+        ret = f"{fmt(r['eval_return_mean'], '.1f')} ± {fmt(r['eval_return_std'], '.1f')}"
+        lines.append(
+            f"{r['index']:>8} {ret:>16} {fmt(r['uniqueness_nearest_earlier'], '.3f'):>18} "
+            f"{fmt(r['uniqueness_min'], '.3f'):>12} {fmt(r['early_ratio'], '.3f'):>12}"
+        )
+    pop = summary["population"]
+    lines.append(
+        f"population: return {fmt(pop['return_mean'], '.1f')} ± {fmt(pop['return_std'], '.1f')}, "
+        f"mean pairwise uniqueness {fmt(pop['uniqueness_mean'], '.3f')}"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,249 @@
+"""The settings of a population run, each declared once with its help: the command line is built from them.
+
+Constraint settings carry the names of :class:`~ipd_zoo.core.constraint.ConstraintSpec`'s
+fields and take their defaults and help from it; ``threshold`` may also be ``None`` (the
+task's default) or ``"auto"``, and ``enforce`` is not a setting: the method decides it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import gymnasium as gym
+
+from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
+
+from ..methods import METHODS, Method, ShapingSettings, get_method
+from ..ppo import PPOConfig
+from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
+
+__all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "parse_hidden", "parse_threshold", "parse_vote_rule"]
+
+#: Run settings passed straight to the ConstraintSpec (``threshold`` is resolved first, ``enforce`` is the method's).
+CONSTRAINT_FIELDS = ("start_step", "rule", "bound", "vote_rule", "metric")
+_SPEC_FIELDS = {f.name: f for f in fields(ConstraintSpec)}
+
+
+def parse_threshold(text: str) -> float | str:
+    """``"auto"`` or a number, from the command line."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected a number or 'auto', got {text!r}") from None
+
+
+def parse_hidden(text: str) -> tuple[int, ...]:
+    """Layer sizes typed as ``64,64``."""
+    try:
+        sizes = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"expected comma-separated sizes like 64,64, got {text!r}") from None
+    if not sizes or any(s < 1 for s in sizes):
+        raise ValueError(f"hidden sizes must be positive, got {text!r}")
+    return sizes
+
+
+def parse_vote_rule(text: str) -> str | int:
+    """``any``, ``majority``, ``all`` or an integer k."""
+    try:
+        return int(text)
+    except ValueError:
+        return check_vote_rule(text, 0)
+
+
+def _setting(default: Any, help: str, **metadata: Any) -> Any:
+    """A config field with its help (``metadata``: ``choices``, ``parse``, ``show``, ``aliases``)."""
+    kind = {"default_factory": default} if callable(default) else {"default": default}
+    return field(**kind, metadata={"help": help, **metadata})
+
+
+def _from_spec(name: str, **metadata: Any) -> Any:
+    """A config field mirroring ConstraintSpec's field ``name``: same default, same help."""
+    spec_field = _SPEC_FIELDS[name]
+    return field(default=spec_field.default, metadata={**spec_field.metadata, **metadata})
+
+
+def _threshold_help() -> str:
+    defaults = ", ".join(f"{family} {value}" for family, value in DEFAULT_THRESHOLDS.items())
+    return (
+        f"minimal uniqueness r0 >= 0, or 'auto' = mean pairwise uniqueness of the --peers-from population; "
+        f"left out, the paper's value for the task: {defaults}, and {FALLBACK_THRESHOLD} for other tasks"
+    )
+
+
+@dataclass
+class PopulationConfig:
+    """Settings of a population run (the command-line flags of ``train_population``)."""
+
+    env: str = _setting("Hopper-v5", "Gymnasium task id with Box actions, e.g. Hopper-v5, Walker2d-v5, HalfCheetah-v5")
+    method: str = _setting(
+        "ipd", "; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()), choices=tuple(METHODS)
+    )
+    members: int = _setting(3, "number of policies to train")
+    timesteps: int = _setting(
+        1_000_000, "environment steps per member, rounded down to whole PPO iterations (--num-envs x --num-steps)"
+    )
+    threshold: float | str | None = _setting(None, _threshold_help(), parse=parse_threshold, show="per task")
+    start_step: int = _from_spec("start_step")
+    rule: str = _from_spec("rule", aliases=("--constraint",))
+    bound: float = _from_spec("bound")
+    vote_rule: str | int = _from_spec("vote_rule", parse=parse_vote_rule)
+    metric: str = _from_spec("metric")
+    weight: float = _setting(0.5, "WSR's weight w of the novelty term U - offset")
+    novelty_offset: float | None = _setting(
+        None, "subtracted from U in WSR's and TNB's novelty term U - offset", parse=float, show="r0, the threshold"
+    )
+    hidden: tuple[int, ...] = _setting((64, 64), "actor hidden sizes, e.g. 64,64 or the paper's 32,10",
+                                       parse=parse_hidden, show="64,64", metavar="SIZES")
+    num_envs: int = _setting(8, "parallel environments per member")
+    num_steps: int = _setting(256, "steps per environment per PPO iteration")
+    vectorization: str = _setting("sync", "env copies in one process, or shared over two processes (same results)",
+                                  choices=("sync", "split"))
+    seed: int = _setting(0, "run seed (member i uses seed*1000 + i)")
+    out: str = _setting("runs/population", "run directory (population store, metrics, logs, checkpoints)")
+    peers_from: str | None = _setting(None, "population store whose members seed the peer set (same task)",
+                                      show="none")
+    select: str = _setting("best", "checkpoint kept per member: best mean_return x (1 - early_ratio), or the last",
+                           choices=("best", "last"))
+    eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
+    checkpoint_every: int = _setting(10, "PPO iterations between checkpoints")
+    progress: bool = _setting(True, "progress bars")
+    ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}")
+
+    # ------------------------------------------------------------------ derived settings
+    @property
+    def method_spec(self) -> Method:
+        return get_method(self.method)
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def iterations(self) -> int:
+        """Whole PPO iterations per member."""
+        return self.timesteps // self.batch_size
+
+    def ppo_config(self) -> PPOConfig:
+        """PPO's hyper-parameters: the run's sizes, then the extra ``ppo`` settings."""
+        base = PPOConfig(num_envs=self.num_envs, num_steps=self.num_steps, actor_hidden=tuple(self.hidden))
+        return replace(base, **self.ppo)
+
+    def constraint_spec(self, threshold: float) -> ConstraintSpec:
+        """The constraint the member's env applies, with the resolved ``threshold``.
+
+        :param threshold: r0, resolved from ``self.threshold``.
+        """
+        settings = {name: getattr(self, name) for name in CONSTRAINT_FIELDS}
+        return ConstraintSpec(threshold=threshold, enforce=self.method_spec.enforce, **settings)
+
+    def shaping(self, threshold: float) -> ShapingSettings:
+        """WSR's weight and the novelty offset (r0 unless set).
+
+        :param threshold: r0, resolved from ``self.threshold``.
+        """
+        offset = threshold if self.novelty_offset is None else self.novelty_offset
+        return ShapingSettings(weight=self.weight, novelty_offset=offset)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> "PopulationConfig":
+        """Raise ``ValueError`` naming the first impossible setting; return ``self``. Reads, never writes."""
+        _check_task(self.env)
+        get_method(self.method)
+        for f in fields(self):
+            choices = f.metadata.get("choices")
+            if choices and getattr(self, f.name) not in choices:
+                raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
+        for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{_flag(name)} must be positive, got {getattr(self, name)}")
+        if self.timesteps < self.batch_size:
+            raise ValueError(
+                f"--timesteps {self.timesteps} is less than one PPO batch "
+                f"(--num-envs {self.num_envs} x --num-steps {self.num_steps})"
+            )
+        self._check_threshold()
+        self._check_constraint()
+        self._check_paths()
+        self._check_ppo()
+        return self
+
+    def _check_threshold(self) -> None:
+        if self.threshold == "auto":
+            if not self.peers_from:
+                raise ValueError("--threshold auto needs --peers-from (a plain-PPO population to measure)")
+        elif self.threshold is not None and not (
+            isinstance(self.threshold, (int, float)) and math.isfinite(self.threshold) and self.threshold >= 0
+        ):
+            raise ValueError(f"--threshold must be a finite number >= 0 or 'auto', got {self.threshold}")
+        if self.novelty_offset is not None and not math.isfinite(self.novelty_offset):
+            raise ValueError(f"--novelty-offset must be a finite number, got {self.novelty_offset}")
+
+    def _check_constraint(self) -> None:
+        try:
+            self.constraint_spec(0.0)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"constraint settings: {exc}") from None
+
+    def _check_paths(self) -> None:
+        out = Path(self.out)
+        for path in (out, *out.parents):
+            if path.exists():
+                if not path.is_dir():
+                    raise ValueError(f"--out {self.out!r}: {path} is a file, not a directory")
+                break
+        if self.peers_from and not (Path(self.peers_from) / "manifest.json").exists():
+            raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json)")
+
+    def _check_ppo(self) -> None:
+        unknown = set(self.ppo) - set(PPOConfig.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown PPO settings {sorted(unknown)} in --ppo")
+        try:
+            self.ppo_config().validate()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"PPO settings: {exc}") from None
+
+    @classmethod
+    def from_saved(cls, data: Mapping[str, Any]) -> dict[str, Any]:
+        """A saved ``run_config.json`` in today's field names (older runs called ``rule`` ``constraint``)."""
+        data = dict(data)
+        if "constraint" in data and "rule" not in data:
+            data["rule"] = data.pop("constraint")
+        for f in fields(cls):
+            if f.name not in data and f.name in CONSTRAINT_FIELDS + ("novelty_offset",):
+                data[f.name] = _default(f)
+        return data
+
+
+def _check_task(env_id: str) -> None:
+    """The task exists and has Box actions (PPO's Gaussian policy needs them)."""
+    try:
+        gym.spec(env_id)
+        task = gym.make(env_id)
+    except gym.error.Error as exc:
+        raise ValueError(f"unknown environment {env_id!r}: {exc}") from None
+    except Exception as exc:  # a registered task whose dependencies are missing, for one
+        raise ValueError(f"cannot make environment {env_id!r}: {exc}") from None
+    try:
+        space = task.action_space
+    finally:
+        task.close()
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"--env {env_id} has {space} actions; training needs a task with Box (continuous) actions")
+
+
+def _default(f: Field) -> Any:
+    return f.default_factory() if f.default_factory is not MISSING else f.default
+
+
+def _flag(name: str) -> str:
+    return name.replace("_", "-")

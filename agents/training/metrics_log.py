@@ -1,0 +1,77 @@
+"""``metrics.csv``: one row per PPO iteration of every member, appended as training goes."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+from typing import Any
+
+from ipd_zoo.store.atomic import atomic_write_bytes
+
+__all__ = ["METRIC_FIELDS", "MetricsLog"]
+
+METRIC_FIELDS = [
+    "member",
+    "iteration",
+    "global_step",
+    "episode_return_mean",
+    "episode_length_mean",
+    "episodes",
+    "early_ratio",
+    "uniqueness_mean",
+    "sps",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clipfrac",
+    "explained_variance",
+    "learning_rate",
+]
+
+
+class MetricsLog:
+    """``metrics.csv``: appended row by row, trimmed to the checkpoint on resume.
+
+    :param path: the file; created with its header if missing.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        if not path.exists():
+            atomic_write_bytes(path, (",".join(METRIC_FIELDS) + "\n").encode())
+
+    def trim(self, member: int, last_iteration: int) -> None:
+        """Drop rows of ``member`` after ``last_iteration``, of later members, and any half-written line.
+
+        :param member: the member about to (re)start training.
+        :param last_iteration: the iteration its checkpoint reached (0 without one).
+        """
+        rows = [row for row in self._complete_rows() if _keep(row, member, last_iteration)]
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, METRIC_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write_bytes(self.path, buf.getvalue().encode())
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Write one iteration's row (floats with 6 significant digits; unknown keys ignored)."""
+        with open(self.path, "a", newline="") as fh:
+            csv.DictWriter(fh, METRIC_FIELDS, extrasaction="ignore").writerow(
+                {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+            )
+
+    def _complete_rows(self) -> list[dict[str, str]]:
+        with open(self.path, newline="") as fh:
+            return [row for row in csv.DictReader(fh) if None not in row and None not in row.values()]
+
+
+def _keep(row: dict[str, str], member: int, last_iteration: int) -> bool:
+    try:
+        row_member, iteration = int(row["member"]), int(row["iteration"])
+    except ValueError:
+        return False  # a line cut by a crash
+    if row_member == member:
+        return iteration <= last_iteration
+    return row_member < member

@@ -1,0 +1,250 @@
+"""Training a whole population, one member after another, resumable at any moment.
+
+Member ``i`` trains against the frozen members ``0..i-1`` (plus any seeded peers) when its
+method has peers, is frozen into the population store, and becomes a peer for member ``i+1``.
+The run directory's layout is in :mod:`agents.training.run_dir`.
+
+Resume: kill the run at any moment and start it again with the same settings. Finished
+members are kept, the member in progress continues from its last checkpoint, and
+``metrics.csv`` is trimmed back to that checkpoint. Its episodes restart, so a resumed run is
+not bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Any, Callable
+
+from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
+from ipd_zoo.peers import FrozenMLP
+from ipd_zoo.store.population import Population
+
+from ..ppo import PPO
+from ..reporting.evaluation import evaluate_policy, evaluation_seed
+from ..reporting.summary import summarise
+from .checkpoints import MemberState, load_checkpoint, load_visited_states, save_checkpoint, save_evaluation
+from .config import PopulationConfig
+from .metrics_log import MetricsLog
+from .progress import progress_bar
+from .run_dir import RunDirectory, write_json
+from .selection import BestIteration
+from .thresholds import auto_threshold, default_threshold
+
+__all__ = ["PopulationRun", "train_population", "member_seed"]
+
+#: Metrics also written to TensorBoard.
+TENSORBOARD_KEYS = ("episode_return_mean", "early_ratio", "uniqueness_mean", "sps", "entropy", "approx_kl")
+
+
+def member_seed(run_seed: int, index: int) -> int:
+    """The training seed of member ``index``: ``run_seed * 1000 + index``."""
+    return run_seed * 1000 + index
+
+
+class PopulationRun:
+    """One population run in ``config.out``. Every setting is checked before anything is written.
+
+    :param config: the settings.
+    :param log: where progress lines go.
+    """
+
+    def __init__(self, config: PopulationConfig, log: Callable[[str], None] = print):
+        self.cfg = config.validate()
+        self.log = log
+        self.method = config.method_spec
+        self.dir = RunDirectory(config.out)
+        self.seed_peers = self._seed_peers()
+        self._check_vote_rule()
+        self.dir.check_settings(config)
+        # Checked: from here on the run directory is written.
+        self.dir.create(config)
+        self.store = Population(self.dir.store, task=config.env, create=True)
+        self.threshold = self._resolve_threshold()
+        self.metrics = MetricsLog(self.dir.metrics)
+        self._note_rounding()
+
+    # ------------------------------------------------------------------ checks and set-up
+    def _seed_peers(self) -> list[FrozenMLP]:
+        cfg = self.cfg
+        if not cfg.peers_from:
+            return []
+        source = Population(cfg.peers_from, create=False)
+        if source.task is not None and source.task != cfg.env:
+            raise ValueError(f"--peers-from {cfg.peers_from!r} holds a population of {source.task}, not {cfg.env}")
+        if cfg.threshold == "auto" and len(source) < 2 and not self.dir.auto_threshold.exists():
+            raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}, found {len(source)}")
+        return source.peers()
+
+    def _check_vote_rule(self) -> None:
+        """An integer vote rule k needs k peers for every member that has peers."""
+        k = self.cfg.vote_rule
+        if not self.method.has_peers or not isinstance(k, int):
+            return
+        for index in range(self.cfg.members):
+            peers = len(self.seed_peers) + index
+            if peers and k > peers:
+                raise ValueError(
+                    f"--vote-rule {k} needs at least {k} peers, but member {index} has {peers} "
+                    "(the earlier members plus those from --peers-from)"
+                )
+
+    def _resolve_threshold(self) -> float:
+        cfg = self.cfg
+        if cfg.threshold is None:
+            return default_threshold(cfg.env)
+        if cfg.threshold != "auto":
+            return float(cfg.threshold)
+        if self.dir.auto_threshold.exists():
+            return float(json.loads(self.dir.auto_threshold.read_text())["threshold"])
+        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=cfg.seed)
+        write_json(self.dir.auto_threshold, {"threshold": value, "peers_from": cfg.peers_from})
+        self.log(f"threshold auto: r0 = {value:.4f} (mean pairwise uniqueness of {cfg.peers_from})")
+        return value
+
+    def _note_rounding(self) -> None:
+        cfg = self.cfg
+        if cfg.timesteps % cfg.batch_size:
+            self.log(
+                f"note: --timesteps {cfg.timesteps} is rounded down to {cfg.iterations} whole iterations of "
+                f"{cfg.batch_size} steps (--num-envs x --num-steps): {cfg.iterations * cfg.batch_size} steps per member"
+            )
+
+    # ------------------------------------------------------------------ members
+    def member_seed(self, index: int) -> int:
+        return member_seed(self.cfg.seed, index)
+
+    def peers_for(self, index: int) -> list[FrozenMLP]:
+        """The seeded peers and the promoted members before ``index`` (none for methods without peers)."""
+        if not self.method.has_peers:
+            return []
+        earlier = [m.policy for m in self.store.members() if m.index < index and m.promoted]
+        return self.seed_peers + earlier
+
+    def make_envs(self, peers: list[FrozenMLP]) -> SocialInfluenceVectorEnv:
+        """The member's training envs: the task's copies, the peers and the run's constraint."""
+        cfg = self.cfg
+        task = make_vector_task(cfg.env, cfg.num_envs, vectorization=cfg.vectorization, keep_task_info=False)
+        return SocialInfluenceVectorEnv(task, peers, constraint=cfg.constraint_spec(self.threshold))
+
+    def make_learner(self, envs: SocialInfluenceVectorEnv, seed: int) -> PPO:
+        """PPO set up for the run's method."""
+        return PPO(
+            envs,
+            self.cfg.ppo_config(),
+            self.cfg.timesteps,
+            seed=seed,
+            reward_streams=self.method.reward_streams(self.cfg.shaping(self.threshold)),
+            num_values=self.method.num_values,
+            gradient_step=self.method.gradient_step,
+        )
+
+    def run(self) -> dict[str, Any]:
+        """Train the members not yet in the store, then write and return the summary."""
+        for index in range(self.cfg.members):
+            name = f"member_{index:03d}"
+            if name in self.store:
+                self.log(f"{name}: already in the store, skipped")
+                continue
+            self.train_member(index, name)
+        summary = self.summarise()
+        write_json(self.dir.summary, summary)
+        return summary
+
+    def train_member(self, index: int, name: str) -> None:
+        """Train member ``index`` (from its checkpoint if there is one), evaluate it, freeze it."""
+        peers = self.peers_for(index)
+        envs = self.make_envs(peers)
+        try:
+            ppo = self.make_learner(envs, self.member_seed(index))
+            state = load_checkpoint(self.dir.checkpoint(name), ppo)
+            if ppo.iteration:
+                self.log(f"{name}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
+            self.metrics.trim(index, ppo.iteration)
+            self._train(ppo, index, name, state)
+        finally:
+            envs.close()
+        self._freeze(ppo, index, name, state, num_peers=len(peers))
+
+    def _train(self, ppo: PPO, index: int, name: str, state: MemberState) -> None:
+        """The iterations left, each logged, scored and (every few) checkpointed."""
+        from torch.utils.tensorboard import SummaryWriter  # slow to import: only when training
+
+        cfg, batch = self.cfg, ppo.cfg.batch_size
+        best = BestIteration(state.best)
+        writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
+        bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
+        try:
+            while ppo.iteration < ppo.num_iterations:
+                t0 = time.perf_counter()
+                m = ppo.train_iteration()
+                state.wall_time_s += time.perf_counter() - t0
+                self.metrics.append({"member": index, **m})
+                for key in TENSORBOARD_KEYS:
+                    if math.isfinite(m[key]):
+                        writer.add_scalar(f"train/{key}", m[key], m["global_step"])
+                best.offer(m, ppo.freeze)
+                state.best = best.best
+                bar.update(batch)
+                bar.set_postfix(sps=f"{m['sps']:.0f}", ret=f"{m['episode_return_mean']:.0f}",
+                                early=f"{m['early_ratio']:.2f}", refresh=False)
+                if ppo.iteration % cfg.checkpoint_every == 0 or ppo.iteration == ppo.num_iterations:
+                    save_checkpoint(self.dir.checkpoint(name), ppo, state)
+        finally:
+            bar.close()
+            writer.close()
+
+    def _freeze(self, ppo: PPO, index: int, name: str, state: MemberState, num_peers: int) -> None:
+        """Evaluate the selected policy and add it to the store with its metadata."""
+        cfg = self.cfg
+        policy, chosen = BestIteration(state.best).choose(cfg.select, ppo.freeze())
+        seed = self.member_seed(index)
+        evaluation = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed))
+        save_evaluation(self.dir.evaluation(name), evaluation)
+        spec = cfg.constraint_spec(self.threshold)
+        metadata = {
+            "task": cfg.env,
+            "method": cfg.method,
+            "threshold": self.threshold,
+            "constraint": spec.rule,
+            "constraint_spec": spec.to_dict(),
+            "seed": seed,
+            "steps": ppo.global_step,
+            "wall_time_s": state.wall_time_s,
+            "final_return": float(evaluation.returns.mean()),
+            "eval_return_std": float(evaluation.returns.std()),
+            "selected": cfg.select if chosen is not None else "last",
+            "selected_iteration": chosen["iteration"] if chosen else ppo.iteration,
+            "early_ratio": chosen["early_ratio"] if chosen else None,
+            "num_peers": num_peers,
+            "hidden": list(cfg.hidden),
+        }
+        self.store.freeze(policy, metadata=metadata, promote=True, name=name)
+        self.log(
+            f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "
+            f"({ppo.global_step} steps, {state.wall_time_s:.0f} s)"
+        )
+
+    def summarise(self) -> dict[str, Any]:
+        """Evaluation and uniqueness figures of every member in the store (``summary.json``)."""
+        cfg = self.cfg
+        return summarise(
+            self.store,
+            env=cfg.env,
+            method=cfg.method,
+            threshold=self.threshold,
+            config=cfg.to_dict(),
+            visited_states=lambda member: load_visited_states(self.dir.evaluation(member.name)),
+            eval_episodes=cfg.eval_episodes,
+            default_seed=self.member_seed,
+        )
+
+
+def train_population(config: PopulationConfig, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train (or resume) a population run; returns the summary written to ``summary.json``.
+
+    :param config: the settings.
+    :param log: where progress lines go.
+    """
+    return PopulationRun(config, log).run()

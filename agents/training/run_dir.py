@@ -1,0 +1,99 @@
+"""The run directory and its settings file.
+
+===========================  ==================================================================
+``population/``              the store (:class:`ipd_zoo.Population`): one frozen member each
+``metrics.csv``              one row per PPO iteration of every member
+``tensorboard/member_NNN``   TensorBoard logs
+``checkpoints/``             resumable training state of the member in progress
+``eval/member_NNN.npz``      the member's deterministic evaluation returns and visited states
+``summary.json``             evaluation return and uniqueness figures of every member
+``run_config.json``          the settings; a resumed run must use the same ones
+``auto_threshold.json``      r0 measured for ``--threshold auto``, reused on resume
+===========================  ==================================================================
+
+Nothing is created until every setting has been checked (:meth:`RunDirectory.check_settings`
+only reads), so a refused start leaves the directory as it was.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.store.jsonio import dumps
+
+from .config import PopulationConfig
+
+__all__ = ["RunDirectory", "RESUMABLE_CHANGES"]
+
+#: Settings that may change between a run and its resumption without changing its results.
+RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization")
+
+
+class RunDirectory:
+    """Paths of one run directory (see the module docstring).
+
+    :param path: the directory (``--out``).
+    """
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        self.settings = self.path / "run_config.json"
+        self.store = self.path / "population"
+        self.metrics = self.path / "metrics.csv"
+        self.summary = self.path / "summary.json"
+        self.auto_threshold = self.path / "auto_threshold.json"
+
+    def checkpoint(self, name: str) -> Path:
+        return self.path / "checkpoints" / f"{name}.pt"
+
+    def evaluation(self, name: str) -> Path:
+        return self.path / "eval" / f"{name}.npz"
+
+    def tensorboard(self, name: str) -> Path:
+        return self.path / "tensorboard" / name
+
+    def check_settings(self, config: PopulationConfig) -> None:
+        """Raise ``ValueError`` if the directory holds a run with other settings. Reads only.
+
+        :param config: the settings of the run about to start or resume.
+        """
+        if not self.settings.exists():
+            return
+        try:
+            theirs = PopulationConfig.from_saved(json.loads(self.settings.read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{self.settings} is corrupt ({exc}); remove it or use another --out") from None
+        mine = _saved_form(config)
+        differ = sorted(
+            k for k in set(mine) | set(theirs) if k not in RESUMABLE_CHANGES and mine.get(k) != theirs.get(k)
+        )
+        if differ:
+            detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in differ)
+            raise ValueError(f"{self.path} holds a run with other settings ({detail}); use another --out")
+
+    def create(self, config: PopulationConfig) -> None:
+        """Make the directory and its subfolders and write the settings.
+
+        :param config: the run's settings, written to ``run_config.json``.
+        """
+        self.path.mkdir(parents=True, exist_ok=True)
+        for sub in ("checkpoints", "eval", "tensorboard"):
+            (self.path / sub).mkdir(exist_ok=True)
+        write_json(self.settings, config.to_dict())
+
+
+def write_json(path: Path, value: Any) -> None:
+    """Write ``value`` as strict JSON, atomically.
+
+    :param path: the file.
+    :param value: anything :func:`ipd_zoo.store.jsonio.to_jsonable` accepts.
+    """
+    atomic_write_bytes(path, dumps(value, path.name))
+
+
+def _saved_form(config: PopulationConfig) -> dict[str, Any]:
+    """The settings as they read back from ``run_config.json``."""
+    return json.loads(dumps(config.to_dict()))
