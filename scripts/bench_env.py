@@ -101,7 +101,7 @@ def main() -> None:
         actors = [random_actor(obs_dim, act_dim, rng) for _ in range(max(PEER_COUNTS))]
         variants = {"plain gymnasium": None}
         for m in PEER_COUNTS:
-            variants[f"ParallelEnv, {m} peers"] = ipd_zoo.parallel_env(task, actors[:m], threshold=0.1)
+            variants[f"ParallelEnv, {m} peers"] = ipd_zoo.parallel_env(task, actors[:m], threshold=0.1 if m else None)
         actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
         times: dict[str, list[float]] = {name: [] for name in variants}
         for r in range(args.rounds):

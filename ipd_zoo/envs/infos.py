@@ -125,12 +125,9 @@ def vector_infos(infos: dict[str, Any], result: StepResult, task_terminated: np.
 
 
 def _zero_like(value: Any) -> Any:
-    if isinstance(value, (bool, np.bool_)):
-        return False
-    if isinstance(value, (int, np.integer)):
-        return 0
-    if isinstance(value, (float, np.floating)):
-        return 0.0
+    """A zero of the same type (numpy scalars stay numpy scalars: specs are built from types)."""
     if isinstance(value, np.ndarray):
         return np.zeros_like(value)
+    if isinstance(value, (bool, int, float, np.generic)):
+        return type(value)(0)
     return value

@@ -14,6 +14,7 @@ import math
 import os
 from typing import Any, Callable, Mapping, Sequence
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -236,7 +237,13 @@ class SocialInfluenceEnv(ParallelEnv):
         return self._obs.copy()
 
     def render(self, *args: Any, **kwargs: Any):
-        """The task's frame (PettingZoo and RLlib callers may pass a mode; the env's own is used)."""
+        """The task's frame (PettingZoo and RLlib callers may pass a mode; the env's own is used).
+
+        Without a ``render_mode`` there is nothing to draw: a warning and ``None``, as
+        PettingZoo's own environments do."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() was called without a render_mode; pass render_mode='rgb_array'")
+            return None
         return self.task.render()
 
     def close(self) -> None:
