@@ -16,36 +16,71 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness  # noqa: E402
-from ipd_zoo import Population, population_distance  # noqa: E402
+from agents.reporting.evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness  # noqa: E402
+from ipd_zoo import Population, PopulationError, population_distance  # noqa: E402
+from ipd_zoo.store.atomic import atomic_write_bytes  # noqa: E402
+
+
+def _fail(message: str) -> NoReturn:
+    print(f"evaluate_population.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _open(path: Path, what: str) -> Population:
+    """Open a store for reading, or fail in one line (with a hint for a run directory)."""
+    try:
+        store = Population(path)
+    except PopulationError as exc:
+        _fail(f"{what}: {exc}")
+    if store.task is None or len(store) == 0:
+        _fail(f"{what}: {path} holds no members")
+    return store
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage itself is in --help)."""
+
+    def error(self, message: str) -> NoReturn:
+        _fail(message)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("population", type=Path, help="population store directory")
-    parser.add_argument("--reference", type=Path, help="a second store to measure uniqueness against")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=12345)
+    parser = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("population", type=Path, help="population store directory (a run's DIR/population)")
+    parser.add_argument("--reference", type=Path, help="a second store to measure uniqueness against (e.g. plain PPO)")
+    parser.add_argument("--episodes", type=_positive, default=10, help="deterministic episodes per member (default 10)")
+    parser.add_argument("--seed", type=int, default=12345, help="seed of member i's episodes is SEED + i (default 12345)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args()
+    if args.json is not None and not args.json.parent.is_dir():
+        _fail(f"--json: the folder {args.json.parent} does not exist")
 
-    store = Population(args.population, create=False)
-    if store.task is None:
-        sys.exit(f"{args.population} holds no members")
+    store = _open(args.population, "population")
+    reference = []
+    if args.reference:
+        ref = _open(args.reference, "--reference")
+        if ref.task != store.task:
+            _fail(f"the reference population is of {ref.task}, not {store.task}")
+        reference = [m.policy for m in ref.members()]
     members = store.members()
     evals = [evaluate_policy(m.policy, store.task, args.episodes, seed=args.seed + i) for i, m in enumerate(members)]
     matrix = population_uniqueness([m.policy for m in members], [e.states for e in evals])
-    reference = []
-    if args.reference:
-        ref = Population(args.reference, create=False)
-        if ref.task != store.task:
-            sys.exit(f"the reference population is of {ref.task}, not {store.task}")
-        reference = [m.policy for m in ref.members()]
 
     rows = []
     print(f"{store.task}: {len(members)} members, {args.episodes} deterministic episodes each")
@@ -72,7 +107,8 @@ def main() -> None:
     print(f"population: return {returns.mean():.1f} ± {returns.std():.1f}, "
           f"mean pairwise uniqueness {mean_pairwise_uniqueness(matrix):.3f}")
     if args.json:
-        args.json.write_text(json.dumps({"task": store.task, "members": rows}, indent=2) + "\n")
+        payload = json.dumps({"task": store.task, "members": rows}, indent=2) + "\n"
+        atomic_write_bytes(args.json, payload.encode())
 
 
 if __name__ == "__main__":

@@ -12,13 +12,29 @@ fi
 if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
     echo "[setup] installing the CPU build of torch"
     .venv/bin/python -m pip install --quiet --upgrade pip
-    .venv/bin/python -m pip install --quiet "torch==2.13.0"
+    # TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu picks the index; unset, pip's own.
+    torch_index=()
+    if [ -n "${TORCH_INDEX_URL:-}" ]; then torch_index=(--index-url "$TORCH_INDEX_URL"); fi
+    .venv/bin/python -m pip install --quiet "${torch_index[@]}" "torch==2.13.0"
 fi
 # Reinstall the project only when its requirements changed.
 stamp=.venv/.ipd-zoo-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "[setup] installing ipd-zoo and its dependencies"
-    .venv/bin/python -m pip install --quiet -e ".[test,bench]"
+    .venv/bin/python -m pip install --quiet -e ".[test,bench,rllib,torchrl,tianshou,sb3,render]"
     echo "$want" > "$stamp"
+fi
+# Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.
+gl_libs=$(ldconfig -p 2>/dev/null || true)
+if ! { grep -q libEGL.so.1 <<<"$gl_libs" && grep -q libEGL_mesa.so <<<"$gl_libs"; } \
+        && ! grep -q libOSMesa.so <<<"$gl_libs"; then
+    gl_packages="libegl1 libegl-mesa0 libgl1-mesa-dri"
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "[setup] installing EGL for off-screen rendering ($gl_packages)"
+        { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $gl_packages >/dev/null; } \
+            || echo "[setup] could not install $gl_packages: videos (scripts/watch.py) will not work"
+    else
+        echo "[setup] hint: videos (scripts/watch.py) need EGL: sudo apt-get install -y $gl_packages"
+    fi
 fi

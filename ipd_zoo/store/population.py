@@ -62,7 +62,7 @@ from .atomic import atomic_write_bytes as _atomic_write
 from .atomic import fsync_dir as _fsync_dir
 from ..peers.frozen import FrozenMLP
 
-__all__ = ["Population", "Member", "PopulationError"]
+__all__ = ["Population", "Member", "PopulationError", "MissingPopulationError"]
 
 FORMAT = "ipd-zoo-population"
 VERSION = 1
@@ -75,6 +75,10 @@ _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}\Z")
 
 class PopulationError(ValueError):
     """A corrupt or mismatched store or member; the message names the member/file and the problem."""
+
+
+class MissingPopulationError(PopulationError, FileNotFoundError):
+    """No store at the path that was opened for reading (also a ``FileNotFoundError``)."""
 
 
 @dataclass(frozen=True)
@@ -102,8 +106,10 @@ class Population:
     :param task: task id; checked against the store, or fixes it when the store has none yet.
     :param obs_dim: observation size; checked against the store, or fixes it.
     :param act_dim: action size; checked against the store, or fixes it.
-    :param create: create the store when ``path`` holds none.
-    :raises FileNotFoundError: ``create=False`` and there is no store at ``path``.
+    :param create: create the store when ``path`` holds none. Off by default, so that a
+        mistyped path is an error rather than a new, empty store.
+    :raises MissingPopulationError: ``create=False`` and there is no store at ``path``
+        (a :class:`PopulationError` and a ``FileNotFoundError``).
     :raises PopulationError: the store is corrupt, or its task/dims differ from the given ones.
     """
 
@@ -114,7 +120,7 @@ class Population:
         task: str | None = None,
         obs_dim: int | None = None,
         act_dim: int | None = None,
-        create: bool = True,
+        create: bool = False,
     ) -> None:
         if task is not None and not isinstance(task, str):
             raise TypeError(f"task must be a string, got {type(task).__name__}")
@@ -127,7 +133,7 @@ class Population:
         self._records: dict[str, dict] = {}  # parsed member.json, by name
         if not (self._path / MANIFEST).exists():
             if not create:
-                raise FileNotFoundError(f"no population store at {self._path} (no {MANIFEST})")
+                raise MissingPopulationError(_missing_message(self._path))
             self._create()
         self._remove_leftovers()
         self._load()
@@ -505,6 +511,14 @@ def _load_member(folder: Path, entry: dict, manifest: dict) -> tuple[Member, dic
 
 
 # ---------------------------------------------------------------------- helpers
+def _missing_message(path: Path) -> str:
+    """Why ``path`` cannot be opened, with a hint when it is a run directory holding a store."""
+    message = f"no population store at {path} (no {MANIFEST}); pass create=True to make one"
+    if (path / "population" / MANIFEST).is_file():
+        message += f"; did you mean {path / 'population'}?"
+    return message
+
+
 def _copy_policy(policy: Any, obs_mean: Any, obs_std: Any, obs_clip: float | None) -> FrozenMLP:
     if isinstance(policy, FrozenMLP):
         if obs_mean is not None or obs_std is not None or obs_clip is not None:

@@ -1,0 +1,440 @@
+"""Off-screen rendering of policies on a task: episode frames, videos and motion strips.
+
+One module for every picture of a policy in motion: ``scripts/watch.py`` uses it to film the
+members of a population, and a report can use :func:`motion_strip` for figures in the style
+of the paper's Fig. 2 (snapshots of one episode laid out by the distance travelled).
+
+* :func:`record_episode` runs a deterministic batch policy ``(B, obs_dim) -> (B, act_dim)``
+  for one episode with ``gymnasium.make(task, render_mode="rgb_array")`` and returns an
+  :class:`Episode`: frames, the x position of every step and, given peers, the step at which
+  the uniqueness constraint would have ended the episode (the episode itself runs on).
+* :func:`write_video` writes frames as MP4 (``imageio-ffmpeg``) or GIF (Pillow).
+* :func:`motion_strip` draws one row per episode and saves a PNG.
+
+MuJoCo renders through EGL or OSMesa when there is no display. Unless ``MUJOCO_GL`` is set
+already, this module picks the first of the two whose library is installed, before any
+renderer is made; :func:`check_gl` turns a missing library into a one-line
+:class:`RenderError` naming the library and the package that provides it.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import io
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "Episode",
+    "RenderError",
+    "check_gl",
+    "gl_backend",
+    "record_episode",
+    "write_video",
+    "motion_strip",
+    "VIDEO_FORMATS",
+]
+
+#: ``MUJOCO_GL`` value -> (library name for ``ctypes.util.find_library``, how to install it)
+_GL_LIBRARIES = {
+    "egl": ("EGL", "apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri"),
+    "osmesa": ("OSMesa", "apt-get install -y libosmesa6"),
+}
+VIDEO_FORMATS = ("mp4", "gif")
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def _pick_gl() -> str:
+    """The first off-screen backend whose library is installed (``egl`` when neither is)."""
+    for backend, (library, _) in _GL_LIBRARIES.items():
+        if ctypes.util.find_library(library):
+            return backend
+    return "egl"
+
+
+# Gymnasium reads MUJOCO_GL when it makes a renderer, so setting it here (at import, before
+# any renderer exists) is enough; a value the user chose is left alone.
+if not os.environ.get("MUJOCO_GL"):
+    os.environ["MUJOCO_GL"] = _pick_gl()
+
+
+class RenderError(RuntimeError):
+    """Rendering cannot work here (missing GL library, unknown task, no video writer)."""
+
+
+def gl_backend() -> str:
+    """The off-screen backend MuJoCo will use (the value of ``MUJOCO_GL``)."""
+    return os.environ.get("MUJOCO_GL", "").strip().lower()
+
+
+def check_gl() -> str:
+    """Make sure an off-screen GL context can be created; return the backend's name.
+
+    :raises RenderError: the backend's library is missing or a context cannot be made; the
+        message names the library and how to install it (or the other backend to try).
+    """
+    backend = gl_backend()
+    if backend not in _GL_LIBRARIES:
+        if backend == "glfw":
+            return backend  # a window system: nothing we can check without a display
+        raise RenderError(f"MUJOCO_GL={backend!r} is not an off-screen backend; use MUJOCO_GL=egl or MUJOCO_GL=osmesa")
+    library, fix = _GL_LIBRARIES[backend]
+    other = "osmesa" if backend == "egl" else "egl"
+    if not ctypes.util.find_library(library):
+        raise RenderError(
+            f"off-screen rendering with MUJOCO_GL={backend} needs lib{library}, which is not installed: "
+            f"run `{fix}` (or `bash scripts/setup.sh` as root), or try MUJOCO_GL={other}"
+        )
+    try:
+        if backend == "egl":
+            from mujoco.egl import GLContext
+        else:
+            from mujoco.osmesa import GLContext
+        context = GLContext(16, 16)
+        context.free()
+    except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in many shapes; all mean the same
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RenderError(
+            f"cannot create an off-screen GL context with MUJOCO_GL={backend} ({detail}): "
+            f"run `{fix}`, or try MUJOCO_GL={other}"
+        ) from None
+    return backend
+
+
+@dataclass
+class Episode:
+    """One rendered episode.
+
+    ``frames[t]`` and ``x[t]`` show the state ``s_t`` (``t = 0`` right after reset), so there are
+    ``length + 1`` of each when every step is kept (``every=1``); ``steps[i]`` is the step
+    index of ``frames[i]``.
+    """
+
+    frames: np.ndarray  #: ``(N, H, W, 3)`` uint8
+    steps: np.ndarray  #: ``(N,)`` int, the step each frame shows
+    x: np.ndarray | None  #: ``(N,)`` x position of the body at each frame (None: the task has none)
+    episode_return: float  #: undiscounted task return
+    length: int  #: steps taken
+    terminated: bool  #: the task ended the episode (a fall), not its time limit
+    fired_step: int | None  #: first step ``t`` at which the constraint would have fired (None: never)
+    fired_x: float | None  #: the x position at ``fired_step``
+    uniqueness: np.ndarray | None  #: ``(length,)`` the running uniqueness ``U_t`` (None without peers)
+    fps: float  #: playback rate at which the video runs in real time
+
+
+def _make_task(task: str, width: int, height: int) -> Any:
+    import gymnasium as gym
+
+    try:
+        return gym.make(task, render_mode="rgb_array", width=width, height=height)
+    except TypeError:  # a task whose constructor has no width/height
+        try:
+            return gym.make(task, render_mode="rgb_array")
+        except gym.error.Error as exc:
+            raise RenderError(f"cannot make task {task!r}: {exc}") from None
+    except gym.error.Error as exc:
+        raise RenderError(f"cannot make task {task!r}: {exc}") from None
+
+
+def _x_position(env: Any) -> float | None:
+    """The root body's x coordinate of a MuJoCo locomotion task (``qpos[0]``), else None."""
+    data = getattr(env.unwrapped, "data", None)
+    qpos = getattr(data, "qpos", None)
+    if qpos is None or len(qpos) == 0:
+        return None
+    return float(qpos[0])
+
+
+def _plain_rendering(env: Any) -> None:
+    """Switch off shadows and reflections: with software GL they cost 5x the rest of a frame."""
+    renderer = getattr(env.unwrapped, "mujoco_renderer", None)
+    if renderer is None:
+        return
+    import mujoco
+
+    viewer = renderer._get_viewer("rgb_array")  # gymnasium makes it lazily; we need its scene
+    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+        viewer.scn.flags[flag] = 0
+
+
+class _ConstraintWatch:
+    """The learner's constraint against frozen peers, measured but never enforced."""
+
+    def __init__(self, peers: Sequence[Policy], threshold: float, **settings: Any):
+        from ipd_zoo import ConstraintSpec, UniquenessConstraint
+
+        self.peers = list(peers)
+        spec = ConstraintSpec(threshold=threshold, **settings)
+        self.metric = spec.metric
+        self.constraint = UniquenessConstraint(spec, len(self.peers), num_envs=1)
+        self.constraint.reset()
+
+    def step(self, obs: np.ndarray, mu: np.ndarray) -> tuple[bool, float]:
+        """Account for the learner's deterministic action ``mu`` on ``obs``: (fired, U_t)."""
+        from ipd_zoo import action_distance
+
+        batch = obs[None, :]
+        actions = np.stack([np.asarray(peer(batch), dtype=np.float64)[0] for peer in self.peers])
+        distances = action_distance(actions, mu[None, :], self.metric)[None, :]
+        decided = self.constraint.step(distances)
+        return bool(decided.terminated[0]), float(decided.uniqueness[0])
+
+
+def record_episode(
+    policy: Policy,
+    task: str,
+    *,
+    seed: int = 0,
+    max_steps: int | None = None,
+    width: int = 320,
+    height: int = 240,
+    every: int = 1,
+    peers: Sequence[Policy] = (),
+    threshold: float | None = None,
+    constraint: dict[str, Any] | None = None,
+    shadows: bool = False,
+) -> Episode:
+    """Run ``policy`` deterministically for one episode of ``task`` and film it off-screen.
+
+    :param policy: maps a batch of raw observations ``(B, obs_dim)`` to actions ``(B, act_dim)``
+        (a :class:`~ipd_zoo.FrozenMLP`, a population member's ``policy``, any callable).
+    :param task: a Gymnasium id with an ``rgb_array`` render mode, e.g. ``"Hopper-v5"``.
+    :param seed: seed of the task's reset.
+    :param max_steps: stop after this many steps (default: the task's own time limit).
+    :param width: frame width in pixels.
+    :param height: frame height in pixels.
+    :param every: keep every ``every``-th frame (the first and last are always kept).
+    :param peers: frozen peers to measure the policy against; the episode is not cut short,
+        :attr:`Episode.fired_step` says where the constraint would have ended it.
+    :param threshold: ``r0`` of that constraint (required with peers).
+    :param constraint: further :class:`~ipd_zoo.ConstraintSpec` settings,
+        e.g. ``{"rule": "average", "start_step": 20}``.
+    :param shadows: render shadows and reflections (slow with software GL).
+    :raises RenderError: no off-screen GL, or the task cannot be made.
+    :raises ValueError: a bad argument, or peers without a threshold.
+    """
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise ValueError(f"width and height must be even and at least 16, got {width}x{height}")
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if peers and threshold is None:
+        raise ValueError("peers were given without a threshold r0")
+    watch = _ConstraintWatch(peers, threshold, **(constraint or {})) if peers else None
+    check_gl()
+    env = _make_task(task, width, height)
+    try:
+        if not shadows:
+            _plain_rendering(env)
+        low = getattr(env.action_space, "low", None)
+        high = getattr(env.action_space, "high", None)
+        fps = float(env.metadata.get("render_fps") or 30)
+        obs, _ = env.reset(seed=seed)
+        frames, steps, xs, uniq = [env.render()], [0], [_x_position(env)], []
+        total, t, terminated, fired_step, fired_x = 0.0, 0, False, None, None
+        while True:
+            mu = np.asarray(policy(np.asarray(obs, dtype=np.float64)[None, :]), dtype=np.float64)[0]
+            if watch is not None:
+                fired, u = watch.step(np.asarray(obs, dtype=np.float64), mu)
+                uniq.append(u)
+                if fired and fired_step is None:
+                    fired_step, fired_x = t, _x_position(env)
+            action = np.clip(mu, low, high) if low is not None else mu
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            t += 1
+            done = terminated or truncated or (max_steps is not None and t >= max_steps)
+            if t % every == 0 or done:
+                frames.append(env.render())
+                steps.append(t)
+                xs.append(_x_position(env))
+            if done:
+                break
+    finally:
+        env.close()
+    has_x = all(x is not None for x in xs)
+    return Episode(
+        frames=np.stack(frames).astype(np.uint8, copy=False),
+        steps=np.asarray(steps, dtype=np.int64),
+        x=np.asarray(xs, dtype=np.float64) if has_x else None,
+        episode_return=total,
+        length=t,
+        terminated=bool(terminated),
+        fired_step=fired_step,
+        fired_x=fired_x,
+        uniqueness=np.asarray(uniq) if watch is not None else None,
+        fps=fps / every,
+    )
+
+
+def _replace_atomically(path: Path, write: Callable[[Path], None]) -> None:
+    """``write`` a temporary file next to ``path``, then move it into place."""
+    from ipd_zoo.store.atomic import TMP_PREFIX, fsync_dir
+
+    tmp = path.parent / f"{TMP_PREFIX}{uuid.uuid4().hex[:12]}-{path.name}"
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
+
+
+def write_video(frames: np.ndarray, path: str | os.PathLike, fps: float = 30.0) -> Path:
+    """Write frames as a video; the format follows the suffix (``.mp4`` or ``.gif``).
+
+    :param frames: ``(N, H, W, 3)`` uint8 frames (H and W even for MP4).
+    :param path: where to write; the file is replaced atomically.
+    :param fps: playback rate (GIFs store whole milliseconds per frame, so it is approximate).
+    :returns: the path written.
+    :raises RenderError: MP4 was asked for and ``imageio-ffmpeg`` is not installed.
+    :raises ValueError: an unknown suffix or badly shaped frames.
+    """
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in VIDEO_FORMATS:
+        raise ValueError(f"video format {path.suffix!r} is not supported; use one of {VIDEO_FORMATS}")
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) == 0:
+        raise ValueError(f"frames must be (N, H, W, 3) with N >= 1, got {frames.shape}")
+    import imageio.v2 as imageio
+
+    if fmt == "mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401 - the writer imageio uses for MP4
+        except ImportError:
+            raise RenderError(
+                "writing MP4 needs imageio-ffmpeg: pip install 'ipd-zoo[render]' (or write a .gif)"
+            ) from None
+
+        def write(tmp: Path) -> None:
+            # macro_block_size=2: keep the frame size as it is (libx264 only needs even sizes).
+            with imageio.get_writer(tmp, format="FFMPEG", fps=fps, macro_block_size=2, codec="libx264",
+                                    pixelformat="yuv420p", output_params=["-loglevel", "error"]) as writer:
+                for frame in frames:
+                    writer.append_data(frame)
+    else:
+
+        def write(tmp: Path) -> None:
+            duration_ms = max(20, int(round(1000.0 / fps)))  # most viewers ignore shorter delays
+            imageio.mimwrite(tmp, list(frames), format="GIF", duration=duration_ms, loop=0)
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _replace_atomically(path, write)
+    return path
+
+
+def _strip_row(episode: Episode, count: int, crop: int, left: float, scale: float | None, width: int) -> np.ndarray:
+    """One row: ``count`` snapshots of the episode pasted at their x position (or evenly)."""
+    frames = episode.frames
+    height, frame_w = frames.shape[1:3]
+    crop = min(crop, frame_w)
+    picks = np.unique(np.linspace(0, len(frames) - 1, count).round().astype(int))
+    row = np.full((height, width, 3), 255, dtype=np.uint8)
+    for n, i in enumerate(picks):
+        if scale is not None and episode.x is not None:
+            at = int(round((episode.x[i] - left) * scale))
+        else:
+            at = int(round(n * (width - crop) / max(1, len(picks) - 1)))
+        at = min(max(at, 0), width - crop)
+        c0 = (frame_w - crop) // 2  # the tracking camera keeps the body in the middle
+        row[:, at : at + crop] = frames[i, :, c0 : c0 + crop]
+    return row
+
+
+def motion_strip(
+    episodes: Sequence[Episode],
+    path: str | os.PathLike,
+    *,
+    labels: Sequence[str] | None = None,
+    snapshots: int = 10,
+    crop: int | None = None,
+    max_width: int = 2400,
+    title: str | None = None,
+) -> Path:
+    """Save a motion strip: one row per episode, snapshots placed by the distance travelled.
+
+    All rows share one horizontal scale (pixels per metre), so a member that went further
+    reaches further right. Where an episode has no x position, its snapshots are spaced
+    evenly in time. A red line marks where the constraint would have fired.
+
+    :param episodes: the episodes, one row each (frames of equal height).
+    :param path: the PNG to write (replaced atomically).
+    :param labels: one name per row (default ``member 0``, ``member 1``, ...).
+    :param snapshots: snapshots per row.
+    :param crop: width in pixels of each snapshot, cut from the middle of the frame
+        (default: half the frame width).
+    :param max_width: width in pixels of the widest row.
+    :param title: a title above the rows.
+    :returns: the path written.
+    """
+    if not episodes:
+        raise ValueError("motion_strip needs at least one episode")
+    if snapshots < 1:
+        raise ValueError(f"snapshots must be >= 1, got {snapshots}")
+    labels = list(labels) if labels is not None else [f"member {i}" for i in range(len(episodes))]
+    if len(labels) != len(episodes):
+        raise ValueError(f"{len(labels)} labels for {len(episodes)} episodes")
+    heights = {e.frames.shape[1] for e in episodes}
+    if len(heights) != 1:
+        raise ValueError(f"the episodes' frames differ in height: {sorted(heights)}")
+    frame_w = episodes[0].frames.shape[2]
+    crop = frame_w // 2 if crop is None else int(crop)
+    has_x = all(e.x is not None for e in episodes)
+    left = min(float(e.x.min()) for e in episodes) if has_x else 0.0
+    right = max(float(e.x.max()) for e in episodes) if has_x else 0.0
+    span = right - left
+    if has_x and span > 1e-6:
+        scale = (max_width - crop) / span
+        width = max_width
+    else:  # nobody moved (or no positions): space snapshots in time
+        scale, width = None, max_width
+    rows = [_strip_row(e, snapshots, crop, left, scale, width) for e in episodes]
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    height = rows[0].shape[0]
+    inches_w = width / 200
+    fig, axes = plt.subplots(len(rows), 1, figsize=(inches_w, len(rows) * height / 200 + 0.6), squeeze=False)
+    for ax, row, episode, label in zip(axes[:, 0], rows, episodes, labels):
+        ax.imshow(row, aspect="equal")
+        ax.set_yticks([])
+        ax.set_ylabel(label, rotation=0, ha="right", va="center")
+        ax.set_xticks([])
+        if episode.fired_x is not None and scale is not None:
+            where = (episode.fired_x - left) * scale + crop / 2
+            ax.axvline(where, color="red", lw=2)
+            ax.text(where, 4, f" constraint fires at step {episode.fired_step}", color="red", va="top", fontsize=8)
+        ax.set_title(
+            f"{label}: return {episode.episode_return:.0f}, {episode.length} steps"
+            + (f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""),
+            fontsize=8,
+            loc="left",
+        )
+    if scale is not None:
+        axes[-1, 0].set_xlabel(f"x position: {span:.2f} m across (from {left:.2f} m)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    from ipd_zoo.store.atomic import atomic_write_bytes
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path

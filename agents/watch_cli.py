@@ -1,0 +1,191 @@
+"""Command line of ``scripts/watch.py`` (also installed as ``ipd-watch``): film a population.
+
+    ipd-watch runs/hopper-ipd/population                 # every member
+    ipd-watch runs/hopper-ipd/population --member 2      # one member, by index or name
+
+For each member: one deterministic episode rendered off-screen, written as a video
+(``member_NNN.mp4`` or ``.gif``), and one motion strip of all the filmed members
+(``motion_strip.png``). Against ``--peers`` (default: the other members of the store) the
+uniqueness constraint is measured at the store's threshold, and the strip marks where it
+would have ended the episode. Errors are one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import NoReturn, Sequence
+
+__all__ = ["build_parser", "main"]
+
+PEER_CHOICES = ("others", "earlier", "none")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _size(text: str) -> int:
+    value = _positive(text)
+    if value < 16 or value % 2:
+        raise argparse.ArgumentTypeError(f"frame sizes must be even and at least 16, got {value}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage itself is in --help)."""
+
+    def error(self, message: str) -> NoReturn:
+        _fail(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ipd-watch`` argument parser (every flag documented)."""
+    p = _Parser(
+        prog="ipd-watch",
+        description="Render the members of a population store off-screen: one video per member "
+        "and a motion strip of them all, with where the uniqueness constraint would have fired.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("store", type=Path, help="population store directory (a run's DIR/population)")
+    p.add_argument("--member", action="append", default=None,
+                   help="member to film, by index or name (repeat for several; default: all)")
+    p.add_argument("--peers", default="others",
+                   help="what each member is measured against: 'others' (the other members), "
+                   "'earlier' (members before it, as in training), 'none', or another store's directory")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="r0 of the constraint (default: the threshold the members were trained with, "
+                   "else the task's default)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default: watch/ next to the store, i.e. inside its run directory)")
+    p.add_argument("--format", choices=("mp4", "gif"), default="mp4", help="video format")
+    p.add_argument("--seed", type=int, default=0, help="seed of each episode's reset")
+    p.add_argument("--max-steps", type=_positive, default=None,
+                   help="stop each episode after this many steps (default: the task's time limit)")
+    p.add_argument("--width", type=_size, default=320, help="frame width in pixels")
+    p.add_argument("--height", type=_size, default=240, help="frame height in pixels")
+    p.add_argument("--every", type=_positive, default=1, help="keep every N-th frame (a shorter, faster video)")
+    p.add_argument("--snapshots", type=_positive, default=10, help="snapshots per member in the motion strip")
+    p.add_argument("--shadows", action="store_true", help="render shadows and reflections (slow without a GPU)")
+    return p
+
+
+def _fail(message: str) -> NoReturn:
+    print(f"ipd-watch: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _select(store, wanted: Sequence[str] | None) -> list:
+    members = store.members()
+    if not members:
+        _fail(f"{store.path} holds no members")
+    if not wanted:
+        return members
+    chosen = []
+    for key in wanted:
+        try:
+            chosen.append(store[int(key)] if key.lstrip("-").isdigit() else store[key])
+        except (KeyError, IndexError):
+            names = ", ".join(f"{m.index} ({m.name})" for m in members)
+            _fail(f"no member {key!r} in {store.path}; members: {names}")
+    return chosen
+
+
+def _threshold(args: argparse.Namespace, store) -> float:
+    if args.threshold is not None:
+        if not args.threshold >= 0:
+            _fail(f"--threshold must be >= 0, got {args.threshold}")
+        return args.threshold
+    recorded = {m.metadata.get("threshold") for m in store.members()} - {None}
+    if len(recorded) == 1:
+        return float(recorded.pop())
+    from agents.training import default_threshold
+
+    return default_threshold(store.task)
+
+
+#: ConstraintSpec settings a member's recorded ``constraint_spec`` may pass on (r0 is chosen apart).
+_SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
+
+
+def _constraint_settings(member) -> dict:
+    """The constraint the member was trained under (rule, tS, b, votes, metric), if recorded."""
+    recorded = member.metadata.get("constraint_spec")
+    if not isinstance(recorded, dict):
+        return {}
+    return {key: recorded[key] for key in _SPEC_KEYS if key in recorded}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Run ``ipd-watch``; exits with status 2 and a one-line message on bad input."""
+    args = build_parser().parse_args(argv)
+    from ipd_zoo import Population, PopulationError
+
+    from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, write_video
+
+    try:
+        store = Population(args.store)
+    except PopulationError as exc:
+        _fail(str(exc))
+    if store.task is None:
+        _fail(f"{store.path} holds no members")
+    chosen = _select(store, args.member)
+    everyone = store.members()
+    external = None
+    if args.peers not in PEER_CHOICES:
+        try:
+            external = Population(args.peers)
+        except PopulationError as exc:
+            _fail(f"--peers: {exc}")
+        if external.task != store.task:
+            _fail(f"--peers {args.peers} holds a population of {external.task}, not {store.task}")
+    threshold = _threshold(args, store)
+    try:
+        check_gl()
+    except RenderError as exc:
+        _fail(str(exc))
+
+    out = args.out if args.out is not None else store.path.parent / "watch"
+    episodes, labels = [], []
+    for member in chosen:
+        if external is not None:
+            peers = external.peers()
+        elif args.peers == "others":
+            peers = [m.policy for m in everyone if m.name != member.name]
+        elif args.peers == "earlier":
+            peers = [m.policy for m in everyone if m.index < member.index]
+        else:
+            peers = []
+        try:
+            episode = record_episode(
+                member.policy, store.task, seed=args.seed, max_steps=args.max_steps, width=args.width,
+                height=args.height, every=args.every, peers=peers, threshold=threshold if peers else None,
+                constraint=_constraint_settings(member), shadows=args.shadows,
+            )
+            video = write_video(episode.frames, out / f"{member.name}.{args.format}", fps=episode.fps)
+        except (RenderError, ValueError) as exc:
+            _fail(f"{member.name}: {exc}")
+        if not peers:
+            verdict = "no peers to compare with"
+        elif episode.fired_step is None:
+            verdict = f"constraint (r0 = {threshold:g}, {len(peers)} peers) never fires"
+        else:
+            verdict = f"constraint (r0 = {threshold:g}, {len(peers)} peers) would fire at step {episode.fired_step}"
+        moved = f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""
+        print(f"{member.name}: return {episode.episode_return:.1f}, {episode.length} steps{moved}; {verdict}; {video}")
+        episodes.append(episode)
+        labels.append(member.name)
+    strip = motion_strip(episodes, out / "motion_strip.png", labels=labels, snapshots=args.snapshots,
+                         title=f"{store.task}: {store.path}")
+    print(f"motion strip: {strip}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""``scripts/watch.py`` and :mod:`agents.reporting.rendering`: videos and motion strips rendered
+off-screen from a small store of untrained policies, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import ctypes.util
+import io
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from agents.reporting import rendering
+from ipd_zoo import FrozenMLP, Population
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = "Hopper-v5"
+OBS, ACT = 11, 3
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _still() -> FrozenMLP:
+    """A policy that always answers the zero action (Hopper stands for over 100 steps)."""
+    return FrozenMLP((np.zeros((OBS, ACT)),), (np.zeros(ACT),), ("tanh",))
+
+
+def _gl_works() -> bool:
+    try:
+        rendering.check_gl()
+    except rendering.RenderError:
+        return False
+    return True
+
+
+needs_gl = pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
+
+
+@pytest.fixture
+def store(tmp_path, make_mlp) -> Population:
+    """Three members: two identical still policies (distance 0) and a random one."""
+    pop = Population(tmp_path / "run" / "population", task=TASK, create=True)
+    pop.freeze(_still(), metadata={"threshold": 0.6})
+    pop.freeze(_still(), metadata={"threshold": 0.6})
+    pop.freeze(make_mlp(3, OBS, ACT, hidden=(16,)), metadata={"threshold": 0.6})
+    return pop
+
+
+def _watch(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "watch.py"), *args],
+        capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})},
+    )
+
+
+def _one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+@pytest.mark.slow  # ~15 s: two subprocess start-ups and 60 rendered frames
+@needs_gl
+def test_watch_writes_a_video_and_a_strip(store):
+    out = store.path.parent / "watch"
+    done = _watch(str(store.path), "--member", "0", "--member", "2", "--max-steps", "30")
+    assert done.returncode == 0, done.stderr
+    # member 0 has an identical twin among its peers: d = 0 < r0, the cumulative rule fires at tS.
+    assert "member_000: " in done.stdout and "would fire at step 20" in done.stdout.splitlines()[0]
+    video = out / "member_000.mp4"
+    reader = imageio.get_reader(video, format="FFMPEG")
+    frames = [frame for frame in reader]
+    reader.close()
+    assert len(frames) == 31  # s_0 .. s_30
+    assert frames[0].shape == (240, 320, 3) and frames[0].std() > 5  # a picture, not a blank
+    strip = (out / "motion_strip.png").read_bytes()
+    assert strip[:8] == PNG_SIGNATURE
+    image = imageio.imread(io.BytesIO(strip))
+    assert image.ndim == 3 and image.shape[0] > 2 * 100 and image.shape[1] >= 1000
+    assert not (out / "member_001.mp4").exists()
+
+
+@needs_gl
+def test_episode_frames_positions_and_gif(store, tmp_path):
+    policy = store[0].policy
+    twin = store[1].policy
+    episode = rendering.record_episode(policy, TASK, max_steps=24, every=4, peers=[twin], threshold=0.6,
+                                       width=64, height=48)
+    assert list(episode.steps) == [0, 4, 8, 12, 16, 20, 24] and episode.length == 24
+    assert episode.frames.shape == (7, 48, 64, 3) and episode.frames.dtype == np.uint8
+    assert episode.fired_step == 20 and episode.fired_x == pytest.approx(episode.x[5], abs=1e-9)
+    assert np.all(episode.uniqueness == 0.0)
+    # The average rule fires only after tS: one step later.
+    average = rendering.record_episode(policy, TASK, max_steps=24, every=24, peers=[twin], threshold=0.6,
+                                       width=64, height=48, constraint={"rule": "average"})
+    assert average.fired_step == 21
+    gif = rendering.write_video(episode.frames, tmp_path / "m.gif", fps=episode.fps)
+    assert len(imageio.mimread(gif)) == 7
+    alone = rendering.record_episode(policy, TASK, max_steps=5, width=64, height=48)
+    assert alone.fired_step is None and alone.uniqueness is None
+    strip = rendering.motion_strip([episode, alone], tmp_path / "strip.png", labels=["a", "b"], snapshots=3)
+    assert strip.read_bytes()[:8] == PNG_SIGNATURE
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]  # atomic writes left nothing
+
+
+def test_missing_store_is_one_line_and_creates_nothing(tmp_path):
+    missing = tmp_path / "runs" / "typo" / "population"
+    _one_line_error(_watch(str(missing)), "no population store at", str(missing))
+    assert not (tmp_path / "runs").exists()
+
+
+def test_run_directory_gets_a_hint(store):
+    run = store.path.parent
+    _one_line_error(_watch(str(run)), f"did you mean {store.path}")
+    assert not (run / "watch").exists()
+
+
+def test_unknown_member(store, capsys):
+    _one_line_error(_watch(str(store.path), "--member", "7"), "no member '7'", "member_002")
+    _in_process_error(capsys, [str(store.path), "--member", "nobody"], "no member 'nobody'")
+    assert not (store.path.parent / "watch").exists()
+
+
+def _in_process_error(capsys, argv: list[str], fragment: str) -> None:
+    """The same command line through ``main`` in this process (no interpreter start-up)."""
+    from agents.watch_cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1 and fragment in err[0], err
+
+
+@pytest.mark.parametrize(
+    "flags, fragment",
+    [(["--width", "17"], "--width"), (["--max-steps", "0"], "--max-steps"), (["--format", "avi"], "--format"),
+     (["--peers", "/no/such/store"], "--peers: no population store at /no/such/store")],
+)
+def test_bad_flags_are_one_line(store, capsys, flags, fragment):
+    _in_process_error(capsys, [str(store.path), *flags], fragment)
+    assert not (store.path.parent / "watch").exists()
+
+
+def test_missing_gl_library_is_one_line(store):
+    absent = [b for b, lib in (("osmesa", "OSMesa"), ("egl", "EGL")) if not ctypes.util.find_library(lib)]
+    if not absent:
+        pytest.skip("both EGL and OSMesa are installed: no missing library to name")
+    backend = absent[0]
+    done = _watch(str(store.path), env={"MUJOCO_GL": backend})
+    _one_line_error(done, f"MUJOCO_GL={backend}", "apt-get install")
+    assert not (store.path.parent / "watch").exists()
+
+
+def test_every_flag_has_help():
+    from agents.watch_cli import build_parser
+
+    for action in build_parser()._actions:
+        assert action.help, action.option_strings or action.dest
