@@ -1,0 +1,172 @@
+"""The paper's population measures, as pure functions of a run's metrics and uniqueness figures.
+
+* **selection window**: the official checkpoint score ``mean_return x (1 - early_ratio)``,
+  taken over enough whole finished episodes (at least ``min_steps`` steps and ``min_episodes``
+  episodes, the trailing iterations pooled) that one lucky episode cannot pick a checkpoint;
+* **success** (paper Section 5.2): a member succeeds if its training return, as a
+  ``window``-iteration rolling mean, reaches at any point the plain-PPO population's mean final
+  training return on the same task; the **success rate** is the fraction of members that do;
+* **relative uniqueness** (paper Fig. 3): a population's mean uniqueness divided by the
+  plain-PPO population's mean pairwise uniqueness on the same task (above 1: more diverse
+  than independent seeds).
+
+Rows are ``metrics.csv`` rows of one member (dicts with ``episode_return_mean``,
+``episode_length_mean``, ``episodes`` and ``early_ratio`` per PPO iteration); empty cells and
+NaN mean "no episode finished".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = [
+    "WindowScore",
+    "selection_scores",
+    "rolling_mean",
+    "final_training_return",
+    "reached",
+    "success_rate",
+    "relative_uniqueness",
+    "training_early_ratio",
+]
+
+
+def _number(value: Any) -> float:
+    if value is None or value == "":
+        return math.nan
+    return float(value)
+
+
+def _count(value: Any) -> int:
+    x = _number(value)
+    return int(x) if math.isfinite(x) else 0
+
+
+@dataclass(frozen=True)
+class WindowScore:
+    """The score of the checkpoint at the end of one iteration, over its trailing window."""
+
+    iteration: int  #: the iteration whose checkpoint is scored
+    score: float  #: ``mean_return x (1 - early_ratio)`` over the window
+    mean_return: float
+    early_ratio: float
+    episodes: int  #: finished episodes behind the score
+    steps: float  #: environment steps of those episodes
+    first_iteration: int  #: the oldest iteration pooled into the window
+
+
+def selection_scores(
+    rows: Sequence[Mapping[str, Any]], *, min_steps: int = 2048, min_episodes: int = 10
+) -> list[WindowScore]:
+    """Score every iteration's checkpoint over the episodes finished in it and just before it.
+
+    The window of iteration ``i`` pools iterations ``i, i-1, ...`` until it holds at least
+    ``min_steps`` steps and ``min_episodes`` episodes; iterations whose window cannot be
+    filled (early in training) get no score. A longer window favours policies that are good
+    for a while over a lucky batch; the pooled episodes come from the last few policies, the
+    price of scoring with training episodes only.
+    """
+    if min_steps < 0 or min_episodes < 1:
+        raise ValueError(f"min_steps must be >= 0 and min_episodes >= 1, got {min_steps}, {min_episodes}")
+    n = [_count(r["episodes"]) for r in rows]
+    ret = [_number(r["episode_return_mean"]) for r in rows]
+    length = [_number(r["episode_length_mean"]) for r in rows]
+    early = [_number(r["early_ratio"]) for r in rows]
+    scores = []
+    for i, row in enumerate(rows):
+        episodes, steps, ret_sum, early_sum = 0, 0.0, 0.0, 0.0
+        for j in range(i, -1, -1):
+            if n[j]:
+                episodes += n[j]
+                steps += n[j] * length[j]
+                ret_sum += n[j] * ret[j]
+                early_sum += n[j] * early[j]
+            if episodes >= min_episodes and steps >= min_steps:
+                mean_return, early_ratio = ret_sum / episodes, early_sum / episodes
+                scores.append(
+                    WindowScore(
+                        iteration=int(_number(row["iteration"])),
+                        score=mean_return * (1.0 - early_ratio),
+                        mean_return=mean_return,
+                        early_ratio=early_ratio,
+                        episodes=episodes,
+                        steps=steps,
+                        first_iteration=int(_number(rows[j]["iteration"])),
+                    )
+                )
+                break
+    return scores
+
+
+def rolling_mean(values: Sequence[float], window: int = 5) -> np.ndarray:
+    """Trailing mean over the last ``window`` finite values (shorter at the start); NaN stays NaN
+    until the first finite value."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    out = np.full(len(values), math.nan)
+    recent: list[float] = []
+    for i, v in enumerate(values):
+        v = _number(v)
+        if math.isfinite(v):
+            recent = (recent + [v])[-window:]
+        if recent:
+            out[i] = float(np.mean(recent))
+    return out
+
+
+def _returns(rows: Sequence[Mapping[str, Any]]) -> list[float]:
+    return [_number(r["episode_return_mean"]) for r in rows]
+
+
+def final_training_return(rows: Sequence[Mapping[str, Any]], window: int = 5) -> float:
+    """A member's final training return: the rolling mean at its last iteration."""
+    curve = rolling_mean(_returns(rows), window)
+    if not len(curve) or not math.isfinite(curve[-1]):
+        raise ValueError("the member finished no training episode")
+    return float(curve[-1])
+
+
+def reached(rows: Sequence[Mapping[str, Any]], bar: float, window: int = 5) -> bool:
+    """Whether the member's rolling training return reaches ``bar`` at any iteration."""
+    curve = rolling_mean(_returns(rows), window)
+    return bool(np.any(curve[np.isfinite(curve)] >= bar))
+
+
+def success_rate(
+    members: Iterable[Sequence[Mapping[str, Any]]], ppo_members: Iterable[Sequence[Mapping[str, Any]]], window: int = 5
+) -> tuple[float, list[bool], float]:
+    """``(rate, per-member success, bar)``: the bar is the PPO population's mean final training return.
+
+    :param members: each member's metrics rows.
+    :param ppo_members: each member's rows of the same task's plain-PPO population.
+    """
+    ppo = [final_training_return(rows, window) for rows in ppo_members]
+    if not ppo:
+        raise ValueError("the plain-PPO baseline population has no members")
+    bar = float(np.mean(ppo))
+    flags = [reached(rows, bar, window) for rows in members]
+    if not flags:
+        raise ValueError("the population has no members")
+    return sum(flags) / len(flags), flags, bar
+
+
+def relative_uniqueness(population_uniqueness: float, ppo_pairwise_uniqueness: float) -> float:
+    """``population_uniqueness / ppo_pairwise_uniqueness`` (paper Fig. 3)."""
+    if not (math.isfinite(ppo_pairwise_uniqueness) and ppo_pairwise_uniqueness > 0):
+        raise ValueError(f"the plain-PPO population's pairwise uniqueness must be > 0, got {ppo_pairwise_uniqueness}")
+    return float(population_uniqueness) / float(ppo_pairwise_uniqueness)
+
+
+def training_early_ratio(rows: Sequence[Mapping[str, Any]]) -> float:
+    """Fraction of all the member's training episodes that the constraint ended (NaN if none finished)."""
+    episodes = early = 0.0
+    for r in rows:
+        n = _number(r["episodes"])
+        if math.isfinite(n) and n > 0:
+            episodes += n
+            early += n * _number(r["early_ratio"])
+    return early / episodes if episodes else math.nan
