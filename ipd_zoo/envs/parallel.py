@@ -10,7 +10,6 @@ shared with every other view.
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any, Callable, Mapping, Sequence
 
@@ -22,6 +21,7 @@ from pettingzoo import ParallelEnv
 from ..core.constraint import ConstraintSpec, VoteRule
 from ..peers import ExternalPeer
 from . import infos as packing
+from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .tasks import make_task, probe_step_info
 
@@ -100,9 +100,17 @@ class SocialInfluenceEnv(ParallelEnv):
         render_mode: str | None = None,
         **task_kwargs: Any,
     ):
-        spec = _resolve_spec(peers, constraint, threshold, start_step, bound, metric, vote_rule, enforce)
-        if max_cycles is not None and (isinstance(max_cycles, bool) or int(max_cycles) != max_cycles or max_cycles < 1):
-            raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
+        spec = resolve_spec(
+            peers,
+            constraint,
+            threshold=threshold,
+            start_step=start_step,
+            bound=bound,
+            metric=metric,
+            vote_rule=vote_rule,
+            enforce=enforce,
+        )
+        _check_max_cycles(max_cycles)
         _check_render_mode(render_mode)
         peers = resolve_peers(peers, task if isinstance(task, str) else None)
         if not peers_as_agents and any(isinstance(p, ExternalPeer) for p in peers):
@@ -127,6 +135,14 @@ class SocialInfluenceEnv(ParallelEnv):
         self.max_cycles = None if max_cycles is None else int(max_cycles)
         self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=False)
 
+        self._declare_agents(obs_space, act_space)
+        self._step_keys = probe_step_info(self.task)
+        self.agents: list[str] = []
+        self._obs: np.ndarray | None = None
+        self._t = 0
+
+    def _declare_agents(self, obs_space: spaces.Space, act_space: spaces.Space) -> None:
+        """Agent names and their spaces, one cached object each (PettingZoo checks identity)."""
         self.peer_agents = [f"peer_{j}" for j in range(self.num_peers)]
         self.possible_agents = [LEARNER] + (self.peer_agents if self.peers_as_agents else [])
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
@@ -134,11 +150,6 @@ class SocialInfluenceEnv(ParallelEnv):
         self._known = set(self._obs_spaces) | set(self.peer_agents)
         self._external_names = {self.peer_agents[j]: j for j in np.flatnonzero(self._pipeline.external)}
         self.state_space = obs_space
-        self._step_keys = probe_step_info(self.task)
-
-        self.agents: list[str] = []
-        self._obs: np.ndarray | None = None
-        self._t = 0
         self._zeros = dict.fromkeys(self.possible_agents[1:], 0.0)
 
     # ------------------------------------------------------------------ spaces
@@ -198,7 +209,7 @@ class SocialInfluenceEnv(ParallelEnv):
         obs = self._obs
         mu = self._learner_action.resolve(executed, obs, explicit)
         if mu is None:
-            mu = self._one_hot(executed) if self.discrete else executed
+            mu = one_hot(executed, self.act_dim) if self.discrete else executed
         elif explicit is None and mu is not self._learner_action.pending:
             mu = self._check_mu(mu, "learner_policy's action")
         result = self._pipeline.step(obs[None], mu, supplied)
@@ -267,82 +278,25 @@ class SocialInfluenceEnv(ParallelEnv):
 
     def _external_action(self, action: Any, agent: str) -> np.ndarray:
         if self.discrete:
-            array = np.asarray(action)
-            if array.ndim == 0:
-                return self._one_hot(self._check_learner_action(action, agent))
-            return self._check_probabilities(array, agent)
-        return self._check_vector(action, f"{agent}'s action")
+            if np.ndim(action) == 0:
+                return one_hot(self._check_learner_action(action, agent), self.act_dim)
+            return check_probabilities(action, (self.act_dim,), agent)
+        return check_box_action(action, (self.act_dim,), f"{agent}'s action")
 
     def _check_learner_action(self, action: Any, agent: str = LEARNER) -> np.ndarray:
         if self.discrete:
-            array = np.asarray(action)
-            if array.shape != () or not np.issubdtype(array.dtype, np.integer):
-                raise ValueError(f"{agent}'s action must be an integer, got {action!r}")
-            if not 0 <= int(array) < self.act_dim:
-                raise ValueError(f"{agent}'s action {int(array)} is outside Discrete({self.act_dim})")
-            return array
-        return self._check_vector(action, f"{agent}'s action")
+            return check_discrete_action(action, self.act_dim, (), f"{agent}'s action")
+        return check_box_action(action, (self.act_dim,), f"{agent}'s action")
 
     def _check_mu(self, action: Any, what: str) -> np.ndarray:
         if self.discrete:
-            return self._check_probabilities(action, what)
-        return self._check_vector(action, what)
-
-    def _check_vector(self, action: Any, what: str) -> np.ndarray:
-        array = np.asarray(action)
-        if array.shape != (self.act_dim,):
-            raise ValueError(f"{what} has shape {array.shape}, expected ({self.act_dim},)")
-        if array.dtype.kind not in "fiu":
-            raise TypeError(f"{what} must be numeric, got dtype {array.dtype}")
-        # One reduction instead of isfinite + all; the sum is only non-finite if an entry is
-        # (or on overflow, which the exact check below then clears).
-        if not math.isfinite(np.add.reduce(array, axis=None)) and not np.isfinite(array).all():
-            raise ValueError(f"{what} contains NaN or infinite values: {array}")
-        return array
-
-    def _check_probabilities(self, probs: Any, what: str) -> np.ndarray:
-        array = self._check_vector(probs, f"{what} probabilities").astype(np.float64)
-        if (array < 0).any() or abs(array.sum() - 1.0) > 1e-5:
-            raise ValueError(f"{what} probabilities must be non-negative and sum to 1, got {array}")
-        return array
-
-    def _one_hot(self, action: Any) -> np.ndarray:
-        out = np.zeros(self.act_dim)
-        out[int(action)] = 1.0
-        return out
+            return check_probabilities(action, (self.act_dim,), what)
+        return check_box_action(action, (self.act_dim,), what)
 
 
-def _resolve_spec(peers, constraint, threshold, start_step, bound, metric, vote_rule, enforce) -> ConstraintSpec:
-    """The spec, requiring a threshold whenever there are peers to compare with."""
-    if not isinstance(constraint, ConstraintSpec) and threshold is None and _has_peers(peers):
-        raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
-    if threshold is not None and not isinstance(constraint, ConstraintSpec) and not _has_peers(peers):
-        import warnings
-
-        warnings.warn(
-            "a threshold was given but there are no peers: the constraint never fires and this is the plain "
-            "task (check the peers you meant to pass)",
-            UserWarning,
-            stacklevel=4,
-        )
-    return ConstraintSpec.resolve(
-        constraint,
-        threshold=threshold,
-        start_step=start_step,
-        bound=bound,
-        metric=metric,
-        vote_rule=vote_rule,
-        enforce=enforce,
-    )
-
-
-def _has_peers(peers: Any) -> bool:
-    if isinstance(peers, (str, os.PathLike)):
-        return True
-    try:
-        return len(peers) > 0
-    except TypeError:
-        return True
+def _check_max_cycles(max_cycles: Any) -> None:
+    if max_cycles is not None and (isinstance(max_cycles, bool) or int(max_cycles) != max_cycles or max_cycles < 1):
+        raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
 
 
 def _check_render_mode(render_mode: str | None) -> None:

@@ -21,6 +21,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..core.constraint import ConstraintSpec, VoteRule
 from ..peers import ExternalPeer
+from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .infos import vector_infos
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .split_vector import SplitVectorEnv
@@ -124,9 +125,8 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         peers = resolve_peers(peers, task_id)
         if any(isinstance(p, ExternalPeer) for p in peers):
             raise ValueError("the vector env needs every peer held by the env (no ExternalPeer)")
-        if not isinstance(constraint, ConstraintSpec) and threshold is None and peers:
-            raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
-        spec = ConstraintSpec.resolve(
+        spec = resolve_spec(
+            peers,
             constraint,
             threshold=threshold,
             start_step=start_step,
@@ -220,23 +220,13 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
         k = self.num_envs
         if self.discrete:
-            if actions.shape != (k,) or not np.issubdtype(actions.dtype, np.integer):
-                raise ValueError(f"actions must be {k} integers, got shape {actions.shape} dtype {actions.dtype}")
-            if ((actions < 0) | (actions >= self.act_dim)).any():
-                raise ValueError(f"actions outside Discrete({self.act_dim}): {actions}")
-            return np.eye(self.act_dim)[actions]
-        if actions.shape != (k, self.act_dim):
-            raise ValueError(f"actions has shape {actions.shape}, expected {(k, self.act_dim)}")
-        if not np.isfinite(actions).all():
-            raise ValueError("actions contains NaN or infinite values")
-        return actions
+            return one_hot(check_discrete_action(actions, self.act_dim, (k,), "actions"), self.act_dim)
+        return check_box_action(actions, (k, self.act_dim), "actions")
 
     def _check_mu(self, mu: np.ndarray, what: str) -> np.ndarray:
-        if mu.shape != (self.num_envs, self.act_dim):
-            raise ValueError(f"{what} has shape {mu.shape}, expected {(self.num_envs, self.act_dim)}")
-        if not np.isfinite(mu).all():
-            raise ValueError(f"{what} contains NaN or infinite values")
-        return mu
+        if self.discrete:
+            return check_probabilities(mu, (self.num_envs, self.act_dim), what)
+        return check_box_action(mu, (self.num_envs, self.act_dim), what)
 
     def render(self):
         return self.envs.render()

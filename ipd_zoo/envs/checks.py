@@ -1,0 +1,80 @@
+"""Input checks shared by every view: one message for one mistake, whichever view made it."""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from typing import Any
+
+import numpy as np
+
+from ..core.constraint import ConstraintSpec
+
+__all__ = ["check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "resolve_spec"]
+
+
+def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``action`` as an array of ``shape``, numeric and finite; else a ``ValueError``/``TypeError`` naming ``what``."""
+    array = np.asarray(action)
+    if array.shape != shape:
+        raise ValueError(f"{what} has shape {array.shape}, expected {shape}")
+    if array.dtype.kind not in "fiu":
+        raise TypeError(f"{what} must be numeric, got dtype {array.dtype}")
+    # One reduction instead of isfinite + all; the sum is only non-finite if an entry is
+    # (or on overflow, which the exact check then clears).
+    if not math.isfinite(np.add.reduce(array, axis=None)) and not np.isfinite(array).all():
+        raise ValueError(f"{what} contains NaN or infinite values: {array}")
+    return array
+
+
+def check_discrete_action(action: Any, n: int, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """Integer action(s) of ``shape`` inside ``Discrete(n)``."""
+    array = np.asarray(action)
+    if array.shape != shape or not np.issubdtype(array.dtype, np.integer):
+        raise ValueError(f"{what} must be {'an integer' if not shape else f'integers of shape {shape}'}, got {action!r}")
+    if ((array < 0) | (array >= n)).any():
+        raise ValueError(f"{what} {array.tolist()} is outside Discrete({n})")
+    return array
+
+
+def check_probabilities(probs: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """Action probabilities of ``shape``: non-negative, summing to 1 along the last axis."""
+    array = check_box_action(probs, shape, f"{what} probabilities").astype(np.float64)
+    if (array < 0).any() or (np.abs(array.sum(axis=-1) - 1.0) > 1e-5).any():
+        raise ValueError(f"{what} probabilities must be non-negative and sum to 1, got {array}")
+    return array
+
+
+def one_hot(actions: Any, n: int) -> np.ndarray:
+    """Integer action(s) as one-hot vector(s) over ``n`` actions (for D_TV against probabilities)."""
+    return np.eye(n)[np.asarray(actions, dtype=np.int64)]
+
+
+def resolve_spec(peers: Any, constraint: ConstraintSpec | str | None, **settings: Any) -> ConstraintSpec:
+    """The constraint spec of a view, requiring a threshold whenever there are peers to compare with.
+
+    A threshold given with no peers is legal (the plain task) but almost always a mistake
+    (a typo'd store, an empty list): it warns.
+    """
+    given_as_spec = isinstance(constraint, ConstraintSpec)
+    threshold = settings.get("threshold")
+    if not given_as_spec and threshold is None and _has_peers(peers):
+        raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
+    if not given_as_spec and threshold is not None and not _has_peers(peers):
+        warnings.warn(
+            "a threshold was given but there are no peers: the constraint never fires and this is the plain "
+            "task (check the peers you meant to pass)",
+            UserWarning,
+            stacklevel=4,
+        )
+    return ConstraintSpec.resolve(constraint, **settings)
+
+
+def _has_peers(peers: Any) -> bool:
+    if isinstance(peers, (str, os.PathLike)):
+        return True
+    try:
+        return len(peers) > 0
+    except TypeError:
+        return True
