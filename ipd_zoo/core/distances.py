@@ -10,7 +10,7 @@ Everything is vectorised over states; the leading axes are batch axes.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 

@@ -46,7 +46,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import math
 import os
 import re
 import shutil
@@ -57,6 +56,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from .jsonio import dumps, to_jsonable
 from .atomic import TMP_PREFIX as _TMP
 from .atomic import atomic_write_bytes as _atomic_write
 from .atomic import fsync_dir as _fsync_dir
@@ -235,18 +235,7 @@ class Population:
         self._load()
         index = max((m.index for m in self._members.values()), default=-1) + 1
         name = f"member_{index:03d}" if name is None else name
-        if not isinstance(name, str) or not _NAME_RE.match(name):
-            raise PopulationError(
-                f"member name {name!r} is not allowed: use 1-128 letters, digits, '_', '.', '-' (not starting with '.', '_' or '-')"
-            )
-        if name in self._members:
-            raise PopulationError(f"member {name!r} already exists in population {self._path}")
-        for key, got in (("obs_dim", frozen.obs_dim), ("act_dim", frozen.act_dim)):
-            stored = getattr(self, "_" + key)
-            if stored is not None and stored != got:
-                raise PopulationError(
-                    f"member {name!r}: policy has {key}={got}, but population {self._path} holds {key}={stored}"
-                )
+        self._check_new_member(name, frozen)
         if metadata is not None and not isinstance(metadata, Mapping):
             raise TypeError(f"metadata must be a mapping, got {type(metadata).__name__}")
         meta = _jsonable(dict(metadata or {}), f"member {name!r}: metadata")
@@ -260,6 +249,33 @@ class Population:
             "metadata": meta,
             "sha256": hashlib.sha256(weights).hexdigest(),
         }
+        self._write_member_files(name, weights, record)
+        member = Member(name, index, frozen, meta, bool(promote))
+        self._commit(
+            {**self._members, name: member},
+            task=task,
+            obs_dim=frozen.obs_dim,
+            act_dim=frozen.act_dim,
+        )
+        self._records[name] = record
+        return _public(member)
+
+    def _check_new_member(self, name: Any, frozen: FrozenMLP) -> None:
+        if not isinstance(name, str) or not _NAME_RE.match(name):
+            raise PopulationError(
+                f"member name {name!r} is not allowed: use 1-128 letters, digits, '_', '.', '-' (not starting with '.', '_' or '-')"
+            )
+        if name in self._members:
+            raise PopulationError(f"member {name!r} already exists in population {self._path}")
+        for key, got in (("obs_dim", frozen.obs_dim), ("act_dim", frozen.act_dim)):
+            stored = getattr(self, "_" + key)
+            if stored is not None and stored != got:
+                raise PopulationError(
+                    f"member {name!r}: policy has {key}={got}, but population {self._path} holds {key}={stored}"
+                )
+
+    def _write_member_files(self, name: str, weights: bytes, record: dict) -> None:
+        """The member's folder, written aside and moved into place whole (not yet in the manifest)."""
         members_dir = self._path / MEMBERS_DIR
         members_dir.mkdir(exist_ok=True)
         tmp = members_dir / f"{_TMP}{name}-{uuid.uuid4().hex[:12]}"
@@ -275,16 +291,6 @@ class Population:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         _fsync_dir(members_dir)
-
-        member = Member(name, index, frozen, meta, bool(promote))
-        self._commit(
-            {**self._members, name: member},
-            task=task,
-            obs_dim=frozen.obs_dim,
-            act_dim=frozen.act_dim,
-        )
-        self._records[name] = record
-        return _public(member)
 
     def promote(self, name: str) -> None:
         """Add a member to the peer set.
@@ -538,27 +544,11 @@ def _public(member: Member) -> Member:
 
 
 def _jsonable(value: Any, where: str) -> Any:
-    """Convert to plain JSON types (numpy -> Python, non-finite floats -> None) or raise."""
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    elif isinstance(value, np.generic):
-        value = value.item()
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        out = {}
-        for key, item in value.items():
-            if not isinstance(key, str):
-                raise PopulationError(f"{where} has a non-string key {key!r}")
-            out[str(key)] = _jsonable(item, f"{where}[{key!r}]")
-        return out
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(item, f"{where}[{i}]") for i, item in enumerate(value)]
-    if isinstance(value, os.PathLike):
-        return os.fspath(value)
-    raise PopulationError(f"{where} is a {type(value).__name__}, which cannot be stored as JSON")
+    """Plain JSON types (the project's one rule, :mod:`~ipd_zoo.store.jsonio`), or a PopulationError."""
+    try:
+        return to_jsonable(value, where)
+    except TypeError as exc:
+        raise PopulationError(str(exc)) from None
 
 
 def _is_int(value: Any, minimum: int) -> bool:
@@ -574,7 +564,7 @@ def _check_dim(value: Any, name: str) -> int | None:
 
 
 def _dumps(data: Any) -> bytes:
-    return (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8")
+    return dumps(data)
 
 
 def _npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
