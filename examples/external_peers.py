@@ -4,7 +4,9 @@
 
 ``ipd_zoo.ExternalPeer()`` marks a peer whose action arrives in ``step``'s action dict; the
 environment still measures distances, keeps uniqueness, collects votes and ends the episode.
-Here the "framework" is a pair of torch policies evaluated in one batch per step.
+Here the "framework" is a pair of torch policies evaluated in one batch per step. Everything
+is seeded (torch's weights, the exploration noise, the task's reset), so the output is the same
+every run; the threshold is the project's default for the task (1.3 for HalfCheetah).
 """
 
 from __future__ import annotations
@@ -14,14 +16,19 @@ import torch
 import torch.nn as nn
 
 import ipd_zoo
+from agents.training import default_threshold
+
+TASK = "HalfCheetah-v5"
 
 
 def main() -> None:
     torch.manual_seed(0)
+    rng = np.random.default_rng(0)  # the exploration noise
+    threshold = default_threshold(TASK)
     env = ipd_zoo.parallel_env(
-        "HalfCheetah-v5",
+        TASK,
         peers=[ipd_zoo.ExternalPeer(), ipd_zoo.ExternalPeer()],
-        threshold=1.5,
+        threshold=threshold,
         vote_rule="all",  # end only when both peers vote
     )
     obs_dim = env.observation_space("learner").shape[0]
@@ -36,7 +43,7 @@ def main() -> None:
         with torch.no_grad():
             mu = learner(obs).numpy()
             peer_0, peer_1 = frozen(obs).numpy().reshape(2, act_dim)  # both peers in one call
-        actions = {"learner": mu + 0.1 * np.random.randn(act_dim), "peer_0": peer_0, "peer_1": peer_1}
+        actions = {"learner": mu + 0.1 * rng.standard_normal(act_dim), "peer_0": peer_0, "peer_1": peer_1}
         observations, rewards, terminations, truncations, infos = env.step(actions, deterministic_action=mu)
         votes += [infos["peer_0"]["vote"], infos["peer_1"]["vote"]]
         steps += 1
@@ -44,7 +51,8 @@ def main() -> None:
         why = "the uniqueness constraint"
     else:
         why = "the time limit (a truncation)" if truncations["learner"] else "the task"
-    print(f"episode of {steps} steps ended by {why}; U = {infos['learner']['uniqueness']:.3f}; "
+    print(f"{TASK}, r0 = {threshold:g}: episode of {steps} steps ended by {why}; "
+          f"U = {infos['learner']['uniqueness']:.3f}; "
           f"steps with a vote: peer_0 {votes[0]}, peer_1 {votes[1]}")
 
 

@@ -22,7 +22,6 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.reporting.evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness  # noqa: E402
 from ipd_zoo import Population, PopulationError, population_distance  # noqa: E402
 from ipd_zoo.store.atomic import atomic_write_bytes  # noqa: E402
 
@@ -78,6 +77,9 @@ def main() -> None:
         if ref.task != store.task:
             _fail(f"the reference population is of {ref.task}, not {store.task}")
         reference = [m.policy for m in ref.members()]
+    # Imported only now: agents loads torch, which would slow every error above by seconds.
+    from agents.reporting.evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
+
     members = store.members()
     evals = [evaluate_policy(m.policy, store.task, args.episodes, seed=args.seed + i) for i, m in enumerate(members)]
     matrix = population_uniqueness([m.policy for m in members], [e.states for e in evals])
