@@ -96,13 +96,15 @@ class Method:
 METHODS: dict[str, Method] = {
     m.name: m
     for m in (
-        Method("ppo", "independent seeds, no peers", False, False, _task_reward, 1, ppo_gradient),
-        Method("ipd", "episodes end when the member acts too much like the earlier ones", True, True,
-               _task_reward, 1, ppo_gradient),
-        Method("wsr", "reward r + w (U - r0), episodes never end by the constraint", True, False,
-               _weighted_sum, 1, ppo_gradient),
-        Method("tnb", "task and novelty gradients combined along their bisector", True, False,
-               _task_and_novelty, 2, bisector_gradient),
+        Method(name="ppo", summary="independent seeds, no peers",
+               has_peers=False, enforce=False, streams=_task_reward, num_values=1, gradient_step=ppo_gradient),
+        Method(name="ipd", summary="episodes end when the member acts too much like the earlier ones",
+               has_peers=True, enforce=True, streams=_task_reward, num_values=1, gradient_step=ppo_gradient),
+        Method(name="wsr", summary="reward r + w (U - r0), episodes never end by the constraint",
+               has_peers=True, enforce=False, streams=_weighted_sum, num_values=1, gradient_step=ppo_gradient),
+        Method(name="tnb", summary="task and novelty gradients combined along their bisector",
+               has_peers=True, enforce=False, streams=_task_and_novelty, num_values=2,
+               gradient_step=bisector_gradient),
     )
 }
 

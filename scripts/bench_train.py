@@ -14,16 +14,15 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 import warnings
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents import PPO, PPOConfig  # noqa: E402
-from ipd_zoo import FrozenMLP, SocialInfluenceVectorEnv, make_vector_task  # noqa: E402
+from agents import PPO, PPOConfig
+from ipd_zoo import FrozenMLP, SocialInfluenceVectorEnv, make_vector_task
+from ipd_zoo.core.constraint import ConstraintSpec
 
 
 def observation_stats(env_id: str, steps: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +66,7 @@ def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str
     envs = SocialInfluenceVectorEnv(
         make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False),
         peers,
-        threshold=0.0,  # never fires: same dynamics as plain PPO, only the peers' cost is added
+        constraint=ConstraintSpec(threshold=0.0),  # never fires: plain PPO's dynamics plus the peers' cost
     )
     ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed)
     t = time.perf_counter()

@@ -9,9 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium.vector import AutoresetMode
 
 from agents import PPO, PPOConfig, bisector
 from agents.training import PopulationConfig, PopulationRun, train_population
@@ -88,6 +90,73 @@ def test_truncation_bootstraps_but_termination_does_not():
     m = ppo.train_iteration()
     assert m["episodes"] == 2  # two 50-step episodes ended inside the 64-step batch
     assert m["early_ratio"] == 0.0
+    envs.close()
+
+
+def _plain_hopper(num_envs: int, **kwargs) -> gym.vector.SyncVectorEnv:
+    return gym.vector.SyncVectorEnv([lambda: gym.make("Hopper-v5")] * num_envs, **kwargs)
+
+
+def test_ppo_trains_on_a_plain_gymnasium_vector_env():
+    """No social env: no uniqueness (nan), no constraint ends (early ratio 0), and PPO still learns."""
+    envs = _plain_hopper(2, autoreset_mode=AutoresetMode.SAME_STEP)
+    cfg = PPOConfig(num_envs=2, num_steps=64, num_minibatches=2, update_epochs=1)
+    ppo = PPO(envs, cfg, total_timesteps=3 * 128, seed=0)
+    before = [p.detach().clone() for p in ppo.agent.parameters()]
+    metrics = [ppo.train_iteration() for _ in range(ppo.num_iterations)]
+    envs.close()
+    assert [m["global_step"] for m in metrics] == [128, 256, 384]
+    assert all(math.isnan(m["uniqueness_mean"]) for m in metrics)
+    assert sum(m["episodes"] for m in metrics) > 0  # random Hopper episodes last ~20-60 steps
+    assert all(m["early_ratio"] == 0.0 for m in metrics if m["episodes"])
+    assert all(math.isfinite(m["policy_loss"]) and math.isfinite(m["value_loss"]) for m in metrics)
+    assert any(not torch.equal(a, b) for a, b in zip(before, ppo.agent.parameters()))
+
+
+def test_ppo_refuses_other_autoreset_modes_and_discrete_actions():
+    envs = _plain_hopper(2)  # Gymnasium's default: NEXT_STEP
+    with pytest.raises(ValueError, match=r"autoreset_mode=AutoresetMode\.SAME_STEP"):
+        PPO(envs, PPOConfig(num_envs=2, num_steps=64, num_minibatches=2), total_timesteps=128)
+    envs.close()
+    discrete = gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")], autoreset_mode=AutoresetMode.SAME_STEP)
+    with pytest.raises(ValueError, match="Box"):
+        PPO(discrete, PPOConfig(num_envs=1, num_steps=64, num_minibatches=2), total_timesteps=128)
+    discrete.close()
+
+
+class _RecordingVectorEnv(gym.vector.SyncVectorEnv):
+    """A plain vector env that takes the learner's deterministic actions, as the social env does."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.deterministic: list[np.ndarray] = []
+        self.executed: list[np.ndarray] = []
+
+    def set_deterministic_actions(self, actions):
+        self.deterministic.append(np.array(actions))
+
+    def step(self, actions):
+        self.executed.append(np.array(actions))
+        return super().step(actions)
+
+
+def test_ppo_hands_the_tanh_mean_over_before_each_step():
+    envs = _RecordingVectorEnv([lambda: gym.make("Hopper-v5")] * 2, autoreset_mode=AutoresetMode.SAME_STEP)
+    ppo = PPO(envs, PPOConfig(num_envs=2, num_steps=8, num_minibatches=2, update_epochs=1), total_timesteps=16)
+    ppo.train_iteration()
+    envs.close()
+    assert len(envs.deterministic) == len(envs.executed) == 8
+    means, executed = np.stack(envs.deterministic), np.stack(envs.executed)
+    assert np.abs(means).max() < 1.0  # a tanh mean, not a sample
+    assert not np.allclose(means, executed)  # the executed actions carry the sampling noise
+
+
+def test_reward_stream_hook_must_match_the_value_heads():
+    envs = _plain_hopper(2, autoreset_mode=AutoresetMode.SAME_STEP)
+    cfg = PPOConfig(num_envs=2, num_steps=8, num_minibatches=2, update_epochs=1)
+    ppo = PPO(envs, cfg, total_timesteps=16, reward_streams=lambda r, u: [r], num_values=2)
+    with pytest.raises(ValueError, match="1 streams for 2 value heads"):
+        ppo.train_iteration()
     envs.close()
 
 

@@ -1,0 +1,96 @@
+"""The method registry: each method's peers, constraint, reward streams and PPO settings, declared once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from agents import METHODS, PPOConfig, get_method
+from agents.gradient_steps import LossSettings, bisector, bisector_gradient, ppo_gradient
+from agents.methods import ShapingSettings, novelty
+from agents.ppo import ActorCritic
+from helpers import small_population_config
+
+REWARD = np.array([1.0, -2.0, 0.5])
+UNIQUENESS = np.array([0.9, np.inf, 0.2])  # the second episode has no peer to be unique against
+SHAPING = ShapingSettings(weight=0.5, novelty_offset=0.6)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_gives_one_stream_per_value_head(name):
+    method = get_method(name)
+    streams = method.reward_streams(SHAPING)(REWARD, UNIQUENESS)
+    assert len(streams) == method.num_values
+    assert all(s.shape == REWARD.shape and np.isfinite(s).all() for s in streams)
+
+
+def test_the_table_of_methods():
+    got = {m.name: (m.has_peers, m.enforce, m.num_values, m.gradient_step) for m in METHODS.values()}
+    assert got == {
+        "ppo": (False, False, 1, ppo_gradient),
+        "ipd": (True, True, 1, ppo_gradient),
+        "wsr": (True, False, 1, ppo_gradient),
+        "tnb": (True, False, 2, bisector_gradient),
+    }
+
+
+def test_ppo_and_ipd_learn_from_the_task_reward_alone():
+    for name in ("ppo", "ipd"):
+        (stream,) = get_method(name).reward_streams(SHAPING)(REWARD, UNIQUENESS)
+        np.testing.assert_array_equal(stream, REWARD)
+
+
+def test_wsr_adds_the_weighted_novelty_where_uniqueness_is_measured():
+    (stream,) = get_method("wsr").reward_streams(SHAPING)(REWARD, UNIQUENESS)
+    np.testing.assert_allclose(stream, [1.0 + 0.5 * 0.3, -2.0, 0.5 + 0.5 * (0.2 - 0.6)])
+    (unshaped,) = get_method("wsr").reward_streams(ShapingSettings(weight=0.0))(REWARD, UNIQUENESS)
+    np.testing.assert_array_equal(unshaped, REWARD)
+
+
+def test_tnb_learns_the_task_reward_and_the_novelty_apart():
+    task, nov = get_method("tnb").reward_streams(SHAPING)(REWARD, UNIQUENESS)
+    np.testing.assert_array_equal(task, REWARD)
+    np.testing.assert_allclose(nov, [0.3, 0.0, -0.4])
+    np.testing.assert_array_equal(novelty(np.array([np.nan, 1.0]), 0.25), [0.0, 0.75])
+
+
+def test_unknown_method_names_the_known_ones():
+    with pytest.raises(ValueError, match="unknown method 'dqn'; expected one of ppo, ipd, wsr, tnb"):
+        get_method("dqn")
+
+
+@pytest.mark.parametrize("name, enforce", [("ppo", False), ("ipd", True), ("wsr", False), ("tnb", False)])
+def test_the_method_not_the_user_decides_enforce(tmp_path, name, enforce):
+    config = small_population_config(tmp_path, method=name, vote_rule="majority", metric="l1", bound=0.3)
+    spec = config.constraint_spec(threshold=0.7)
+    assert (spec.enforce, spec.threshold, spec.vote_rule, spec.metric, spec.bound) == (enforce, 0.7, "majority", "l1", 0.3)
+
+
+def test_novelty_offset_is_the_threshold_unless_set(tmp_path):
+    assert small_population_config(tmp_path).shaping(0.7) == ShapingSettings(weight=0.5, novelty_offset=0.7)
+    assert small_population_config(tmp_path, novelty_offset=0.0, weight=2.0).shaping(0.7) == ShapingSettings(2.0, 0.0)
+
+
+def test_bisector_gradient_moves_the_actor_along_the_bisector():
+    torch.manual_seed(0)
+    agent = ActorCritic(4, 2, PPOConfig(actor_hidden=(8,), critic_hidden=(8,)), num_values=2)
+    b = 16
+    obs = torch.randn(b, 4)
+    mean, value = agent.actor(obs), agent.critic(obs)
+    actions = (mean + torch.randn(b, 2)).detach()
+    old_logp = torch.randn(b)
+    adv, ret, old_value = torch.randn(b, 2), torch.randn(b, 2), value.detach() + 0.1
+    settings = LossSettings(clip=0.2, ent_coef=0.0, vf_coef=0.5, clip_vloss=True)
+    inputs = (mean, agent.log_std, value, actions, old_logp, adv, ret, old_value)
+    bisector_gradient(agent, inputs, settings)
+    got = torch.cat([p.grad.reshape(-1) for p in agent.actor_parameters()])
+
+    from agents.ppo_loss import reference_ppo_loss
+
+    params = agent.actor_parameters()
+    _, pg, _, _, _ = reference_ppo_loss(agent.actor(obs), agent.log_std, agent.critic(obs), *inputs[3:], *settings)
+    g_task = torch.cat([g.reshape(-1) for g in torch.autograd.grad(pg[0], params, retain_graph=True)])
+    g_nov = torch.cat([g.reshape(-1) for g in torch.autograd.grad(pg[1], params)])
+    torch.testing.assert_close(got, bisector(g_task, g_nov))
+    assert agent.critic[0].weight.grad is not None  # both value heads learn
