@@ -1,0 +1,271 @@
+"""The report's matplotlib figures, each from plain numbers (no run files read here).
+
+* :func:`uniqueness_vs_return` - paper Fig. 3: relative uniqueness against return, a point per member;
+* :func:`return_boxes` - paper Fig. 5: the members' returns per method, a box each;
+* :func:`learning_curves` - training return (rolling mean) with the early-termination ratio;
+* :func:`uniqueness_heatmap` - ``D^rho`` between every pair of members of a task.
+
+Every figure is one PNG written atomically, drawn with the Agg backend (no display needed), at
+a resolution that keeps it small (about 100 KB).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ipd_zoo.store.atomic import atomic_write_bytes  # noqa: E402
+
+__all__ = [
+    "DPI",
+    "METHOD_COLORS",
+    "MemberCurve",
+    "method_color",
+    "uniqueness_vs_return",
+    "return_boxes",
+    "learning_curves",
+    "uniqueness_heatmap",
+    "save_figure",
+    "compact_png",
+]
+
+#: One colour per method, the same in every figure (PPO, the baseline, in grey).
+METHOD_COLORS = {"ppo": "#7f7f7f", "ipd": "#d62728", "wsr": "#1f77b4", "tnb": "#2ca02c"}
+#: Pixels per inch of every figure (a panel of 5 x 4 inches is 400 x 320 pixels).
+DPI = 80
+
+
+def method_color(method: str) -> str:
+    """The method's colour (a fixed one for the known methods, black otherwise).
+
+    :param method: the method's name.
+    """
+    return METHOD_COLORS.get(method, "black")
+
+
+def compact_png(data: bytes) -> bytes:
+    """The PNG re-encoded with a 256-colour palette when that is smaller (plots and renders
+    lose nothing visible; files shrink three- to five-fold).
+
+    :param data: a PNG file's bytes.
+    """
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as image:
+        paletted = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        buffer = io.BytesIO()
+        paletted.save(buffer, format="PNG", optimize=True)
+    smaller = buffer.getvalue()
+    return smaller if len(smaller) < len(data) else data
+
+
+def save_figure(fig: plt.Figure, path: Path | str) -> Path:
+    """Save ``fig`` as PNG at ``path`` (atomically) and close it.
+
+    :param fig: the figure.
+    :param path: the file to write; its folder is created.
+    :returns: the path written.
+    """
+    path = Path(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    plt.close(fig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, compact_png(buffer.getvalue()))
+    return path
+
+
+def _panels(count: int, width: float = 5.0, height: float = 4.0, max_cols: int = 3) -> tuple[plt.Figure, list]:
+    cols = min(count, max_cols)
+    rows = math.ceil(count / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    flat = list(axes.flat)
+    for ax in flat[count:]:
+        ax.set_visible(False)
+    return fig, flat[:count]
+
+
+def uniqueness_vs_return(
+    points: Mapping[str, Mapping[str, tuple[Sequence[float], Sequence[float]]]],
+    path: Path | str,
+    *,
+    notes: Mapping[str, str] | None = None,
+) -> Path:
+    """Paper Fig. 3: a point per member at (relative uniqueness, evaluation return), a panel per task.
+
+    :param points: ``{task: {method: (relative uniquenesses, returns)}}``, one entry per member.
+    :param path: the PNG to write.
+    :param notes: ``{task: text}`` written in a panel that has no points (e.g. no PPO baseline).
+    """
+    notes = notes or {}
+    fig, axes = _panels(len(points))
+    for ax, (task, by_method) in zip(axes, points.items()):
+        drawn = False
+        for method, (xs, ys) in by_method.items():
+            pairs = [(x, y) for x, y in zip(xs, ys) if x is not None and y is not None]
+            if not pairs:
+                continue
+            x, y = zip(*pairs)
+            ax.scatter(x, y, s=40, color=method_color(method), edgecolors="black", linewidths=0.5,
+                       label=method.upper(), zorder=3)
+            drawn = True
+        if not drawn:
+            ax.text(0.5, 0.5, notes.get(task, "no members to show"), transform=ax.transAxes, ha="center",
+                    va="center", wrap=True)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        else:
+            ax.axvline(1.0, color="black", ls="--", lw=1, label="PPO level (x = 1)")
+            ax.legend(fontsize=8, loc="best")
+        ax.set_xlabel("relative uniqueness (D^ρ to own population / PPO's)")
+        ax.set_ylabel("evaluation return (mean over episodes)")
+        ax.set_title(f"{task}: uniqueness vs return")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Each point is one member; right of the dashed line: more distinct than independent PPO seeds")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def return_boxes(returns: Mapping[str, Mapping[str, Sequence[float]]], path: Path | str) -> Path:
+    """Paper Fig. 5: a box of the members' evaluation returns per method, a panel per task.
+
+    :param returns: ``{task: {method: member returns}}``.
+    :param path: the PNG to write.
+    """
+    fig, axes = _panels(len(returns))
+    for ax, (task, by_method) in zip(axes, returns.items()):
+        methods = [m for m, values in by_method.items() if len(values)]
+        data = [np.asarray(by_method[m], dtype=float) for m in methods]
+        if data:
+            boxes = ax.boxplot(data, patch_artist=True, widths=0.6, showmeans=True,
+                               meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black"})
+            ax.set_xticks(range(1, len(methods) + 1), [m.upper() for m in methods])
+            for patch, method in zip(boxes["boxes"], methods):
+                patch.set_facecolor(method_color(method))
+                patch.set_alpha(0.6)
+            for i, values in enumerate(data, start=1):  # the members themselves, jittered
+                jitter = np.linspace(-0.12, 0.12, len(values)) if len(values) > 1 else np.zeros(1)
+                ax.scatter(i + jitter, values, s=12, color="black", zorder=3)
+        ax.set_xlabel("method")
+        ax.set_ylabel("evaluation return (mean over episodes)")
+        ax.set_title(f"{task}: members' returns")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("Box: quartiles of the members' returns; line: median; diamond: mean; dots: members")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+@dataclass
+class MemberCurve:
+    """One member's training curve."""
+
+    label: str
+    steps: np.ndarray  #: environment steps at the end of each iteration
+    returns: np.ndarray  #: training return, already smoothed (NaN before the first episode)
+    early_ratio: np.ndarray  #: fraction of episodes the constraint ended, smoothed like the returns (NaN: none yet)
+
+
+def _early_band(members: Sequence[MemberCurve]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per iteration (the members' common steps), the min, mean and max of their early ratios."""
+    if not members:
+        return (np.zeros(0),) * 4
+    length = min(len(c.steps) for c in members)
+    ratios = np.stack([np.asarray(c.early_ratio[:length], dtype=float) for c in members])
+    finite_any = np.isfinite(ratios).any(axis=0)
+    steps = np.asarray(members[0].steps[:length])[finite_any]
+    ratios = ratios[:, finite_any]
+    if not ratios.size:
+        return (np.zeros(0),) * 4
+    return steps, np.nanmin(ratios, axis=0), np.nanmean(ratios, axis=0), np.nanmax(ratios, axis=0)
+
+
+def learning_curves(
+    curves: Mapping[str, Sequence[MemberCurve]],
+    path: Path | str,
+    *,
+    title: str,
+    window: int,
+) -> Path:
+    """Training return of each member against steps, a panel per method; early ratio on a twin axis.
+
+    :param curves: ``{panel title (e.g. the method): member curves}``.
+    :param path: the PNG to write.
+    :param title: the figure's title (e.g. the task).
+    :param window: the rolling-mean window the returns were smoothed with (for the axis label).
+    """
+    fig, axes = _panels(len(curves), width=6.0, height=4.0, max_cols=2)
+    cmap = plt.get_cmap("tab10")
+    for ax, (name, members) in zip(axes, curves.items()):
+        twin = ax.twinx()
+        for i, curve in enumerate(members):
+            ax.plot(curve.steps, curve.returns, color=cmap(i % 10), lw=1.2, label=curve.label)
+        steps, low, mean, high = _early_band(members)
+        if len(steps):
+            # One band for the population: ten dotted lines per panel would hide the returns.
+            twin.fill_between(steps, low, high, color="black", alpha=0.08, lw=0)
+            twin.plot(steps, mean, color="black", lw=1.0, ls=":", label="early ratio (mean; band: range)")
+            twin.legend(fontsize=7, loc="upper right")
+        twin.set_ylim(-0.02, 1.02)
+        twin.set_ylabel("early-termination ratio")
+        ax.set_xlabel("environment steps per member")
+        ax.set_ylabel(f"training return ({window}-iter. rolling mean)")
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+        if members:
+            ax.legend(fontsize=7, loc="upper left", ncol=2, framealpha=0.6)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def uniqueness_heatmap(
+    matrix: np.ndarray,
+    labels: Sequence[str],
+    groups: Sequence[tuple[str, int]],
+    path: Path | str,
+    *,
+    title: str,
+    metric: str,
+) -> Path:
+    """``D^rho`` between every pair of members, with a separator and a label per method group.
+
+    :param matrix: ``(N, N)`` distances, rows and columns in the order of ``labels``.
+    :param labels: one name per member.
+    :param groups: ``(method, number of members)`` in order, summing to ``N``.
+    :param path: the PNG to write.
+    :param title: the figure's title.
+    :param metric: the action distance, for the colour bar's label.
+    """
+    n = len(labels)
+    if matrix.shape != (n, n) or sum(size for _, size in groups) != n:
+        raise ValueError(f"a {matrix.shape} matrix for {n} labels in groups {list(groups)}")
+    side = min(12.0, 3.5 + 0.3 * n)
+    fig, ax = plt.subplots(figsize=(side + 1.5, side))
+    image = ax.imshow(matrix, cmap="viridis", interpolation="nearest")
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label=f"D^ρ: mean {metric} action distance")
+    ticks = range(n)
+    fontsize = 8 if n <= 30 else 6
+    ax.set_xticks(ticks, labels, rotation=90, fontsize=fontsize)
+    ax.set_yticks(ticks, labels, fontsize=fontsize)
+    start = 0
+    for method, size in groups:
+        if start:
+            ax.axhline(start - 0.5, color="white", lw=2)
+            ax.axvline(start - 0.5, color="white", lw=2)
+        ax.text(start + size / 2 - 0.5, -0.8, method.upper(), ha="center", va="bottom", fontsize=10,
+                fontweight="bold", color=method_color(method))
+        start += size
+    ax.set_xlabel("member (method, index)")
+    ax.set_ylabel("member (method, index)")
+    ax.set_title(title, pad=22)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,278 @@
+"""``scripts/report.py`` (:mod:`agents.reporting.report`): the report of a grid of population runs.
+
+A tiny grid (Hopper-v5, PPO and IPD, 2 members of 2048 steps each) is trained once for the
+module; the report's numbers are checked against figures recomputed here from the run files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+from helpers import small_population_config
+
+from agents import train_population
+from agents.reporting import figures
+from agents.reporting.grid_runs import GridError, load_grid
+from agents.reporting.report import RenderSettings, TableRow, pooled_uniqueness, what_it_shows, write_report
+from ipd_zoo import Population, uniqueness_matrix
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = "Hopper-v5"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory) -> Path:
+    """``grid/Hopper-v5/{ppo,ipd}``: two tiny populations (a few seconds each)."""
+    root = tmp_path_factory.mktemp("report") / "grid"
+    for method in ("ppo", "ipd"):
+        config = small_population_config(root / TASK / method, method=method, checkpoint_every=10)
+        train_population(config, log=lambda line: None)
+    return root
+
+
+@pytest.fixture(scope="module")
+def report(grid, tmp_path_factory) -> Path:
+    """The report of :func:`grid`, written by the real command line without rendering."""
+    out = tmp_path_factory.mktemp("report_out")
+    done = _report(str(grid), "--out", str(out), "--no-render")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _report(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), *args],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+
+
+def _one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+# ---------------------------------------------------------------------------------------- recomputed by hand
+def _metrics(run: Path) -> dict[int, list[dict[str, str]]]:
+    with open(run / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out: dict[int, list[dict[str, str]]] = {}
+    for r in rows:
+        out.setdefault(int(r["member"]), []).append(r)
+    return out
+
+
+def _trailing_means(values: list[float], window: int = 5) -> list[float]:
+    """The 5-iteration trailing mean of the finite values, at every iteration (NaN before any)."""
+    seen, out = [], []
+    for v in values:
+        if math.isfinite(v):
+            seen.append(v)
+        out.append(float(np.mean(seen[-window:])) if seen else math.nan)
+    return out
+
+
+def _returns(rows: list[dict[str, str]]) -> list[float]:
+    return [float(r["episode_return_mean"]) if r["episode_return_mean"] else math.nan for r in rows]
+
+
+def _evaluation_returns(run: Path) -> list[float]:
+    return [float(np.load(path)["returns"].mean()) for path in sorted((run / "eval").glob("member_*.npz"))]
+
+
+def _mean_pairwise(run: Path) -> float:
+    """Mean off-diagonal D^rho of the population, each row on its own member's evaluation states."""
+    members = Population(run / "population").members()
+    states = [np.load(run / "eval" / f"{m.name}.npz")["states"] for m in members]
+    matrix = uniqueness_matrix([m.policy for m in members], states)
+    return float(matrix[~np.eye(len(members), dtype=bool)].mean())
+
+
+def _csv_rows(report: Path) -> dict[tuple[str, str], dict[str, str]]:
+    with open(report / "table1.csv", newline="") as fh:
+        return {(r["task"], r["method"]): r for r in csv.DictReader(fh)}
+
+
+# ---------------------------------------------------------------------------------------- tests
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE, path
+    assert len(data) < 150_000, f"{path.name} is {len(data)} bytes"
+    image = imageio.imread(io.BytesIO(data))
+    assert image.ndim == 3 and image.shape[2] in (3, 4) and image.std() > 1, path  # a picture, not a blank
+    return image.shape[1], image.shape[0]
+
+
+@pytest.mark.slow  # ~15 s: trains the module's grid (two populations) and starts the command line
+def test_report_writes_markdown_table_and_figures(report):
+    text = (report / "report.md").read_text()
+    assert "## Table 1" in text and "Motion strips were not rendered (`--no-render`)" in text
+    linked = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", text)
+    assert sorted(linked) == sorted(p.name for p in report.glob("*.png"))
+    dpi = figures.DPI
+    expected = {  # width x height in inches of each figure, as figures.py lays them out
+        "fig3_uniqueness_vs_return.png": (5.0, 4.0),  # one task: one panel
+        "fig5_return_boxes.png": (5.0, 4.0),
+        f"learning_curves_{TASK}.png": (12.0, 4.0),  # two methods side by side
+        f"uniqueness_{TASK}.png": (3.5 + 0.3 * 4 + 1.5, 3.5 + 0.3 * 4),  # four members
+    }
+    assert set(expected) == set(linked)
+    for name, (w, h) in expected.items():
+        assert _png_size(report / name) == (round(w * dpi), round(h * dpi)), name
+    # Each figure has a caption saying what to look at, and the paragraph judges IPD per task.
+    assert text.count("\n*") >= len(linked)
+    assert re.search(rf"\*\*{TASK}\*\*: .*IPD against the paper's bar .*Overall: \*\*(met|not met)\*\*", text)
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_table_numbers_equal_the_run_files(grid, report):
+    rows = _csv_rows(report)
+    ppo_run, ipd_run = grid / TASK / "ppo", grid / TASK / "ipd"
+    ipd = rows[(TASK, "ipd")]
+
+    returns = _evaluation_returns(ipd_run)
+    assert float(ipd["return_mean"]) == pytest.approx(np.mean(returns), rel=1e-9)
+    assert float(ipd["return_std"]) == pytest.approx(np.std(returns), rel=1e-9)
+    table = (report / "report.md").read_text()
+    assert f"| {TASK} | IPD | 2 | {np.mean(returns):.1f} ± {np.std(returns):.1f} |" in table
+
+    bar = np.mean([_trailing_means(_returns(r))[-1] for r in _metrics(ppo_run).values()])
+    reached = [any(v >= bar for v in _trailing_means(_returns(r)) if math.isfinite(v))
+               for r in _metrics(ipd_run).values()]
+    assert float(ipd["success_bar"]) == pytest.approx(bar, rel=1e-9)
+    assert float(ipd["success_rate"]) == pytest.approx(np.mean(reached))
+
+    relative = _mean_pairwise(ipd_run) / _mean_pairwise(ppo_run)
+    assert float(ipd["relative_uniqueness"]) == pytest.approx(relative, rel=1e-9)
+    assert float(rows[(TASK, "ppo")]["relative_uniqueness"]) == pytest.approx(1.0)
+
+    early = 0.0
+    for member_rows in _metrics(ipd_run).values():
+        n = np.array([float(r["episodes"] or 0) for r in member_rows])
+        e = np.array([float(r["early_ratio"] or "nan") for r in member_rows])
+        done = n > 0
+        early += (n[done] * e[done]).sum() / n[done].sum() / 2  # mean over the two members
+    assert float(ipd["early_ratio"]) == pytest.approx(early, rel=1e-9, abs=1e-12)
+    assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"] == "best"
+
+
+def test_empty_run_directory_is_one_line(tmp_path):
+    (tmp_path / "runs").mkdir()
+    out = tmp_path / "report"
+    _one_line_error(_report(str(tmp_path / "runs"), "--out", str(out)), "holds no finished populations")
+    assert not out.exists()
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_bad_grids_are_one_line_errors(grid, tmp_path):
+    # A plain-PPO baseline of another task, filed under Walker2d-v5.
+    wrong = tmp_path / "wrong"
+    (wrong / "Walker2d-v5").mkdir(parents=True)
+    os.symlink(grid / TASK / "ppo", wrong / "Walker2d-v5" / "ppo")
+    _one_line_error(_report(str(wrong), "--no-render"), "baseline", "trained on Hopper-v5, not Walker2d-v5")
+    assert not (wrong / "report").exists()
+    # A method directory whose name is no method.
+    unknown = tmp_path / "unknown"
+    (unknown / TASK).mkdir(parents=True)
+    os.symlink(grid / TASK / "ipd", unknown / TASK / "ipd_v2")
+    _one_line_error(_report(str(unknown), "--no-render"), "unknown method directory 'ipd_v2'", "ppo, ipd, wsr, tnb")
+    # One population's run directory instead of the grid (in-process: the same main()).
+    with pytest.raises(GridError, match="one population's run directory; pass the grid directory"):
+        load_grid(grid / TASK / "ipd")
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_task_without_baseline_gets_dashes_and_a_note(grid, tmp_path):
+    alone = tmp_path / "alone"
+    (alone / TASK).mkdir(parents=True)
+    os.symlink(grid / TASK / "ipd", alone / TASK / "ipd")
+    write_report(alone, tmp_path / "out", render=None, log=lambda line: None)
+    text = (tmp_path / "out" / "report.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith(f"| {TASK} | IPD"))
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert cells[4:6] == ["—", "—"] and cells[3] != "—"  # success rate and relative uniqueness; the return stays
+    assert f"no ppo population for {TASK}" in text and "cannot be assessed" in text
+    assert _csv_rows(tmp_path / "out")[(TASK, "ipd")]["success_rate"] == ""
+
+
+def _gl_missing() -> str | None:
+    from agents.reporting import rendering
+
+    try:
+        rendering.check_gl()
+    except rendering.RenderError as exc:
+        return str(exc)
+    return None
+
+
+@pytest.mark.slow  # renders 4 short episodes off-screen
+@pytest.mark.skipif(_gl_missing() is not None, reason=f"agents.reporting.rendering cannot render here: {_gl_missing()}")
+def test_motion_strips_and_videos_render_off_screen(grid, tmp_path):
+    settings = RenderSettings(snapshots=3, width=120, height=90, max_steps=12, videos=True, video_format="gif")
+    write_report(grid, tmp_path, render=settings, log=lambda line: None)
+    text = (tmp_path / "report.md").read_text()
+    for method in ("ppo", "ipd"):
+        strip = tmp_path / f"motion_{TASK}_{method}.png"
+        assert f"]({strip.name})" in text
+        width, height = _png_size(strip)
+        assert height > 2 * 90 // 2 and width > 3 * 120 // 2  # two rows of three snapshots
+        gif = tmp_path / "videos" / TASK / method / "member_001.gif"
+        frames = imageio.mimread(gif)
+        assert 2 <= len(frames) <= 13 and frames[0].shape[:2] == (90, 120)
+    assert "Motion strips were not rendered" not in text
+
+
+def test_what_it_shows_follows_the_numbers():
+    def row(method: str, ret: float, rel: float | None, success: float | None) -> TableRow:
+        return TableRow(task=TASK, method=method, members=3, steps_per_member=100, threshold=0.6, select="best",
+                        return_mean=ret, return_std=1.0, success_rate=success, success_bar=50.0,
+                        relative_uniqueness=rel, uniqueness_mean=None, early_ratio=0.1)
+
+    ppo, wsr = row("ppo", 100.0, 1.0, 0.5), row("wsr", 90.0, 1.2, 1.0)
+    good = row("ipd", 120.0, 1.5, 1.0)
+    (text,) = what_it_shows([ppo, good, wsr])
+    assert "highest mean return is IPD's (120.0)" in text and "highest relative uniqueness is IPD's (1.50)" in text
+    assert text.endswith("Overall: **met**.") and "not met" not in text
+    # WSR more distinct than IPD: the last claim fails, and with it the bar.
+    (text,) = what_it_shows([ppo, replace(good, relative_uniqueness=1.1), wsr])
+    assert "better than WSR on both return and relative uniqueness: not met" in text
+    assert text.endswith("Overall: **not met**.")
+    # Below PPO's mean return, one member short of success.
+    (text,) = what_it_shows([ppo, replace(good, return_mean=99.0, success_rate=2 / 3)])
+    assert "mean return at least PPO's (99.0 vs 100.0): not met" in text and "success rate 1.0 (0.67): not met" in text
+    (text,) = what_it_shows([good])
+    assert "no PPO baseline" in text and "Overall" not in text
+
+
+def test_pooled_uniqueness_is_the_mean_over_the_pooled_states(make_mlp):
+    policies = [make_mlp(seed, 11, 3) for seed in range(3)]
+    rng = np.random.default_rng(0)
+    states = [rng.normal(size=(n, 11)) for n in (40, 70, 25)]
+    pooled = np.concatenate(states)
+    chunked = pooled_uniqueness(policies, states, max_states=10_000, chunk=16)
+    np.testing.assert_allclose(chunked, uniqueness_matrix(policies, pooled), rtol=1e-12)
+    assert np.allclose(chunked, chunked.T) and chunked[0, 1] > 0
+    # Capped: an equal share of each member's states (every 2nd of 40 -> 20, and so on).
+    capped = pooled_uniqueness(policies, states, max_states=60)
+    share = [s[np.linspace(0, len(s) - 1, min(20, len(s))).astype(int)] for s in states]
+    np.testing.assert_allclose(capped, uniqueness_matrix(policies, np.concatenate(share)), rtol=1e-12)
+
+
+def test_load_grid_skips_unfinished_populations(tmp_path):
+    run = tmp_path / "grid" / TASK / "ipd"
+    run.mkdir(parents=True)
+    (run / "run_config.json").write_text("{}")
+    with pytest.raises(GridError, match="no finished populations"):
+        load_grid(tmp_path / "grid")
