@@ -34,7 +34,6 @@ import torch
 import torch.nn as nn
 from gymnasium.vector import AutoresetMode
 
-from ipd_zoo.envs.vector import SocialInfluenceVectorEnv
 from ipd_zoo.peers import FrozenMLP
 
 from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
@@ -205,7 +204,7 @@ class PPO:
 
     def __init__(
         self,
-        envs: gym.vector.VectorEnv | SocialInfluenceVectorEnv,
+        envs: gym.vector.VectorEnv,
         config: PPOConfig,
         total_timesteps: int,
         seed: int = 0,
@@ -445,7 +444,7 @@ def _check_vector_env(envs: Any, num_envs: int) -> None:
     space = envs.single_action_space
     if not isinstance(space, gym.spaces.Box):
         raise ValueError(f"PPO needs Box (continuous) actions, got {space}")
-    metadata = getattr(envs, "metadata", None) or getattr(getattr(envs, "envs", None), "metadata", None) or {}
+    metadata = getattr(envs, "metadata", None) or {}
     mode = metadata.get("autoreset_mode")
     if mode != AutoresetMode.SAME_STEP:
         raise ValueError(
@@ -457,23 +456,18 @@ def _check_vector_env(envs: Any, num_envs: int) -> None:
 
 
 def _bind_step(envs: Any) -> StepFn:
-    """``step(actions, deterministic_actions)`` for this env; only social envs use the second."""
+    """``step(actions, deterministic_actions)`` for this env; only envs that compare actions take the second.
+
+    A social env (:class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv`) takes them through
+    ``set_deterministic_actions``, which Gymnasium's vector wrappers pass on via ``.unwrapped``.
+    """
     set_deterministic = getattr(getattr(envs, "unwrapped", envs), "set_deterministic_actions", None)
-    if set_deterministic is not None:
+    if set_deterministic is None:
+        return lambda actions, mean: envs.step(actions)
 
-        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
-            set_deterministic(mean)
-            return envs.step(actions)
-
-    elif isinstance(envs, SocialInfluenceVectorEnv):
-
-        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
-            return envs.step(actions, deterministic_actions=mean)
-
-    else:
-
-        def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
-            return envs.step(actions)
+    def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
+        set_deterministic(mean)
+        return envs.step(actions)
 
     return step
 

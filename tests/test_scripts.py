@@ -92,3 +92,22 @@ def test_examples_run():
     )
     assert sb3.returncode == 0, sb3.stderr[-3000:]
     assert "ended by the uniqueness constraint" in sb3.stdout
+
+
+def test_compare_metrics_names_the_first_difference(tiny_run, tmp_path):
+    same = _script("compare_metrics.py", str(tiny_run), str(tiny_run))
+    assert "identical apart from timing columns" in same.stdout
+    rows = (tiny_run / "metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    changed = rows[1].split(",")
+    changed[header.index("sps")] = "1"  # timing: ignored
+    changed[header.index("value_loss")] = "123"
+    edited = tmp_path / "metrics.csv"
+    edited.write_text("\n".join([rows[0], ",".join(changed), *rows[2:]]) + "\n")
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "compare_metrics.py"), str(tiny_run / "metrics.csv"), str(edited)],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 1
+    assert "row 1 (member 0, iteration 1), column value_loss" in done.stdout and "'123'" in done.stdout
