@@ -161,3 +161,21 @@ def test_every_flag_has_help():
 
     for action in build_parser()._actions:
         assert action.help, action.option_strings or action.dest
+
+
+def _synthetic(x: np.ndarray) -> rendering.Episode:
+    frames = np.random.default_rng(0).integers(0, 255, size=(len(x), 24, 32, 3), dtype=np.uint8)
+    return rendering.Episode(frames=frames, steps=np.arange(len(x)), x=x, episode_return=0.0, length=len(x) - 1,
+                             terminated=False, fired_step=None, fired_x=None, uniqueness=None, fps=30.0)
+
+
+def test_strip_snapshots_follow_the_distance(tmp_path):
+    runner = _synthetic(np.linspace(0.0, 10.0, 101))
+    stander = _synthetic(np.full(101, 5.0))
+    picks = rendering._snapshot_picks(runner, count=6, gap=1.5)
+    assert picks[0] == 0 and len(picks) <= 6 and np.all(np.diff(runner.x[picks]) >= 2.0 - 1e-9)  # 10 m / 5 gaps
+    assert list(rendering._snapshot_picks(stander, count=6, gap=1.5)) == [0]  # standing still: one picture
+    assert len(rendering._snapshot_picks(runner, count=4, gap=None)) == 4  # no scale: evenly in time
+    out = rendering.motion_strip([runner, stander], tmp_path / "s.png", snapshots=6, crop=16, max_width=400)
+    image = imageio.imread(out)
+    assert image.shape[1] >= 400 and image[..., :3].std() > 0

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes.util
 import io
+import math
 import os
 import uuid
 from dataclasses import dataclass
@@ -73,6 +74,9 @@ def gl_backend() -> str:
     return os.environ.get("MUJOCO_GL", "").strip().lower()
 
 
+_GL_CHECKED: set[str] = set()  # backends that made a context once in this process
+
+
 def check_gl() -> str:
     """Make sure an off-screen GL context can be created; return the backend's name.
 
@@ -80,6 +84,8 @@ def check_gl() -> str:
         message names the library and how to install it (or the other backend to try).
     """
     backend = gl_backend()
+    if backend in _GL_CHECKED:
+        return backend
     if backend not in _GL_LIBRARIES:
         if backend == "glfw":
             return backend  # a window system: nothing we can check without a display
@@ -98,6 +104,7 @@ def check_gl() -> str:
             from mujoco.osmesa import GLContext
         context = GLContext(16, 16)
         context.free()
+        _GL_CHECKED.add(backend)
     except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in many shapes; all mean the same
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RenderError(
@@ -126,6 +133,7 @@ class Episode:
     fired_x: float | None  #: the x position at ``fired_step``
     uniqueness: np.ndarray | None  #: ``(length,)`` the running uniqueness ``U_t`` (None without peers)
     fps: float  #: playback rate at which the video runs in real time
+    px_per_metre: float | None = None  #: the camera's scale at the body (None: not a MuJoCo camera)
 
 
 def _make_task(task: str, width: int, height: int) -> Any:
@@ -151,27 +159,53 @@ def _x_position(env: Any) -> float | None:
     return float(qpos[0])
 
 
-def _plain_rendering(env: Any) -> None:
-    """Switch off shadows and reflections: with software GL they cost 5x the rest of a frame."""
+def _offscreen_viewer(env: Any) -> Any:
+    """Gymnasium's off-screen MuJoCo viewer of ``env`` (made now if need be), or None."""
     renderer = getattr(env.unwrapped, "mujoco_renderer", None)
     if renderer is None:
-        return
+        return None
+    return renderer._get_viewer("rgb_array")  # gymnasium makes it lazily; we need its scene and camera
+
+
+def _plain_rendering(viewer: Any) -> None:
+    """Switch off shadows and reflections: with software GL they cost 5x the rest of a frame."""
     import mujoco
 
-    viewer = renderer._get_viewer("rgb_array")  # gymnasium makes it lazily; we need its scene
     for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
         viewer.scn.flags[flag] = 0
+
+
+def _camera_scale(env: Any, viewer: Any, height: int) -> float | None:
+    """Pixels per metre at the point the camera looks at: ``height`` over the visible height."""
+    model = getattr(env.unwrapped, "model", None)
+    if viewer is None or model is None or viewer.cam.distance <= 0:
+        return None
+    visible = 2.0 * float(viewer.cam.distance) * math.tan(math.radians(float(model.vis.global_.fovy)) / 2)
+    return height / visible if visible > 0 else None
+
+
+def _follow(env: Any, viewer: Any) -> None:
+    """Point the camera at the root body's x, so the body stays in the middle of every frame.
+
+    Gymnasium renders with a free camera whose ``lookat`` stays where the task put it (some
+    tasks' bodies run out of the picture); moving ``lookat`` along x keeps the view's height
+    and angle.
+    """
+    data = getattr(env.unwrapped, "data", None)
+    if viewer is None or data is None or len(data.xpos) < 2:
+        return
+    viewer.cam.lookat[0] = float(data.xpos[1][0])  # body 0 is the world; body 1 the root of the model
 
 
 class _ConstraintWatch:
     """The learner's constraint against frozen peers, measured but never enforced."""
 
-    def __init__(self, peers: Sequence[Policy], threshold: float, **settings: Any):
+    def __init__(self, peers: Sequence[Policy], threshold: float, discrete: bool = False, **settings: Any):
         from ipd_zoo import ConstraintSpec, UniquenessConstraint
 
         self.peers = list(peers)
         spec = ConstraintSpec(threshold=threshold, **settings)
-        self.metric = spec.metric
+        self.metric = "tv" if discrete else spec.metric  # probabilities on Discrete tasks, as the envs do
         self.constraint = UniquenessConstraint(spec, len(self.peers), num_envs=1)
         self.constraint.reset()
 
@@ -199,6 +233,7 @@ def record_episode(
     threshold: float | None = None,
     constraint: dict[str, Any] | None = None,
     shadows: bool = False,
+    follow: bool = True,
 ) -> Episode:
     """Run ``policy`` deterministically for one episode of ``task`` and film it off-screen.
 
@@ -216,6 +251,7 @@ def record_episode(
     :param constraint: further :class:`~ipd_zoo.ConstraintSpec` settings,
         e.g. ``{"rule": "average", "start_step": 20}``.
     :param shadows: render shadows and reflections (slow with software GL).
+    :param follow: keep the camera on the body as it moves (off: the task's own camera).
     :raises RenderError: no off-screen GL, or the task cannot be made.
     :raises ValueError: a bad argument, or peers without a threshold.
     """
@@ -227,17 +263,31 @@ def record_episode(
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     if peers and threshold is None:
         raise ValueError("peers were given without a threshold r0")
-    watch = _ConstraintWatch(peers, threshold, **(constraint or {})) if peers else None
     check_gl()
     env = _make_task(task, width, height)
     try:
-        if not shadows:
-            _plain_rendering(env)
+        from gymnasium import spaces
+
+        discrete = isinstance(env.action_space, spaces.Discrete)
+        watch = _ConstraintWatch(peers, threshold, discrete, **(constraint or {})) if peers else None
+        viewer = _offscreen_viewer(env)
+        if viewer is not None and not shadows:
+            _plain_rendering(viewer)
+
+        def render() -> Any:
+            if follow:
+                _follow(env, viewer)
+            return env.render()
+
         low = getattr(env.action_space, "low", None)
         high = getattr(env.action_space, "high", None)
         fps = float(env.metadata.get("render_fps") or 30)
         obs, _ = env.reset(seed=seed)
-        frames, steps, xs, uniq = [env.render()], [0], [_x_position(env)], []
+        first = render()
+        scale = _camera_scale(env, viewer, height)
+        if not isinstance(first, np.ndarray) or first.ndim != 3:
+            raise RenderError(f"task {task!r} does not render rgb_array frames (render() gave {type(first).__name__})")
+        frames, steps, xs, uniq = [first], [0], [_x_position(env)], []
         total, t, terminated, fired_step, fired_x = 0.0, 0, False, None, None
         while True:
             mu = np.asarray(policy(np.asarray(obs, dtype=np.float64)[None, :]), dtype=np.float64)[0]
@@ -246,13 +296,16 @@ def record_episode(
                 uniq.append(u)
                 if fired and fired_step is None:
                     fired_step, fired_x = t, _x_position(env)
-            action = np.clip(mu, low, high) if low is not None else mu
+            if discrete:  # the policy gives action probabilities: take the likeliest action
+                action = int(np.argmax(mu))
+            else:
+                action = np.clip(mu, low, high) if low is not None else mu
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             t += 1
             done = terminated or truncated or (max_steps is not None and t >= max_steps)
             if t % every == 0 or done:
-                frames.append(env.render())
+                frames.append(render())
                 steps.append(t)
                 xs.append(_x_position(env))
             if done:
@@ -271,6 +324,7 @@ def record_episode(
         fired_x=fired_x,
         uniqueness=np.asarray(uniq) if watch is not None else None,
         fps=fps / every,
+        px_per_metre=scale,
     )
 
 
@@ -334,12 +388,28 @@ def write_video(frames: np.ndarray, path: str | os.PathLike, fps: float = 30.0) 
     return path
 
 
-def _strip_row(episode: Episode, count: int, crop: int, left: float, scale: float | None, width: int) -> np.ndarray:
-    """One row: ``count`` snapshots of the episode pasted at their x position (or evenly)."""
+def _snapshot_picks(episode: Episode, count: int, gap: float | None) -> np.ndarray:
+    """Frames for a strip row: ``count`` evenly in time, or, with positions, one whenever the body
+    has moved ``gap`` metres from the last one kept (so snapshots do not cover each other)."""
+    last = len(episode.frames) - 1
+    if gap is None or episode.x is None:
+        return np.unique(np.linspace(0, last, count).round().astype(int))
+    span = float(episode.x.max() - episode.x.min())
+    gap = max(gap, span / max(1, count - 1))  # at most ``count`` snapshots
+    picks = [0]
+    for i in range(1, last + 1):
+        if abs(episode.x[i] - episode.x[picks[-1]]) >= gap * (1 - 1e-9):
+            picks.append(i)
+    return np.asarray(picks)
+
+
+def _strip_row(episode: Episode, picks: np.ndarray, crop: int, left: float, scale: float | None,
+               width: int) -> np.ndarray:
+    """One row: the picked snapshots pasted at their x position (or evenly, without positions)."""
     frames = episode.frames
     height, frame_w = frames.shape[1:3]
     crop = min(crop, frame_w)
-    picks = np.unique(np.linspace(0, len(frames) - 1, count).round().astype(int))
+    c0 = (frame_w - crop) // 2  # the camera follows the body: it is in the middle of each frame
     row = np.full((height, width, 3), 255, dtype=np.uint8)
     for n, i in enumerate(picks):
         if scale is not None and episode.x is not None:
@@ -347,7 +417,6 @@ def _strip_row(episode: Episode, count: int, crop: int, left: float, scale: floa
         else:
             at = int(round(n * (width - crop) / max(1, len(picks) - 1)))
         at = min(max(at, 0), width - crop)
-        c0 = (frame_w - crop) // 2  # the tracking camera keeps the body in the middle
         row[:, at : at + crop] = frames[i, :, c0 : c0 + crop]
     return row
 
@@ -365,16 +434,19 @@ def motion_strip(
     """Save a motion strip: one row per episode, snapshots placed by the distance travelled.
 
     All rows share one horizontal scale (pixels per metre), so a member that went further
-    reaches further right. Where an episode has no x position, its snapshots are spaced
-    evenly in time. A red line marks where the constraint would have fired.
+    reaches further right. A snapshot is taken each time the body has moved on by one
+    snapshot's width (at most ``snapshots`` per row), so a member that stands still shows one
+    picture and snapshots never hide each other. Where an episode has no x position, or no
+    episode moved, the snapshots are spaced evenly in time. A red line marks where the
+    constraint would have fired.
 
     :param episodes: the episodes, one row each (frames of equal height).
     :param path: the PNG to write (replaced atomically).
     :param labels: one name per row (default ``member 0``, ``member 1``, ...).
-    :param snapshots: snapshots per row.
+    :param snapshots: the most snapshots per row.
     :param crop: width in pixels of each snapshot, cut from the middle of the frame
         (default: half the frame width).
-    :param max_width: width in pixels of the widest row.
+    :param max_width: the most pixels a row may be wide (the scale shrinks to fit).
     :param title: a title above the rows.
     :returns: the path written.
     """
@@ -394,12 +466,18 @@ def motion_strip(
     left = min(float(e.x.min()) for e in episodes) if has_x else 0.0
     right = max(float(e.x.max()) for e in episodes) if has_x else 0.0
     span = right - left
+    cameras = [e.px_per_metre for e in episodes if e.px_per_metre]
     if has_x and span > 1e-6:
+        # Pixels per metre, the same for every row: the camera's own where the path fits (the
+        # strip is then a true panorama), smaller where it would be wider than max_width.
         scale = (max_width - crop) / span
-        width = max_width
+        if cameras:
+            scale = min(scale, min(cameras))
+        gap = crop / scale  # metres between snapshots that just touch
+        width = max(int(math.ceil(span * scale)) + crop, min(max_width, 640))  # room for the titles
     else:  # nobody moved (or no positions): space snapshots in time
-        scale, width = None, max_width
-    rows = [_strip_row(e, snapshots, crop, left, scale, width) for e in episodes]
+        scale, gap, width = None, None, max_width
+    rows = [_strip_row(e, _snapshot_picks(e, snapshots, gap), crop, left, scale, width) for e in episodes]
 
     import matplotlib
 
@@ -407,8 +485,9 @@ def motion_strip(
     import matplotlib.pyplot as plt
 
     height = rows[0].shape[0]
-    inches_w = width / 200
-    fig, axes = plt.subplots(len(rows), 1, figsize=(inches_w, len(rows) * height / 200 + 0.6), squeeze=False)
+    dpi = 100  # one figure pixel per frame pixel (plus room for labels): snapshots keep their detail
+    fig, axes = plt.subplots(len(rows), 1, figsize=(width / dpi + 1.5, len(rows) * (height / dpi + 0.35) + 0.5),
+                             squeeze=False)
     for ax, row, episode, label in zip(axes[:, 0], rows, episodes, labels):
         ax.imshow(row, aspect="equal")
         ax.set_yticks([])
@@ -417,7 +496,8 @@ def motion_strip(
         if episode.fired_x is not None and scale is not None:
             where = (episode.fired_x - left) * scale + crop / 2
             ax.axvline(where, color="red", lw=2)
-            ax.text(where, 4, f" constraint fires at step {episode.fired_step}", color="red", va="top", fontsize=8)
+            ax.text(where, 4, f"constraint fires at step {episode.fired_step}", color="red", va="top", fontsize=8,
+                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
         ax.set_title(
             f"{label}: return {episode.episode_return:.0f}, {episode.length} steps"
             + (f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""),
@@ -430,7 +510,7 @@ def motion_strip(
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
+    fig.savefig(buffer, format="png", dpi=dpi)
     plt.close(fig)
     from ipd_zoo.store.atomic import atomic_write_bytes
 
