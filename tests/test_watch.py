@@ -81,7 +81,7 @@ def test_watch_writes_a_video_and_a_strip(store):
     strip = (out / "motion_strip.png").read_bytes()
     assert strip[:8] == PNG_SIGNATURE
     image = imageio.imread(io.BytesIO(strip))
-    assert image.ndim == 3 and image.shape[0] > 2 * 100 and image.shape[1] >= 1000
+    assert image.ndim == 3 and image.shape[0] > 2 * 240 and image.shape[1] >= 640  # two rows of 240-px frames
     assert not (out / "member_001.mp4").exists()
 
 
