@@ -7,7 +7,9 @@ module; the report's numbers are checked against figures recomputed here from th
 from __future__ import annotations
 
 import csv
+import ctypes.util
 import io
+import json
 import math
 import os
 import re
@@ -51,9 +53,9 @@ def report(grid, tmp_path_factory) -> Path:
     return out
 
 
-def _report(*args: str) -> subprocess.CompletedProcess:
+def _report(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), *args],
-                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+                          capture_output=True, text=True, timeout=300, cwd=ROOT, env={**os.environ, **(env or {})})
 
 
 def _one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
@@ -198,6 +200,8 @@ def test_task_without_baseline_gets_dashes_and_a_note(grid, tmp_path):
     alone = tmp_path / "alone"
     (alone / TASK).mkdir(parents=True)
     os.symlink(grid / TASK / "ipd", alone / TASK / "ipd")
+    spec = {"tasks": [TASK], "methods": ["ipd"], "members": 3, "budgets": {TASK: 2500}, "preset": "default", "seed": 0}
+    (alone / "grid.json").write_text(json.dumps(spec))
     write_report(alone, tmp_path / "out", render=None, log=lambda line: None)
     text = (tmp_path / "out" / "report.md").read_text()
     row = next(line for line in text.splitlines() if line.startswith(f"| {TASK} | IPD"))
@@ -205,6 +209,9 @@ def test_task_without_baseline_gets_dashes_and_a_note(grid, tmp_path):
     assert cells[4:6] == ["—", "—"] and cells[3] != "—"  # success rate and relative uniqueness; the return stays
     assert f"no ppo population for {TASK}" in text and "cannot be assessed" in text
     assert _csv_rows(tmp_path / "out")[(TASK, "ipd")]["success_rate"] == ""
+    # grid.json: the planned budget (2048 steps ran: whole iterations), the members still missing, the preset.
+    assert "2,048 environment steps per member (grid.json budget 2,500" in text
+    assert f"{TASK}/ipd has 2 of the grid's 3 members" in text and "preset = default" in text
 
 
 def _gl_missing() -> str | None:
@@ -234,6 +241,15 @@ def test_motion_strips_and_videos_render_off_screen(grid, tmp_path):
     assert "Motion strips were not rendered" not in text
 
 
+@pytest.mark.slow  # shares the module's grid
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="libOSMesa is installed here")
+def test_missing_gl_library_is_one_line_naming_it(grid, tmp_path):
+    out = tmp_path / "report"
+    done = _report(str(grid), "--out", str(out), env={"MUJOCO_GL": "osmesa"})
+    _one_line_error(done, "libOSMesa", "not installed")
+    assert not out.exists()  # checked before anything is written
+
+
 def test_what_it_shows_follows_the_numbers():
     def row(method: str, ret: float, rel: float | None, success: float | None) -> TableRow:
         return TableRow(task=TASK, method=method, members=3, steps_per_member=100, threshold=0.6, select="best",
@@ -247,7 +263,7 @@ def test_what_it_shows_follows_the_numbers():
     assert text.endswith("Overall: **met**.") and "not met" not in text
     # WSR more distinct than IPD: the last claim fails, and with it the bar.
     (text,) = what_it_shows([ppo, replace(good, relative_uniqueness=1.1), wsr])
-    assert "better than WSR on both return and relative uniqueness: not met" in text
+    assert "better than WSR on both return and relative uniqueness (not above WSR's relative uniqueness 1.20): not met" in text
     assert text.endswith("Overall: **not met**.")
     # Below PPO's mean return, one member short of success.
     (text,) = what_it_shows([ppo, replace(good, return_mean=99.0, success_rate=2 / 3)])

@@ -240,13 +240,15 @@ def _ipd_bar(ipd: TableRow, ppo: TableRow, rivals: Sequence[TableRow]) -> str:
     s = ipd.success_rate
     checks.append((f"success rate 1.0 ({_fmt(s, '.2f')})", None if s is None else s >= 1.0))
     if rivals:
-        beaten = []
+        short = []
         for r in rivals:
-            better_return = ipd.return_mean is not None and r.return_mean is not None and ipd.return_mean > r.return_mean
-            better_u = u is not None and r.relative_uniqueness is not None and u > r.relative_uniqueness
-            beaten.append(better_return and better_u)
+            if not (ipd.return_mean is not None and r.return_mean is not None and ipd.return_mean > r.return_mean):
+                short.append(f"{r.method.upper()}'s return {_fmt(r.return_mean, '.1f')}")
+            if not (u is not None and r.relative_uniqueness is not None and u > r.relative_uniqueness):
+                short.append(f"{r.method.upper()}'s relative uniqueness {_fmt(r.relative_uniqueness, '.2f')}")
         names = " and ".join(r.method.upper() for r in rivals)
-        checks.append((f"better than {names} on both return and relative uniqueness", all(beaten)))
+        detail = f" (not above {', '.join(short)})" if short else ""
+        checks.append((f"better than {names} on both return and relative uniqueness{detail}", not short))
     else:
         checks.append(("better than WSR and TNB (neither was run)", None))
     words = {True: "met", False: "not met", None: "not assessed"}
@@ -269,8 +271,15 @@ def _settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
         r0 = ", ".join(f"{t:g}" for t in thresholds) or _DASH
         if len(thresholds) > 1:
             r0 += " (" + ", ".join(f"{r.method.upper()} {r.threshold:g}" for r in constrained) + ")"
-        lines.append(f"- **{task}**: {budget} environment steps per member; threshold r0 = {r0} "
-                     f"(IPD's constraint; WSR and TNB measure it and use it as the novelty offset)")
+        planned = (grid.spec or {}).get("budgets", {})
+        if isinstance(planned, dict) and finite(planned.get(task)) and [int(planned[task])] != budgets:
+            budget += f" environment steps per member (grid.json budget {int(planned[task]):,}, in whole PPO iterations)"
+        else:
+            budget += " environment steps per member"
+        bars = {r.success_bar for r in mine if r.success_bar is not None}
+        bar = f"; success bar (PPO's mean final training return) {bars.pop():.1f}" if len(bars) == 1 else ""
+        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} "
+                     f"(IPD's constraint; WSR and TNB measure it and use it as the novelty offset){bar}")
     rules = sorted({r.select for r in rows if r.select})
     if len(rules) == 1:
         lines.append(f"- Checkpoint kept per member: **{rules[0]}**, {_SELECTION_RULES.get(rules[0], rules[0])}.")
@@ -287,6 +296,15 @@ def _settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
         if shown:
             lines.append("- Grid (grid.json): " + ", ".join(f"{k} = {v}" for k, v in shown.items()) + ".")
     return lines
+
+
+def _missing_members(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+    """A note for each population with fewer members than ``grid.json`` asks for (a run in progress)."""
+    wanted = (grid.spec or {}).get("members")
+    if not finite(wanted):
+        return []
+    return [f"{r.task}/{r.method} has {r.members} of the grid's {int(wanted)} members" for r in rows
+            if r.members < wanted]
 
 
 def _table_markdown(rows: Sequence[TableRow]) -> list[str]:
@@ -456,7 +474,7 @@ def write_report(
 
     md = [f"# Population report: {grid.path}", "", "## Table 1", ""]
     md += _settings_lines(grid, rows) + [""] + _table_markdown(rows) + [""]
-    notes = [n for r in rows for n in r.notes] + grid.skipped
+    notes = [n for r in rows for n in r.notes] + grid.skipped + _missing_members(grid, rows)
     if notes:
         md += ["Notes:", ""] + [f"- {n}" for n in dict.fromkeys(notes)] + [""]
     md += ["The same table, in full precision: [table1.csv](table1.csv).", "", "## What this shows", ""]
