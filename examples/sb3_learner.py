@@ -2,64 +2,123 @@
 
     .venv/bin/python examples/sb3_learner.py --peers-from runs/hopper-ipd/population --timesteps 50000
 
-The peers live inside the Gymnasium env (``ipd_zoo.learner_env``), so SB3 sees an ordinary
-single-agent task whose episodes end early when the learner acts like a peer. Time limits stay
-truncations (SB3 bootstraps them), unlike SuperSuit's vector wrapper, which drops them.
-Without ``--peers-from`` a randomly initialised peer is used, to show the mechanics.
+The peers live inside the Gymnasium env (``gymnasium.make("ipd_zoo/Hopper-v5", peers=...)``,
+here through SB3's ``make_vec_env``), so SB3 sees an ordinary single-agent task whose
+episodes end early when the learner acts like a peer. The deterministic action the constraint
+compares is the model's own ``predict(obs, deterministic=True)``, given to the env with
+``set_learner_policy`` once the model exists. Time limits stay truncations (SB3 marks them
+``TimeLimit.truncated`` and bootstraps them), unlike SuperSuit's vector wrapper, which folds
+them into ``done``. Without ``--peers-from`` seeded random peers are used, to show the mechanics.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
-import torch.nn as nn
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
 
-import ipd_zoo
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
 
-
-class ConstraintCounter(BaseCallback):
-    """Counts finished episodes and how many the uniqueness constraint ended."""
-
-    def __init__(self):
-        super().__init__()
-        self.episodes = 0
-        self.early = 0
-
-    def _on_step(self) -> bool:
-        for done, info in zip(self.locals["dones"], self.locals["infos"]):
-            if done:
-                self.episodes += 1
-                self.early += bool(info.get("constraint_terminated"))
-        return True
+import ipd_zoo  # noqa: E402  (registers the ipd_zoo/<task> ids)
 
 
-def main() -> None:
+@dataclass
+class Args:
+    """Command-line settings (``--timesteps`` etc.)."""
+
+    task: str = "Hopper-v5"
+    peers_from: str | None = None
+    timesteps: int = 4096
+    seed: int = 0
+    num_peers: int = 2
+    threshold: float = 0.6
+    start_step: int = 20
+    max_cycles: int | None = None
+    n_steps: int = 1024
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Args:
+    """Parse the command line into :class:`Args`.
+
+    :param argv: arguments (default ``sys.argv[1:]``)
+    """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--task", default=Args.task, help="Gymnasium id of the task")
     parser.add_argument("--peers-from", help="population store whose members are the peers")
-    parser.add_argument("--threshold", type=float, default=1.5, help="r0 (the paper uses 0.6 on Hopper for its networks)")
-    parser.add_argument("--timesteps", type=int, default=4096)
-    args = parser.parse_args()
+    parser.add_argument("--timesteps", type=int, default=Args.timesteps, help="env steps to train for")
+    parser.add_argument("--seed", type=int, default=Args.seed)
+    parser.add_argument("--num-peers", type=int, default=Args.num_peers, help="random peers without --peers-from")
+    parser.add_argument("--threshold", type=float, default=Args.threshold, help="r0 (0.6 on Hopper)")
+    parser.add_argument("--start-step", type=int, default=Args.start_step, help="tS, steps before the constraint applies")
+    parser.add_argument("--max-cycles", type=int, default=None, help="episode limit (default: the task's)")
+    parser.add_argument("--n-steps", type=int, default=Args.n_steps, help="env steps per PPO update")
+    ns = parser.parse_args(argv)
+    if ns.timesteps <= 0 or ns.n_steps <= 1:
+        parser.error("--timesteps must be positive and --n-steps above 1")
+    return Args(**vars(ns))
 
+
+def _peers(args: Args) -> list[Any]:
     if args.peers_from:
-        peers = ipd_zoo.Population(args.peers_from, create=False).peers()
-    else:
-        probe = gym.make(args.env)
-        obs_dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
-        peers = [nn.Sequential(nn.Linear(obs_dim, 32), nn.Tanh(), nn.Linear(32, act_dim), nn.Tanh())]
-    env = ipd_zoo.learner_env(args.env, peers, threshold=args.threshold)
-    model = PPO("MlpPolicy", env, n_steps=1024, batch_size=64, seed=0, verbose=0)
-    counter = ConstraintCounter()
-    model.learn(total_timesteps=args.timesteps, callback=counter)
-    ratio = counter.early / max(counter.episodes, 1)
-    print(f"{counter.episodes} episodes, {counter.early} ended by the uniqueness constraint ({ratio:.0%})")
-    obs, _ = env.reset(seed=1)
-    print("deterministic action on the first state:", np.round(model.predict(obs, deterministic=True)[0], 3))
+        return ipd_zoo.Population(args.peers_from, create=False).peers()
+    probe = gym.make(args.task)
+    obs_dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    probe.close()
+    return [torch_peer(obs_dim, act_dim, seed=1000 * args.seed + j) for j in range(args.num_peers)]
+
+
+def main(args: Args) -> InteropReport:
+    """Train for ``args.timesteps`` env steps and check what SB3 saw.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`
+    """
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    peers = _peers(args)
+    vec = make_vec_env(
+        f"ipd_zoo/{args.task}",
+        n_envs=1,
+        seed=args.seed,
+        env_kwargs=dict(peers=peers, threshold=args.threshold, start_step=args.start_step, max_cycles=args.max_cycles),
+    )
+    model = PPO("MlpPolicy", vec, n_steps=args.n_steps, batch_size=64, seed=args.seed, verbose=0)
+    recorder = MuRecorder(lambda obs: model.predict(obs, deterministic=True)[0])
+    vec.envs[0].unwrapped.set_learner_policy(recorder)
+
+    records: list[StepRecord] = []
+
+    class Recorder(BaseCallback):
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"]):
+                truncated = bool(info.get("TimeLimit.truncated", False))  # SB3: truncated and not terminated
+                records.append(
+                    StepRecord(
+                        peer_distance=info["peers"]["distance"],
+                        peer_action=info["peers"]["action"],
+                        terminated=bool(done) and not truncated,
+                        truncated=truncated,
+                        constraint_terminated=bool(info["constraint_terminated"]),
+                        task_terminated=bool(info["task_terminated"]),
+                    )
+                )
+            return True
+
+    model.learn(total_timesteps=args.timesteps, callback=Recorder())
+    report = summarize("sb3", recorder, records, peers, max_cycles=args.max_cycles)
+    obs, _ = vec.envs[0].unwrapped.reset(seed=args.seed + 1)
+    report.extra["deterministic action on a fresh state"] = np.round(model.predict(obs, deterministic=True)[0], 3).tolist()
+    return report
 
 
 if __name__ == "__main__":
-    main()
+    for line in main(parse_args()).lines():
+        print(line)

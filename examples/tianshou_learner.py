@@ -1,0 +1,275 @@
+"""Train the learner with Tianshou 2's PPO on the native AEC env, peers taking their turns.
+
+    .venv/bin/python examples/tianshou_learner.py --timesteps 4000 --seed 0
+
+``ipd_zoo.env(...)`` plays ``peer_0, ..., peer_{M-1}, learner`` each step: the peers' turns come
+first and their actions are ignored (the env holds the peers), the learner's turn moves the
+task. Tianshou's ``PettingZooEnv`` files each turn as one transition under the agent that
+took it, with the reward vector of all agents; ``MultiAgentOnPolicyAlgorithm`` gives each agent
+its own slice. Because the learner's turn is the one that moves the task, the learner's reward
+is on the learner's transitions (what this example checks); the peers get an idle policy
+(zeros) and an algorithm that never updates.
+
+Caveats, from Tianshou's ``PettingZooEnv`` (not patched here):
+
+* a transition's ``info`` is that of the agent that moves *next*: the learner's transition
+  carries ``peer_0``'s figures (``distance``, ``action``) for that step, and the learner's own
+  info (``constraint_terminated``) is not stored with it. The cause of each termination is
+  therefore checked by replaying the learner's actions in the ParallelEnv.
+* Tianshou 2.0.1's ``MultiAgentPolicy.forward`` fails on observations without an action mask
+  (any continuous task): it reads ``batch.obs_next``, which the collector's action batch does
+  not have (``AttributeError: 'dict' object has no attribute 'obs_next'``, marl.py line 157,
+  under ``if not hasattr(tmp_batch.obs, "mask")``). :class:`MaskedObservations` (a PettingZoo
+  wrapper, Tianshou untouched) adds an all-ones ``action_mask`` so Tianshou takes its masked
+  path; the sub-policies then get the ``Batch(obs=..., mask=..., agent_id=...)`` and
+  :class:`ObsNet` reads ``.obs`` from it.
+* the multi-agent policy applies its own action bounding, not the learner policy's: it is set
+  to ``"clip"`` here so sampled Gaussian actions reach the env inside the action space.
+
+The learner's deterministic action (the Gaussian's mean) reaches the env through
+``learner_policy``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
+
+import ipd_zoo  # noqa: E402
+
+
+@dataclass
+class Args:
+    """Command-line settings (``--timesteps`` etc.)."""
+
+    task: str = "Hopper-v5"
+    timesteps: int = 4000
+    seed: int = 0
+    num_peers: int = 2
+    threshold: float = 0.6
+    start_step: int = 20
+    max_cycles: int | None = None
+    batch_size: int = 1000
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Args:
+    """Parse the command line into :class:`Args`.
+
+    :param argv: arguments (default ``sys.argv[1:]``)
+    """
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default=Args.task, help="Gymnasium id of the task")
+    parser.add_argument("--timesteps", type=int, default=Args.timesteps, help="env steps (learner turns) to train for")
+    parser.add_argument("--seed", type=int, default=Args.seed)
+    parser.add_argument("--num-peers", type=int, default=Args.num_peers, help="random frozen peers (at least 1)")
+    parser.add_argument("--threshold", type=float, default=Args.threshold, help="r0 (0.6 on Hopper)")
+    parser.add_argument("--start-step", type=int, default=Args.start_step, help="tS, steps before the constraint applies")
+    parser.add_argument("--max-cycles", type=int, default=None, help="episode limit (default: the task's)")
+    parser.add_argument("--batch-size", type=int, default=Args.batch_size, help="env steps per PPO iteration")
+    ns = parser.parse_args(argv)
+    if ns.timesteps <= 0 or ns.batch_size <= 0:
+        parser.error("--timesteps and --batch-size must be positive")
+    if ns.num_peers < 1:
+        parser.error("--num-peers must be at least 1: the example checks the peers' turns")
+    return Args(**vars(ns))
+
+
+def masked_observations(aec: Any) -> Any:
+    """``aec`` with each observation as ``{"observation": obs, "action_mask": ones(A)}``.
+
+    :param aec: the ipd-zoo AEC env
+    """
+    from gymnasium import spaces
+    from pettingzoo.utils.wrappers import BaseWrapper
+
+    class MaskedObservations(BaseWrapper):
+        def observe(self, agent: str) -> dict[str, np.ndarray] | None:
+            obs = super().observe(agent)
+            if obs is None:
+                return None
+            return {"observation": obs, "action_mask": np.ones(self.action_space(agent).shape, dtype=np.int8)}
+
+        def observation_space(self, agent: str) -> spaces.Space:
+            act = self.action_space(agent)
+            return spaces.Dict(
+                {"observation": super().observation_space(agent), "action_mask": spaces.MultiBinary(act.shape)}
+            )
+
+    return MaskedObservations(aec)
+
+
+def _obs_net(obs_dim: int):
+    """Tianshou's ``Net`` that also takes the masked observation ``Batch`` (it reads ``.obs``)."""
+    from tianshou.utils.net.common import Net
+
+    class ObsNet(Net):
+        def forward(self, obs: Any, state: Any = None, info: Any = None):
+            return super().forward(getattr(obs, "obs", obs), state, info)
+
+    return ObsNet(state_shape=obs_dim, hidden_sizes=[64, 64], activation=nn.Tanh)
+
+
+class _ObsCritic(nn.Module):
+    """``V(s)`` that also takes the masked observation ``Batch`` (Tianshou's critics convert
+    their input to a tensor first, which a ``Batch`` with string agent ids cannot be)."""
+
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(obs_dim, 64), nn.Tanh(), nn.Linear(64, 64), nn.Tanh(), nn.Linear(64, 1))
+
+    def forward(self, obs: Any, **_: Any) -> torch.Tensor:
+        return self.net(torch.as_tensor(np.asarray(getattr(obs, "obs", obs)), dtype=torch.float32))
+
+
+def _idle_algorithm(action_space: Any):
+    """A Tianshou on-policy algorithm that acts with zeros and never learns (for held peers)."""
+    from tianshou.algorithm.algorithm_base import OnPolicyAlgorithm, Policy, TrainingStats
+    from tianshou.data import Batch
+
+    class IdlePolicy(Policy):
+        def forward(self, batch: Any, state: Any = None, **kwargs: Any) -> Batch:
+            return Batch(act=np.zeros((len(batch.obs), *action_space.shape), dtype=action_space.dtype))
+
+    class IdleAlgorithm(OnPolicyAlgorithm):
+        def _update_with_batch(self, batch: Any, batch_size: int | None, repeat: int) -> TrainingStats:
+            return TrainingStats()
+
+    return IdleAlgorithm(policy=IdlePolicy(action_space=action_space))
+
+
+def _learner_algorithm(obs_dim: int, action_space: Any):
+    """Tianshou PPO with a tanh-bounded Gaussian mean; returns (algorithm, actor).
+
+    ``deterministic_eval=False``: the multi-agent policy does not pass Tianshou's
+    "within a training step" flag on to its members, so a member with deterministic
+    evaluation would collect its training data without exploring.
+    """
+    from tianshou.algorithm import PPO
+    from tianshou.algorithm.modelfree.reinforce import ProbabilisticActorPolicy
+    from tianshou.algorithm.optim import AdamOptimizerFactory
+    from tianshou.utils.net.continuous import ContinuousActorProbabilistic
+
+    actor = ContinuousActorProbabilistic(preprocess_net=_obs_net(obs_dim), action_shape=action_space.shape)
+    critic = _ObsCritic(obs_dim)
+
+    def dist_fn(loc_scale: tuple[torch.Tensor, torch.Tensor]) -> torch.distributions.Distribution:
+        loc, scale = loc_scale  # the continuous actor's output, as one tuple
+        return torch.distributions.Independent(torch.distributions.Normal(loc, scale), 1)
+
+    policy = ProbabilisticActorPolicy(
+        actor=actor, dist_fn=dist_fn, action_space=action_space, deterministic_eval=False, action_scaling=False
+    )
+    algo = PPO(policy=policy, critic=critic, optim=AdamOptimizerFactory(lr=3e-4), ent_coef=0.0, max_grad_norm=0.5)
+    return algo, actor
+
+
+def main(args: Args) -> InteropReport:
+    """Train for ``args.timesteps`` learner turns and check what Tianshou stored.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`; ``extra`` has the reward checks
+    """
+    from tianshou.algorithm.multiagent.marl import MultiAgentOnPolicyAlgorithm
+    from tianshou.data import Collector, VectorReplayBuffer
+    from tianshou.env import DummyVectorEnv, PettingZooEnv
+    from tianshou.utils.torch_utils import policy_within_training_step
+
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    probe = ipd_zoo.parallel_env(args.task)
+    obs_dim, space = probe.obs_dim, probe.action_space("learner")
+    probe.close()
+    peers = [torch_peer(obs_dim, space.shape[0], seed=1000 * args.seed + j) for j in range(args.num_peers)]
+    env_kwargs = dict(threshold=args.threshold, start_step=args.start_step, max_cycles=args.max_cycles)
+
+    learner, actor = _learner_algorithm(obs_dim, space)
+
+    def deterministic(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            (loc, _), _ = actor(torch.as_tensor(obs, dtype=torch.float32)[None])
+        return np.clip(loc[0].double().numpy(), space.low, space.high)
+
+    recorder = MuRecorder(deterministic)
+    aec = ipd_zoo.env(args.task, peers, learner_policy=recorder, **env_kwargs)
+    ts_env = PettingZooEnv(masked_observations(aec))
+    agents = list(ts_env.agents)  # peer_0, ..., learner: the AEC turn order
+    learner_idx = ts_env.agent_idx["learner"]
+    algorithms = [learner if a == "learner" else _idle_algorithm(space) for a in agents]
+    marl = MultiAgentOnPolicyAlgorithm(algorithms=algorithms, env=ts_env)
+    marl.policy.action_bound_method = "clip"  # the manager maps actions for every agent
+    venv = DummyVectorEnv([lambda: ts_env])
+
+    turns_per_step = len(agents)
+    collector = Collector(marl, venv, VectorReplayBuffer(args.batch_size * turns_per_step + turns_per_step, 1))
+    recorder.clear()  # PettingZooEnv's own reset took no step, but start clean all the same
+    collector.reset(gym_reset_kwargs={"seed": args.seed})
+    kept: list[Any] = []  # every transition, in order, across updates
+    while len(recorder.actions) < args.timesteps:
+        with torch.no_grad():  # MultiAgentPolicy deep-copies the actions, which fails on graph tensors
+            collector.collect(n_step=args.batch_size * turns_per_step)
+        kept.append(collector.buffer.sample(0)[0])  # whole buffer, in insertion order
+        with policy_within_training_step(marl.policy):  # what Tianshou's Trainer would set
+            marl.update(buffer=collector.buffer, batch_size=max(args.batch_size // 4, 1), repeat=4)
+        collector.buffer.reset(keep_statistics=True)
+
+    from tianshou.data import Batch
+
+    data = Batch.cat(kept)
+    return _check(data, agents, learner_idx, recorder, peers, args, env_kwargs)
+
+
+def _check(data: Any, agents: list[str], learner_idx: int, recorder: MuRecorder, peers, args: Args, env_kwargs):
+    """Turn Tianshou's transitions into records, replaying the learner's turns in the ParallelEnv."""
+    agent_ids = np.asarray(data.obs.agent_id)  # obs is Batch(agent_id, obs, mask)
+    is_learner = agent_ids == "learner"
+    rew = np.asarray(data.rew, dtype=np.float64)  # (N, agents): every agent's reward at each turn
+    learner_rows = np.flatnonzero(is_learner)
+    # The episode still running when collection stopped may end past the last learner turn
+    # kept; replay only the learner turns that are in the data.
+    steps = len(learner_rows)
+    replay = ipd_zoo.parallel_env(args.task, peers, peers_as_agents=False, learner_policy="executed", **env_kwargs)
+    replay.reset(seed=args.seed)
+    records: list[StepRecord] = []
+    reward_gap = 0.0
+    for k, row in enumerate(learner_rows):
+        executed = np.clip(np.asarray(data.act[row], dtype=np.float64), replay.task.action_space.low, replay.task.action_space.high)
+        _, rewards, terms, truncs, infos = replay.step({"learner": executed}, deterministic_action=recorder.actions[k])
+        info = infos["learner"]
+        reward_gap = max(reward_gap, abs(rewards["learner"] - rew[row, learner_idx]))
+        records.append(
+            StepRecord(
+                # what Tianshou stored with the learner's turn: peer_0's info for this step
+                peer_distance=np.array([data.info.distance[row]]),
+                peer_action=np.asarray(data.info.action[row])[None, :],
+                terminated=bool(data.terminated[row]),
+                truncated=bool(data.truncated[row]),
+                constraint_terminated=bool(info["constraint_terminated"]),
+                task_terminated=bool(info["task_terminated"]),
+            )
+        )
+        if terms["learner"] or truncs["learner"]:
+            replay.reset()
+    recorder_trimmed = MuRecorder(recorder.fn)
+    recorder_trimmed.observations = recorder.observations[:steps]
+    recorder_trimmed.actions = recorder.actions[:steps]
+    report = summarize("tianshou", recorder_trimmed, records, peers[:1], max_cycles=args.max_cycles)
+    peer_rows = ~is_learner
+    report.extra["learner reward on learner turns (sum)"] = round(float(rew[is_learner, learner_idx].sum()), 2)
+    report.extra["learner reward on peer turns (max |r|)"] = float(np.abs(rew[peer_rows, learner_idx]).max(initial=0.0))
+    report.extra["max |stored learner reward - ParallelEnv replay reward|"] = float(reward_gap)
+    return report
+
+
+if __name__ == "__main__":
+    for line in main(parse_args()).lines():
+        print(line)
