@@ -70,6 +70,14 @@ def test_a_run_directory_gets_a_hint(run_dir):
     assert _tree(run_dir) == before
 
 
+def test_a_store_that_lost_its_manifest_is_called_damaged(run_dir):
+    store = run_dir / "population"
+    (store / "manifest.json").unlink()
+    with pytest.raises(PopulationError, match=r"manifest.json is missing, but .*member_000.*damaged"):
+        Population(store)
+    assert not (store / "manifest.json").exists()  # not recreated behind the user's back
+
+
 # ---------------------------------------------------------------------- evaluate_population.py
 def test_evaluate_on_a_run_directory_hints_at_its_store(run_dir):
     before = _tree(run_dir)

@@ -519,6 +519,10 @@ def _load_member(folder: Path, entry: dict, manifest: dict) -> tuple[Member, dic
 # ---------------------------------------------------------------------- helpers
 def _missing_message(path: Path) -> str:
     """Why ``path`` cannot be opened, with a hint when it is a run directory holding a store."""
+    members = path / MEMBERS_DIR
+    stray = sorted(p.name for p in members.iterdir() if not p.name.startswith(_TMP)) if members.is_dir() else []
+    if stray:  # not a typo: a store that lost its manifest
+        return f"no population store at {path}: {MANIFEST} is missing, but {members} holds {stray[:5]} (a damaged store)"
     message = f"no population store at {path} (no {MANIFEST}); pass create=True to make one"
     if (path / "population" / MANIFEST).is_file():
         message += f"; did you mean {path / 'population'}?"
