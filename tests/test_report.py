@@ -13,6 +13,7 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -196,10 +197,11 @@ def test_bad_grids_are_one_line_errors(grid, tmp_path):
 
 
 @pytest.mark.slow  # shares the module's grid
-def test_task_without_baseline_gets_dashes_and_a_note(grid, tmp_path):
+def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path):
     alone = tmp_path / "alone"
     (alone / TASK).mkdir(parents=True)
-    os.symlink(grid / TASK / "ipd", alone / TASK / "ipd")
+    shutil.copytree(grid / TASK / "ipd", alone / TASK / "ipd", ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    (alone / TASK / "ipd" / "eval" / "member_001.npz").unlink()  # a member whose evaluation states were lost
     spec = {"tasks": [TASK], "methods": ["ipd"], "members": 3, "budgets": {TASK: 2500}, "preset": "default", "seed": 0}
     (alone / "grid.json").write_text(json.dumps(spec))
     write_report(alone, tmp_path / "out", render=None, log=lambda line: None)
@@ -212,6 +214,8 @@ def test_task_without_baseline_gets_dashes_and_a_note(grid, tmp_path):
     # grid.json: the planned budget (2048 steps ran: whole iterations), the members still missing, the preset.
     assert "2,048 environment steps per member (grid.json budget 2,500" in text
     assert f"{TASK}/ipd has 2 of the grid's 3 members" in text and "preset = default" in text
+    # The heatmap evaluates the member again rather than failing.
+    assert _png_size(tmp_path / "out" / f"uniqueness_{TASK}.png")[0] > 100
 
 
 def _gl_missing() -> str | None:

@@ -135,16 +135,17 @@ def uniqueness_vs_return(
     return save_figure(fig, path)
 
 
-def return_boxes(returns: Mapping[str, Mapping[str, Sequence[float]]], path: Path | str) -> Path:
+def return_boxes(returns: Mapping[str, Mapping[str, Sequence[float | None]]], path: Path | str) -> Path:
     """Paper Fig. 5: a box of the members' evaluation returns per method, a panel per task.
 
-    :param returns: ``{task: {method: member returns}}``.
+    :param returns: ``{task: {method: member returns}}`` (``None`` entries are left out).
     :param path: the PNG to write.
     """
     fig, axes = _panels(len(returns))
     for ax, (task, by_method) in zip(axes, returns.items()):
-        methods = [m for m, values in by_method.items() if len(values)]
-        data = [np.asarray(by_method[m], dtype=float) for m in methods]
+        kept = {m: [v for v in values if v is not None and math.isfinite(v)] for m, values in by_method.items()}
+        methods = [m for m, values in kept.items() if values]
+        data = [np.asarray(kept[m], dtype=float) for m in methods]
         if data:
             boxes = ax.boxplot(data, patch_artist=True, widths=0.6, showmeans=True,
                                meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black"})

@@ -33,7 +33,7 @@ from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..methods import METHODS
 from . import figures
-from .evaluation import evaluation_seed
+from .evaluation import evaluate_policy, evaluation_seed
 from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, finite, load_grid
 from .measures import relative_uniqueness, rolling_mean, success_rate, training_early_ratio
 
@@ -78,13 +78,13 @@ class TableRow:
     relative_uniqueness: float | None  #: ``None``: no PPO baseline, or fewer than 2 members
     uniqueness_mean: float | None  #: the population's mean pairwise uniqueness
     early_ratio: float | None  #: mean over members of their training early-termination ratio
-    member_returns: list[float] = field(default_factory=list)
+    member_returns: list[float | None] = field(default_factory=list)  #: one per member, None: not evaluated
     #: each member's mean uniqueness to the others, over PPO's mean pairwise uniqueness
     member_relative_uniqueness: list[float | None] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
 
-def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
+def _mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None]:
     values = [v for v in values if finite(v)]
     if not values:
         return None, None
@@ -93,7 +93,8 @@ def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
 
 def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> TableRow:
     members = pop.members
-    returns = [float(m["eval_return_mean"]) for m in members if finite(m.get("eval_return_mean"))]
+    # One entry per member (None: not evaluated), aligned with member_relative_uniqueness.
+    returns = [float(m["eval_return_mean"]) if finite(m.get("eval_return_mean")) else None for m in members]
     mean, std = _mean_std(returns)
     early = [training_early_ratio(pop.member_rows(m["index"])) for m in members]
     early = [e for e in early if finite(e)]
@@ -380,10 +381,15 @@ def _heatmap(grid: Grid, task: str, out: Path) -> Path:
     pops = list(grid.populations[task].values())
     policies, states, labels, groups = [], [], [], []
     for pop in pops:
-        policies += pop.policies()
-        for m in pop.members:
-            states.append(pop.states(m["name"]))
-            labels.append(f"{pop.method} m{m['index']}")
+        for member in pop.store_members():
+            policies.append(member.policy)
+            if (pop.path / "eval" / f"{member.name}.npz").is_file():
+                states.append(pop.states(member.name))
+            else:  # a store brought in without its evaluation: evaluate it again, as the summary does
+                seed = evaluation_seed(member.metadata.get("seed", member.index))
+                episodes = int(pop.setting("eval_episodes", 10))
+                states.append(evaluate_policy(member.policy, task, episodes, seed=seed).states)
+            labels.append(f"{pop.method} m{member.index}")
         groups.append((pop.method, len(pop.members)))
     metric = _task_metric(pops)
     matrix = pooled_uniqueness(policies, states, metric=metric)
@@ -543,14 +549,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ipd-report",
         description="Write the report of a grid of population runs (RUN_DIR/<task>/<method>/): Table 1, "
         "the paper's figures, motion strips and what the numbers show.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("run_dir", type=Path, help="grid directory, RUN_DIR/<task>/<method>/ (as ipd-reproduce writes)")
     p.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/report)")
     p.add_argument("--no-render", action="store_true", help="skip the motion strips (no off-screen rendering)")
     p.add_argument("--videos", action="store_true", help="also write a video of each member's episode")
-    p.add_argument("--video-format", choices=("mp4", "gif"), default="mp4", help="format of --videos")
-    p.add_argument("--snapshots", type=_positive, default=8, help="snapshots per member in a motion strip")
+    p.add_argument("--video-format", choices=("mp4", "gif"), default="mp4", help="format of --videos (default: mp4)")
+    p.add_argument("--snapshots", type=_positive, default=8, help="most snapshots per member in a motion strip (default: 8)")
     p.add_argument("--max-steps", type=_positive, default=None,
                    help="stop each rendered episode after this many steps (default: the task's time limit)")
     return p
