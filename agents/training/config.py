@@ -113,7 +113,8 @@ class PopulationConfig:
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
     checkpoint_every: int = _setting(10, "PPO iterations between checkpoints")
     progress: bool = _setting(True, "progress bars")
-    ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}")
+    ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}",
+                         metavar="JSON")
 
     # ------------------------------------------------------------------ derived settings
     @property
