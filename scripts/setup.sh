@@ -22,7 +22,7 @@ stamp=.venv/.ipd-zoo-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "[setup] installing ipd-zoo and its dependencies"
-    .venv/bin/python -m pip install --quiet -e ".[train,report,test,bench,rllib,torchrl,tianshou,sb3,render]"
+    .venv/bin/python -m pip install --quiet -e ".[train,report,test,bench,rllib,torchrl,tianshou,sb3,render,grid]"
     echo "$want" > "$stamp"
 fi
 # Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.

@@ -1,0 +1,117 @@
+"""Command line of ``ipd-reproduce`` (``scripts/reproduce.py``): the paper's experiment as a grid on Ray."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from ..methods import METHODS
+from .grid import BASELINE, PAPER_BUDGETS, PRESETS, GridError, parse_list, resolve_grid
+from .runner import INTERRUPTED, GridRun, RayOptions, SetupError
+
+__all__ = ["build_parser", "main"]
+
+PROG = "ipd-reproduce"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``ipd-reproduce``."""
+    budgets = ", ".join(f"{task} {steps / 1e6:g}M" for task, steps in PAPER_BUDGETS.items())
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=(
+            "Train a grid of populations (tasks x methods), one Ray task per population, side by side "
+            f"on the cores Ray has; the plain-PPO population of each task ({BASELINE}) is always included: "
+            "it is the baseline of success rate and relative uniqueness. Resumable and fault tolerant: "
+            "rerun the same command after a crash, Ctrl-C or a lost worker."
+        ),
+    )
+    parser.add_argument("--tasks", default="Hopper-v5,Walker2d-v5,HalfCheetah-v5", help="comma-separated task ids")
+    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
+    parser.add_argument("--members", type=int, default=10, help="policies per population (default: 10)")
+    parser.add_argument("--timesteps", default="paper",
+                        help=f"steps per member: 'paper' ({budgets}) or a number for every task (default: paper)")
+    parser.add_argument("--out", default="runs/repro",
+                        help="output folder, one run per population in OUT/<task>/<method> (default: runs/repro); "
+                             "on a cluster an absolute path on a filesystem every node sees")
+    parser.add_argument("--preset", default="paper", choices=tuple(PRESETS),
+                        help="; ".join(f"{k}: {p.description}" for k, p in PRESETS.items()) + " (default: paper)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed of every population (default: 0)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster: 'auto' (this node's cluster) or ray://HOST:10001; "
+                             "left out, an embedded Ray on this machine")
+    parser.add_argument("--num-cpus", type=int, default=None,
+                        help="cores of the embedded Ray, i.e. populations at once (default: all)")
+    parser.add_argument("--max-retries", type=int, default=3,
+                        help="times a population whose worker died is restarted (default: 3)")
+    parser.add_argument("--num-envs", type=int, default=None, help="parallel environments per member")
+    parser.add_argument("--num-steps", type=int, default=None, help="steps per environment per PPO iteration")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes per member")
+    parser.add_argument("--ppo", default=None, metavar="JSON",
+                        help='PPO settings over the preset\'s, e.g. \'{"num_minibatches": 4}\'')
+    parser.add_argument("--checkpoint-every", type=int, default=10,
+                        help="PPO iterations between checkpoints (default: 10)")
+    parser.add_argument("--refresh", type=float, default=None,
+                        help="seconds between status updates (default: 5 in a terminal, 60 otherwise)")
+    return parser
+
+
+def _ppo_json(text: str | None) -> dict:
+    if text is None:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GridError(f"--ppo is not valid JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise GridError(f"--ppo must be a JSON object, got {text!r}")
+    return value
+
+
+def _error(message: str) -> int:
+    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
+    return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; returns the exit status (2 bad input, 1 a population failed, 130 interrupted).
+
+    :param argv: the arguments (default: ``sys.argv[1:]``).
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        if args.num_cpus is not None and (args.num_cpus < 1 or args.address):
+            raise GridError("--num-cpus must be positive, and is for the embedded Ray (not with --address)")
+        if args.max_retries < 0 or args.checkpoint_every < 1:
+            raise GridError("--max-retries must be >= 0 and --checkpoint-every positive")
+        grid = resolve_grid(
+            parse_list(args.tasks, "tasks"), parse_list(args.methods, "methods"), args.members,
+            timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
+            num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
+        )
+        out = Path(args.out) if args.address else Path(args.out).resolve()
+        interactive = sys.stdout.isatty()
+        refresh = args.refresh if args.refresh is not None else (5.0 if interactive else 60.0)
+        run = GridRun(grid, out, RayOptions(args.address, args.num_cpus, args.max_retries),
+                      checkpoint_every=args.checkpoint_every, refresh_s=refresh)
+        for line in grid.describe():
+            print(line, flush=True)
+        run.prepare()
+    except (ValueError, OSError) as exc:  # GridError, SetupError and the populations' own checks
+        return _error(str(exc))
+    try:
+        return run.run()
+    except SetupError as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:  # before Ray was up
+        print(INTERRUPTED, file=sys.stderr)
+        return 130
+    finally:
+        run.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,339 @@
+"""The experiment grid: which populations to train, with which budgets and settings.
+
+A grid is tasks x methods; each cell is one population run (:class:`PopulationConfig`) in
+``OUT/<task>/<method>``. Settings come from a preset (one table, :data:`PRESETS`), then the
+user's pass-through flags. The resolved grid is written to ``OUT/grid.json``; a rerun in the
+same ``OUT`` must resolve to the same grid.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from ipd_zoo.store.atomic import atomic_write_bytes
+
+from ..methods import METHODS
+from ..training.config import PopulationConfig
+from ..training.thresholds import default_threshold
+
+__all__ = [
+    "BASELINE",
+    "PAPER_BUDGETS",
+    "PRESETS",
+    "Grid",
+    "Preset",
+    "GridError",
+    "check_grid_file",
+    "family",
+    "parse_list",
+    "resolve_grid",
+    "write_grid_file",
+]
+
+#: The method every grid includes: success rate and relative uniqueness are measured against it.
+BASELINE = "ppo"
+
+#: The paper's environment steps per member, by task family.
+PAPER_BUDGETS = {"Hopper": 1_000_000, "Walker2d": 1_600_000, "HalfCheetah": 3_000_000}
+
+GRID_FILE = "grid.json"
+
+
+class GridError(ValueError):
+    """An impossible grid (bad flag, or one that differs from the grid already in ``OUT``)."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Settings applied to every population of a grid, some by task family."""
+
+    description: str
+    hidden: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
+    """actor hidden sizes by task family (empty: the project's default)"""
+    threshold: Mapping[str, float] = field(default_factory=dict)
+    """r0 by task family (empty: the task's default)"""
+    ppo: Mapping[str, Any] = field(default_factory=dict)
+    """PPOConfig fields"""
+    minibatch_size: int | None = None
+    """if set, num_minibatches = batch / minibatch_size"""
+
+
+#: Every preset in one table. ``paper``: the settings of the official IPD implementation.
+PRESETS: dict[str, Preset] = {
+    "default": Preset(description="the project's defaults (PopulationConfig and PPOConfig)"),
+    "paper": Preset(
+        description="the official implementation's settings",
+        hidden={"Hopper": (32, 10), "Walker2d": (32, 64), "HalfCheetah": (32, 256)},
+        threshold={"Hopper": 0.6, "Walker2d": 1.1, "HalfCheetah": 1.3},
+        ppo={
+            "gamma": 0.995,
+            "gae_lambda": 0.97,
+            "learning_rate": 3e-4,
+            "anneal_lr": True,
+            "clip_coef": 0.2,
+            "anneal_clip": True,
+            "ent_coef": 0.01,
+            "update_epochs": 10,
+            "norm_obs": False,
+        },
+        minibatch_size=256,
+    ),
+}
+
+
+def family(task: str) -> str:
+    """``Hopper-v5`` -> ``Hopper``.
+
+    :param task: a Gymnasium id.
+    """
+    return task.split("-")[0]
+
+
+def parse_list(text: str, what: str) -> tuple[str, ...]:
+    """``a,b,c`` -> ``("a", "b", "c")``, without empties or repeats.
+
+    :param text: the comma-separated list.
+    :param what: the flag's name, for the error.
+    """
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise GridError(f"--{what} is empty")
+    repeated = sorted({x for x in items if items.count(x) > 1})
+    if repeated:
+        raise GridError(f"--{what} names {', '.join(repeated)} more than once")
+    return tuple(items)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A resolved grid: every population's settings follow from it."""
+
+    tasks: tuple[str, ...]
+    methods: tuple[str, ...]
+    members: int
+    budgets: Mapping[str, int]
+    """environment steps per member, by task"""
+    preset: str
+    seed: int
+    common: Mapping[str, Any]
+    """settings shared by all populations: num_envs, num_steps, eval_episodes"""
+    per_task: Mapping[str, Mapping[str, Any]]
+    """settings by task: hidden, threshold, ppo"""
+    baseline_added: bool = False
+    """``ppo`` was not asked for and was added as the baseline"""
+
+    def cells(self) -> list[tuple[str, str]]:
+        """``(task, method)`` of every population, the longest first (so they start first)."""
+        cells = [(t, m) for t in self.tasks for m in self.methods]
+        return sorted(cells, key=lambda c: -self.budgets[c[0]])
+
+    def population_config(self, task: str, method: str, out: Path | str, **extra: Any) -> PopulationConfig:
+        """The settings of the population ``(task, method)``, written to ``out/<task>/<method>``.
+
+        :param task: one of ``self.tasks``.
+        :param method: one of ``self.methods``.
+        :param out: the grid's output folder.
+        :param extra: settings that do not change results (``checkpoint_every``).
+        """
+        settings = self.per_task[task]
+        return PopulationConfig(
+            env=task,
+            method=method,
+            members=self.members,
+            timesteps=self.budgets[task],
+            seed=self.seed,
+            out=str(Path(out) / task / method),
+            progress=False,
+            hidden=tuple(settings["hidden"]),
+            threshold=settings["threshold"],
+            ppo=dict(settings["ppo"]),
+            **dict(self.common),
+            **extra,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The grid as ``grid.json`` holds it (JSON types only)."""
+        return json.loads(
+            json.dumps(
+                {
+                    "tasks": list(self.tasks),
+                    "methods": list(self.methods),
+                    "members": self.members,
+                    "budgets": dict(self.budgets),
+                    "preset": self.preset,
+                    "seed": self.seed,
+                    "common": dict(self.common),
+                    "per_task": {t: {**s, "hidden": list(s["hidden"])} for t, s in self.per_task.items()},
+                }
+            )
+        )
+
+    def describe(self) -> list[str]:
+        """The resolved settings as lines to print at start."""
+        lines = [
+            f"preset {self.preset}: {PRESETS[self.preset].description}",
+            f"tasks {', '.join(self.tasks)}; methods {', '.join(self.methods)}; "
+            f"{self.members} members each; seed {self.seed}",
+        ]
+        if self.baseline_added:
+            lines.append(f"note: added {BASELINE}: the plain-PPO population is the baseline of success rate "
+                         "and relative uniqueness")
+        lines.append("common: " + ", ".join(f"{k} {v}" for k, v in self.common.items()))
+        for task in self.tasks:
+            s = self.per_task[task]
+            ppo = json.dumps(s["ppo"], sort_keys=True) if s["ppo"] else "{} (PPOConfig defaults)"
+            lines.append(
+                f"{task}: {self.budgets[task]:,} steps per member, hidden {','.join(map(str, s['hidden']))}, "
+                f"r0 {default_threshold(task) if s['threshold'] is None else s['threshold']}, ppo {ppo}"
+            )
+        return lines
+
+
+def _budget(task: str, timesteps: str | int) -> int:
+    if timesteps == "paper":
+        if family(task) not in PAPER_BUDGETS:
+            raise GridError(
+                f"--timesteps paper: no paper budget for {task} (known: {', '.join(PAPER_BUDGETS)}); give a number"
+            )
+        return PAPER_BUDGETS[family(task)]
+    try:
+        steps = int(timesteps)
+    except ValueError:
+        raise GridError(f"--timesteps must be 'paper' or a number of steps, got {timesteps!r}") from None
+    if steps < 1:
+        raise GridError(f"--timesteps must be positive, got {steps}")
+    return steps
+
+
+def _task_settings(preset: Preset, name: str, task: str, batch: int, ppo: Mapping[str, Any]) -> dict[str, Any]:
+    """hidden, threshold and PPO settings of one task: the preset's, then the user's ``ppo``."""
+    fam = family(task)
+    if preset.hidden and fam not in preset.hidden:
+        raise GridError(f"--preset {name} has no settings for {task} (it covers {', '.join(preset.hidden)}); "
+                        "use --preset default")
+    settings = dict(preset.ppo)
+    if preset.minibatch_size and "num_minibatches" not in ppo:
+        if batch % preset.minibatch_size:
+            raise GridError(
+                f"--preset {name} uses minibatches of {preset.minibatch_size} steps: the batch "
+                f"(--num-envs x --num-steps = {batch}) must be a multiple of it, or set num_minibatches in --ppo"
+            )
+        settings["num_minibatches"] = batch // preset.minibatch_size
+    settings.update(ppo)
+    return {
+        "hidden": tuple(preset.hidden.get(fam, PopulationConfig().hidden)),
+        "threshold": preset.threshold.get(fam),
+        "ppo": settings,
+    }
+
+
+def resolve_grid(
+    tasks: Sequence[str],
+    methods: Sequence[str],
+    members: int,
+    timesteps: str | int = "paper",
+    preset: str = "paper",
+    seed: int = 0,
+    num_envs: int | None = None,
+    num_steps: int | None = None,
+    eval_episodes: int | None = None,
+    ppo: Mapping[str, Any] | None = None,
+) -> Grid:
+    """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
+
+    Unknown tasks are caught later, by each population's own check (it makes the env).
+
+    :param tasks: Gymnasium ids.
+    :param methods: names in :data:`agents.methods.METHODS`; ``ppo`` is added if missing.
+    :param members: policies per population.
+    :param timesteps: steps per member, or ``"paper"`` for the paper's budget of each task.
+    :param preset: a key of :data:`PRESETS`.
+    :param seed: the run seed of every population.
+    :param num_envs: parallel envs per member (``None``: the default).
+    :param num_steps: steps per env per iteration (``None``: the default).
+    :param eval_episodes: evaluation episodes per member (``None``: the default).
+    :param ppo: PPOConfig fields, over the preset's.
+    """
+    tasks, methods = tuple(tasks), tuple(methods)
+    if not tasks:
+        raise GridError("--tasks is empty")
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise GridError(f"unknown method {', '.join(unknown) or '(none)'}: choose from {', '.join(METHODS)}")
+    if preset not in PRESETS:
+        raise GridError(f"unknown --preset {preset!r}: choose from {', '.join(PRESETS)}")
+    if members < 1:
+        raise GridError(f"--members must be positive, got {members}")
+    added = BASELINE not in methods
+    if added:
+        methods = (BASELINE, *methods)
+    defaults = PopulationConfig()
+    common = {
+        "num_envs": defaults.num_envs if num_envs is None else num_envs,
+        "num_steps": defaults.num_steps if num_steps is None else num_steps,
+        "eval_episodes": defaults.eval_episodes if eval_episodes is None else eval_episodes,
+    }
+    for name, value in common.items():
+        if value < 1:
+            raise GridError(f"--{name.replace('_', '-')} must be positive, got {value}")
+    batch = common["num_envs"] * common["num_steps"]
+    chosen = PRESETS[preset]
+    return Grid(
+        tasks=tasks,
+        methods=methods,
+        members=members,
+        budgets={t: _budget(t, timesteps) for t in tasks},
+        preset=preset,
+        seed=seed,
+        common=common,
+        per_task={t: _task_settings(chosen, preset, t, batch, dict(ppo or {})) for t in tasks},
+        baseline_added=added,
+    )
+
+
+def check_grid_file(out: Path | str, grid: Grid) -> None:
+    """Raise :class:`GridError` if ``out`` holds another grid. Reads only.
+
+    :param out: the grid's output folder.
+    :param grid: the grid about to run.
+    """
+    path = Path(out) / GRID_FILE
+    if not path.exists():
+        return
+    try:
+        theirs = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise GridError(f"{path} is unreadable ({exc}); remove it or use another --out") from None
+    mine = grid.to_dict()
+    differ = _differences(theirs, mine)
+    if differ:
+        raise GridError(f"{out} holds another grid ({'; '.join(differ)}): rerun with its settings or use another --out")
+
+
+def _differences(theirs: Any, mine: Any, prefix: str = "") -> list[str]:
+    """``key: old -> new`` for every leaf that differs (dicts compared key by key)."""
+    if isinstance(theirs, dict) and isinstance(mine, dict):
+        out: list[str] = []
+        for key in sorted(set(theirs) | set(mine)):
+            name = f"{prefix}.{key}" if prefix else key
+            if key not in theirs or key not in mine:
+                out.append(f"{name}: {theirs.get(key, '(unset)')!r} -> {mine.get(key, '(unset)')!r}")
+            else:
+                out += _differences(theirs[key], mine[key], name)
+        return out
+    return [] if theirs == mine else [f"{prefix}: {theirs!r} -> {mine!r}"]
+
+
+def write_grid_file(out: Path | str, grid: Grid) -> Path:
+    """Write ``out/grid.json`` atomically; returns its path.
+
+    :param out: the grid's output folder (created if missing).
+    :param grid: the resolved grid.
+    """
+    path = Path(out) / GRID_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, (json.dumps(grid.to_dict(), indent=2) + "\n").encode())
+    return path
