@@ -24,7 +24,7 @@ from agents.reproduction.grid import (
 )
 from agents.reproduction.locks import DirectoryLock, LockedError
 from agents.reproduction.progress import PopulationStatus, last_row
-from agents.reproduction.runner import population_finished
+from agents.reproduction.runner import population_finished, train_one
 from agents.training.metrics_log import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,6 +112,22 @@ def test_a_population_is_finished_when_its_summary_lists_every_member(tmp_path):
     assert not population_finished(cfg)  # one member of two
     (run / "summary.json").write_text(json.dumps({"members": [{"name": "member_000"}, {"name": "member_001"}]}))
     assert population_finished(cfg)
+
+
+def test_a_population_task_locks_records_its_pid_and_logs_its_failure(tmp_path):
+    cfg = resolve_grid(["Hopper-v5"], ["ppo"], 2, timesteps=2048, **SMALL).population_config("Hopper-v5", "ppo", tmp_path)
+    run = Path(cfg.out)
+    with DirectoryLock(run):  # someone else is writing it
+        with pytest.raises(LockedError, match="population"):
+            train_one(cfg, driver_pid=os.getpid())
+    run.joinpath("run_config.json").write_text(json.dumps(cfg.to_dict() | {"members": 5}))  # another run's
+    with pytest.raises(ValueError, match="other settings"):
+        train_one(cfg, driver_pid=os.getpid())
+    assert _read_pid(run / ".worker_pid") == os.getpid()
+    log = (run / "train.log").read_text()
+    assert "failed:" in log and "Traceback" in log and "other settings" in log
+    with DirectoryLock(run).acquire(orphan_wait_s=0):  # released on the way out
+        pass
 
 
 # ---------------------------------------------------------------------- locks and status lines

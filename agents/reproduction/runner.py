@@ -16,6 +16,7 @@ import socket
 import sys
 import tempfile
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable
@@ -103,7 +104,11 @@ def train_one(config: PopulationConfig, driver_pid: int) -> dict[str, Any]:
         atomic_write_bytes(directory / WORKER_PID, f"{os.getpid()}\n".encode())
         log = _file_log(directory / TRAIN_LOG)
         log(f"started on {socket.gethostname()}")
-        summary = train_population(config, log=log)
+        try:
+            summary = train_population(config, log=log)
+        except Exception:  # the driver prints one line; the whole story goes to the log
+            log("failed:\n" + traceback.format_exc().rstrip())
+            raise
         log("finished")
     return {"members": len(summary["members"]), **summary["population"]}
 
