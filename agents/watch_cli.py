@@ -172,12 +172,13 @@ def main(argv: Sequence[str] | None = None) -> None:
             video = write_video(episode.frames, out / f"{member.name}.{args.format}", fps=episode.fps)
         except (RenderError, ValueError) as exc:
             _fail(f"{member.name}: {exc}")
+        against = f"constraint (r0 = {threshold:g}, {len(peers)} peer{'s' if len(peers) != 1 else ''})"
         if not peers:
             verdict = "no peers to compare with"
         elif episode.fired_step is None:
-            verdict = f"constraint (r0 = {threshold:g}, {len(peers)} peers) never fires"
+            verdict = f"{against} never fires"
         else:
-            verdict = f"constraint (r0 = {threshold:g}, {len(peers)} peers) would fire at step {episode.fired_step}"
+            verdict = f"{against} would fire at step {episode.fired_step}"
         moved = f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""
         print(f"{member.name}: return {episode.episode_return:.1f}, {episode.length} steps{moved}; {verdict}; {video}")
         episodes.append(episode)

@@ -134,6 +134,7 @@ class Episode:
     uniqueness: np.ndarray | None  #: ``(length,)`` the running uniqueness ``U_t`` (None without peers)
     fps: float  #: playback rate at which the video runs in real time
     px_per_metre: float | None = None  #: the camera's scale at the body (None: not a MuJoCo camera)
+    body_width: float | None = None  #: the body's typical (median) extent along x, in metres (None: unknown)
 
 
 def _make_task(task: str, width: int, height: int) -> Any:
@@ -182,6 +183,29 @@ def _camera_scale(env: Any, viewer: Any, height: int) -> float | None:
         return None
     visible = 2.0 * float(viewer.cam.distance) * math.tan(math.radians(float(model.vis.global_.fovy)) / 2)
     return height / visible if visible > 0 else None
+
+
+def _body_width(env: Any) -> float | None:
+    """Extent along x of every geom not fixed to the world (the floor is), in metres.
+
+    Capsules and cylinders (the limbs of the locomotion tasks) count by their end points and
+    radius; other shapes by their bounding sphere.
+    """
+    model, data = getattr(env.unwrapped, "model", None), getattr(env.unwrapped, "data", None)
+    if model is None or data is None:
+        return None
+    import mujoco
+
+    moving = np.flatnonzero(np.asarray(model.geom_bodyid) != 0)
+    if not len(moving):
+        return None
+    centre = np.asarray(data.geom_xpos)[moving, 0]
+    reach = np.asarray(model.geom_rbound)[moving].copy()
+    limb = np.isin(np.asarray(model.geom_type)[moving], (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER))
+    size = np.asarray(model.geom_size)[moving]
+    axis_x = np.asarray(data.geom_xmat)[moving].reshape(-1, 3, 3)[:, 0, 2]  # x part of each geom's own z axis
+    reach[limb] = np.abs(axis_x[limb]) * size[limb, 1] + size[limb, 0]
+    return float((centre + reach).max() - (centre - reach).min())
 
 
 def _follow(env: Any, viewer: Any) -> None:
@@ -288,6 +312,7 @@ def record_episode(
         if not isinstance(first, np.ndarray) or first.ndim != 3:
             raise RenderError(f"task {task!r} does not render rgb_array frames (render() gave {type(first).__name__})")
         frames, steps, xs, uniq = [first], [0], [_x_position(env)], []
+        widths = [_body_width(env)]
         total, t, terminated, fired_step, fired_x = 0.0, 0, False, None, None
         while True:
             mu = np.asarray(policy(np.asarray(obs, dtype=np.float64)[None, :]), dtype=np.float64)[0]
@@ -308,6 +333,7 @@ def record_episode(
                 frames.append(render())
                 steps.append(t)
                 xs.append(_x_position(env))
+                widths.append(_body_width(env))
             if done:
                 break
     finally:
@@ -325,6 +351,7 @@ def record_episode(
         uniqueness=np.asarray(uniq) if watch is not None else None,
         fps=fps / every,
         px_per_metre=scale,
+        body_width=float(np.median(widths)) if all(w is not None for w in widths) else None,
     )
 
 
@@ -421,6 +448,16 @@ def _strip_row(episode: Episode, picks: np.ndarray, crop: int, left: float, scal
     return row
 
 
+def _default_crop(episodes: Sequence[Episode], frame_w: int) -> int:
+    """Snapshot width: the body's typical extent plus a margin, at the camera's scale (else half a
+    frame). Typical, not widest: one fall would otherwise widen every snapshot of the strip."""
+    widths = [e.body_width for e in episodes]
+    scales = [e.px_per_metre for e in episodes]
+    if any(w is None for w in widths) or any(not s for s in scales):
+        return frame_w // 2
+    return int(min(frame_w, max(16, math.ceil((max(widths) + 0.3) * min(scales)))))
+
+
 def motion_strip(
     episodes: Sequence[Episode],
     path: str | os.PathLike,
@@ -445,7 +482,7 @@ def motion_strip(
     :param labels: one name per row (default ``member 0``, ``member 1``, ...).
     :param snapshots: the most snapshots per row.
     :param crop: width in pixels of each snapshot, cut from the middle of the frame
-        (default: half the frame width).
+        (default: the body's typical width with a margin, or half the frame where that is unknown).
     :param max_width: the most pixels a row may be wide (the scale shrinks to fit).
     :param title: a title above the rows.
     :returns: the path written.
@@ -461,7 +498,9 @@ def motion_strip(
     if len(heights) != 1:
         raise ValueError(f"the episodes' frames differ in height: {sorted(heights)}")
     frame_w = episodes[0].frames.shape[2]
-    crop = frame_w // 2 if crop is None else int(crop)
+    if crop is None:
+        crop = _default_crop(episodes, frame_w)
+    crop = max(1, min(int(crop), frame_w))
     has_x = all(e.x is not None for e in episodes)
     left = min(float(e.x.min()) for e in episodes) if has_x else 0.0
     right = max(float(e.x.max()) for e in episodes) if has_x else 0.0
