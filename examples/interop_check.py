@@ -13,13 +13,29 @@ once per step, on ``s_t``) and turns what its library handed back for every step
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 import torch
 
-__all__ = ["MuRecorder", "StepRecord", "InteropReport", "summarize", "torch_peer", "peer_actions"]
+__all__ = ["MuRecorder", "StepRecord", "InteropReport", "summarize", "torch_peer", "peer_actions", "one_torch_thread"]
+
+
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run torch on one thread, then restore the setting.
+
+    The examples evaluate small networks on one observation at a time, where extra threads
+    only contend (with Ray's processes, with each other on a small machine).
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 class MuRecorder:

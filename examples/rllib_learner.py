@@ -26,7 +26,14 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
+from interop_check import (  # noqa: E402
+    InteropReport,
+    MuRecorder,
+    StepRecord,
+    one_torch_thread,
+    summarize,
+    torch_peer,
+)
 
 import ipd_zoo  # noqa: E402
 
@@ -64,6 +71,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
     ns = parser.parse_args(argv)
     if ns.timesteps <= 0 or ns.batch_size <= 0:
         parser.error("--timesteps and --batch-size must be positive")
+    if ns.num_peers < 1:
+        parser.error("--num-peers must be at least 1: the example measures the distances to them")
     return Args(**vars(ns))
 
 
@@ -88,19 +97,13 @@ def _deterministic_policy(algo: Any, action_space: Any) -> Any:
     return fn
 
 
-def main(args: Args) -> InteropReport:
-    """Train for ``args.timesteps`` env steps and check what RLlib reported.
-
-    :param args: settings
-    :return: the measured :class:`~interop_check.InteropReport`
-    """
+def _train_and_check(args: Args) -> InteropReport:
     import ray
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
     from ray.tune.registry import register_env
 
     torch.manual_seed(args.seed)
-    torch.set_num_threads(1)  # batch-1 inference: more threads only contend with Ray's processes
     probe = ipd_zoo.parallel_env(args.task)
     obs_dim, act_dim = probe.obs_dim, probe.act_dim
     action_space = probe.action_space("learner")
@@ -165,8 +168,6 @@ def main(args: Args) -> InteropReport:
         while len(recorder.actions) < args.timesteps:
             result = algo.train()
             returns.append(float(result["env_runners"].get("episode_return_mean", np.nan)))
-        # The episode in progress has steps without a record yet (on_episode_step runs per
-        # step, so records and calls still match one for one).
         algo.stop()
     finally:
         if started_ray:
@@ -174,6 +175,16 @@ def main(args: Args) -> InteropReport:
     report = summarize("rllib", recorder, records, peers, max_cycles=args.max_cycles)
     report.extra["episode_return_mean per iteration"] = [round(r, 1) for r in returns]
     return report
+
+
+def main(args: Args) -> InteropReport:
+    """Train for ``args.timesteps`` env steps and check what RLlib reported.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`
+    """
+    with one_torch_thread():
+        return _train_and_check(args)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,14 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
+from interop_check import (  # noqa: E402
+    InteropReport,
+    MuRecorder,
+    StepRecord,
+    one_torch_thread,
+    summarize,
+    torch_peer,
+)
 
 import ipd_zoo  # noqa: E402  (registers the ipd_zoo/<task> ids)
 
@@ -61,6 +68,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
     ns = parser.parse_args(argv)
     if ns.timesteps <= 0 or ns.n_steps <= 1:
         parser.error("--timesteps must be positive and --n-steps above 1")
+    if ns.num_peers < 1 and not ns.peers_from:
+        parser.error("--num-peers must be at least 1: the example measures the distances to them")
     return Args(**vars(ns))
 
 
@@ -73,12 +82,7 @@ def _peers(args: Args) -> list[Any]:
     return [torch_peer(obs_dim, act_dim, seed=1000 * args.seed + j) for j in range(args.num_peers)]
 
 
-def main(args: Args) -> InteropReport:
-    """Train for ``args.timesteps`` env steps and check what SB3 saw.
-
-    :param args: settings
-    :return: the measured :class:`~interop_check.InteropReport`
-    """
+def _train_and_check(args: Args) -> InteropReport:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
@@ -117,6 +121,16 @@ def main(args: Args) -> InteropReport:
     obs, _ = vec.envs[0].unwrapped.reset(seed=args.seed + 1)
     report.extra["deterministic action on a fresh state"] = np.round(model.predict(obs, deterministic=True)[0], 3).tolist()
     return report
+
+
+def main(args: Args) -> InteropReport:
+    """Train for ``args.timesteps`` env steps and check what SB3 saw.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`
+    """
+    with one_torch_thread():
+        return _train_and_check(args)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ The learner's deterministic action (the Gaussian's mean) reaches the env through
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +44,14 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
+from interop_check import (  # noqa: E402
+    InteropReport,
+    MuRecorder,
+    StepRecord,
+    one_torch_thread,
+    summarize,
+    torch_peer,
+)
 
 import ipd_zoo  # noqa: E402
 
@@ -173,17 +181,14 @@ def _learner_algorithm(obs_dim: int, action_space: Any):
     return algo, actor
 
 
-def main(args: Args) -> InteropReport:
-    """Train for ``args.timesteps`` learner turns and check what Tianshou stored.
-
-    :param args: settings
-    :return: the measured :class:`~interop_check.InteropReport`; ``extra`` has the reward checks
-    """
+def _train_and_check(args: Args) -> InteropReport:
     from tianshou.algorithm.multiagent.marl import MultiAgentOnPolicyAlgorithm
     from tianshou.data import Collector, VectorReplayBuffer
     from tianshou.env import DummyVectorEnv, PettingZooEnv
     from tianshou.utils.torch_utils import policy_within_training_step
 
+    # Tianshou summarises the (N, A) action array of every collect and logs that it is not 1-D.
+    logging.getLogger("tianshou.data.stats").setLevel(logging.ERROR)
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     probe = ipd_zoo.parallel_env(args.task)
@@ -225,49 +230,65 @@ def main(args: Args) -> InteropReport:
     from tianshou.data import Batch
 
     data = Batch.cat(kept)
-    return _check(data, agents, learner_idx, recorder, peers, args, env_kwargs)
+    return _check(data, learner_idx, recorder, peers, args, env_kwargs)
 
 
-def _check(data: Any, agents: list[str], learner_idx: int, recorder: MuRecorder, peers, args: Args, env_kwargs):
-    """Turn Tianshou's transitions into records, replaying the learner's turns in the ParallelEnv."""
-    agent_ids = np.asarray(data.obs.agent_id)  # obs is Batch(agent_id, obs, mask)
-    is_learner = agent_ids == "learner"
+def _check(
+    data: Any, learner_idx: int, recorder: MuRecorder, peers: Sequence[nn.Module], args: Args, env_kwargs: dict
+) -> InteropReport:
+    """Turn Tianshou's transitions into records, replaying the learner's turns in the ParallelEnv.
+
+    :param data: every stored transition, in order (all agents' turns)
+    :param learner_idx: the learner's column in the reward vectors
+    :param recorder: the learner policy the env called, once per learner turn
+    :param peers: the frozen peers
+    :param args: the run's settings
+    :param env_kwargs: the env's constraint settings, for the replay
+    """
+    is_learner = np.asarray(data.obs.agent_id) == "learner"  # obs is Batch(agent_id, obs, mask)
     rew = np.asarray(data.rew, dtype=np.float64)  # (N, agents): every agent's reward at each turn
-    learner_rows = np.flatnonzero(is_learner)
-    # The episode still running when collection stopped may end past the last learner turn
-    # kept; replay only the learner turns that are in the data.
-    steps = len(learner_rows)
     replay = ipd_zoo.parallel_env(args.task, peers, peers_as_agents=False, learner_policy="executed", **env_kwargs)
-    replay.reset(seed=args.seed)
+    replay.reset(seed=args.seed)  # the collector's first reset had this seed, later ones none
+    low, high = replay.task.action_space.low, replay.task.action_space.high
     records: list[StepRecord] = []
-    reward_gap = 0.0
-    for k, row in enumerate(learner_rows):
-        executed = np.clip(np.asarray(data.act[row], dtype=np.float64), replay.task.action_space.low, replay.task.action_space.high)
-        _, rewards, terms, truncs, infos = replay.step({"learner": executed}, deterministic_action=recorder.actions[k])
+    reward_gap, flag_mismatches = 0.0, 0
+    for k, row in enumerate(np.flatnonzero(is_learner)):
+        executed = np.clip(np.asarray(data.act[row], dtype=np.float64), low, high)  # as the manager clipped it
+        mu = recorder.actions[k] if k < len(recorder.actions) else None
+        _, rewards, terms, truncs, infos = replay.step({"learner": executed}, deterministic_action=mu)
         info = infos["learner"]
         reward_gap = max(reward_gap, abs(rewards["learner"] - rew[row, learner_idx]))
+        stored = (bool(data.terminated[row]), bool(data.truncated[row]))
+        flag_mismatches += stored != (terms["learner"], truncs["learner"])
         records.append(
             StepRecord(
                 # what Tianshou stored with the learner's turn: peer_0's info for this step
                 peer_distance=np.array([data.info.distance[row]]),
                 peer_action=np.asarray(data.info.action[row])[None, :],
-                terminated=bool(data.terminated[row]),
-                truncated=bool(data.truncated[row]),
+                terminated=stored[0],
+                truncated=stored[1],
                 constraint_terminated=bool(info["constraint_terminated"]),
                 task_terminated=bool(info["task_terminated"]),
             )
         )
         if terms["learner"] or truncs["learner"]:
             replay.reset()
-    recorder_trimmed = MuRecorder(recorder.fn)
-    recorder_trimmed.observations = recorder.observations[:steps]
-    recorder_trimmed.actions = recorder.actions[:steps]
-    report = summarize("tianshou", recorder_trimmed, records, peers[:1], max_cycles=args.max_cycles)
-    peer_rows = ~is_learner
+    report = summarize("tianshou", recorder, records, peers[:1], max_cycles=args.max_cycles)
     report.extra["learner reward on learner turns (sum)"] = round(float(rew[is_learner, learner_idx].sum()), 2)
-    report.extra["learner reward on peer turns (max |r|)"] = float(np.abs(rew[peer_rows, learner_idx]).max(initial=0.0))
+    report.extra["learner reward on peer turns (max |r|)"] = float(np.abs(rew[~is_learner, learner_idx]).max(initial=0.0))
     report.extra["max |stored learner reward - ParallelEnv replay reward|"] = float(reward_gap)
+    report.extra["stored end flags unlike the replay's"] = flag_mismatches
     return report
+
+
+def main(args: Args) -> InteropReport:
+    """Train for ``args.timesteps`` learner turns and check what Tianshou stored.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`; ``extra`` has the reward checks
+    """
+    with one_torch_thread():
+        return _train_and_check(args)
 
 
 if __name__ == "__main__":

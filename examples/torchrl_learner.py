@@ -8,7 +8,7 @@ group is never trained. TorchRL sends an action for every agent in the map; the 
 actions of peers it holds, so the peers' "policy" here writes zeros. The peers' reports arrive
 as ``("next", "peers", "info", "distance" | "action" | ...)`` - the reason for this view
 rather than the learner-only one, whose nested ``infos["learner"]["peers"]`` dict TorchRL
-cannot turn into a spec. The learner's deterministic action (the TanhNormal's mode) reaches the
+cannot turn into a spec (``RuntimeError: Could not infer dtype of dict`` in the wrapper). The learner's deterministic action (the TanhNormal's mode) reaches the
 env through ``set_learner_policy``.
 
 Prints what it measured: episodes and how they ended, and the largest gap between a reported
@@ -28,7 +28,14 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from interop_check import InteropReport, MuRecorder, StepRecord, summarize, torch_peer  # noqa: E402
+from interop_check import (  # noqa: E402
+    InteropReport,
+    MuRecorder,
+    StepRecord,
+    one_torch_thread,
+    summarize,
+    torch_peer,
+)
 
 import ipd_zoo  # noqa: E402
 
@@ -142,12 +149,7 @@ def deterministic_policy(actor) -> "callable":
     return fn
 
 
-def main(args: Args) -> InteropReport:
-    """Check the env's specs, train for ``args.timesteps`` env steps, check what TorchRL collected.
-
-    :param args: settings
-    :return: the measured :class:`~interop_check.InteropReport`
-    """
+def _train_and_check(args: Args) -> InteropReport:
     from torchrl.collectors import Collector  # SyncDataCollector before TorchRL 0.15
     from torchrl.envs.utils import check_env_specs
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
@@ -229,6 +231,16 @@ def _records(batch) -> list[StepRecord]:
             )
         )
     return out
+
+
+def main(args: Args) -> InteropReport:
+    """Check the env's specs, train for ``args.timesteps`` env steps, check what TorchRL collected.
+
+    :param args: settings
+    :return: the measured :class:`~interop_check.InteropReport`
+    """
+    with one_torch_thread():
+        return _train_and_check(args)
 
 
 if __name__ == "__main__":

@@ -20,3 +20,4 @@ def test_tianshou_learner_reward_lands_on_the_learner():
     assert report.extra["learner reward on peer turns (max |r|)"] == 0.0
     # Each stored learner reward is the ParallelEnv's for the same actions (float32 actions).
     assert report.extra["max |stored learner reward - ParallelEnv replay reward|"] < 1e-6
+    assert report.extra["stored end flags unlike the replay's"] == 0
