@@ -254,40 +254,47 @@ def _driver(out: Path) -> subprocess.Popen:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    """End a driver we started, with its embedded Ray (same process group)."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    """End a driver we started and what is left of its embedded Ray (its process group)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
     proc.wait()
 
 
 @pytest.mark.slow
 def test_grid_survives_a_killed_worker_and_a_killed_driver(tmp_path):
+    pytest.importorskip("ray")
     out = tmp_path / "repro"
     ipd = out / "Hopper-v5" / "ipd"
     first = _driver(out)
     try:
-        # 1. kill -9 the worker training the IPD population once it has a checkpoint
-        _wait_for(lambda: (ipd / "checkpoints" / "member_000.pt").exists() and _read_pid(ipd / ".worker_pid"),
-                  90, "the first IPD checkpoint", first)
-        killed = _read_pid(ipd / ".worker_pid")
-        os.kill(killed, signal.SIGKILL)
-        # 2. Ray retries it in a new worker, which resumes from the checkpoint ...
-        _wait_for(lambda: _read_pid(ipd / ".worker_pid") not in (None, killed), 60, "Ray's retry", first)
-        retry = _read_pid(ipd / ".worker_pid")
-        resumed = ("resuming at iteration", "already in the store")
-        _wait_for(lambda: any(f"[pid {retry}]" in line and any(r in line for r in resumed)
-                              for line in (ipd / "train.log").read_text().splitlines()),
-                  60, "the retry to resume", first)
-        # 3. ... and then the driver itself is killed
-        first.send_signal(signal.SIGKILL)
-        first.wait()
+        _killed_worker_then_driver(first, ipd)
+        _rerun_finishes(out)
     finally:
-        _stop(first)
+        _stop(first)  # Ray's helpers of the killed driver outlive it by a while
+
+
+def _killed_worker_then_driver(first: subprocess.Popen, ipd: Path) -> None:
+    # 1. kill -9 the worker training the IPD population once it has a checkpoint
+    _wait_for(lambda: (ipd / "checkpoints" / "member_000.pt").exists() and _read_pid(ipd / ".worker_pid"),
+              90, "the first IPD checkpoint", first)
+    killed = _read_pid(ipd / ".worker_pid")
+    os.kill(killed, signal.SIGKILL)
+    # 2. Ray retries it in a new worker, which resumes from the checkpoint ...
+    _wait_for(lambda: _read_pid(ipd / ".worker_pid") not in (None, killed), 60, "Ray's retry", first)
+    retry = _read_pid(ipd / ".worker_pid")
+    resumed = ("resuming at iteration", "already in the store")
+    _wait_for(lambda: any(f"[pid {retry}]" in line and any(r in line for r in resumed)
+                          for line in (ipd / "train.log").read_text().splitlines()),
+              60, "the retry to resume", first)
+    # 3. ... and then the driver itself is killed (its Ray lingers: the worker ends seconds later)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
     assert not (ipd / "summary.json").exists(), "the run finished before the driver was killed"
 
+
+def _rerun_finishes(out: Path) -> None:
     second = _driver(out)
     try:
         stdout, _ = second.communicate(timeout=150)
