@@ -95,7 +95,7 @@ def _panels(count: int, width: float = 5.0, height: float = 4.0, max_cols: int =
 
 
 def uniqueness_vs_return(
-    points: Mapping[str, Mapping[str, tuple[Sequence[float], Sequence[float]]]],
+    points: Mapping[str, Mapping[str, tuple[Sequence[float | None], Sequence[float | None]]]],
     path: Path | str,
     *,
     notes: Mapping[str, str] | None = None,
@@ -130,7 +130,8 @@ def uniqueness_vs_return(
         ax.set_ylabel("evaluation return (mean over episodes)")
         ax.set_title(f"{task}: uniqueness vs return")
         ax.grid(alpha=0.3)
-    fig.suptitle("Each point is one member; right of the dashed line: more distinct than independent PPO seeds")
+    fig.suptitle("Each point is one member; right of the dashed line: more distinct than independent PPO seeds",
+                 fontsize=10, wrap=True)
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -160,7 +161,8 @@ def return_boxes(returns: Mapping[str, Mapping[str, Sequence[float | None]]], pa
         ax.set_ylabel("evaluation return (mean over episodes)")
         ax.set_title(f"{task}: members' returns")
         ax.grid(axis="y", alpha=0.3)
-    fig.suptitle("Box: quartiles of the members' returns; line: median; diamond: mean; dots: members")
+    fig.suptitle("Box: quartiles of the members' returns; line: median; diamond: mean; dots: members",
+                 fontsize=10, wrap=True)
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -223,7 +225,7 @@ def learning_curves(
         ax.grid(alpha=0.3)
         if members:
             ax.legend(fontsize=7, loc="upper left", ncol=2, framealpha=0.6)
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=11, wrap=True)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -409,6 +409,8 @@ class RenderSettings:
     max_steps: int | None = None
     videos: bool = False
     video_format: str = "mp4"
+    #: keep every n-th frame for a strip without video (a strip shows a few; software GL is slow)
+    strip_every: int = 10
 
 
 #: Constraint settings recorded in a member's metadata that the rendered episode reuses.
@@ -429,7 +431,7 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
         episode = record_episode(
             member.policy, pop.task, seed=evaluation_seed(member.metadata.get("seed", member.index)),
             max_steps=settings.max_steps, width=settings.width, height=settings.height,
-            every=1 if settings.videos else 4, peers=peers,
+            every=1 if settings.videos else settings.strip_every, peers=peers,
             threshold=pop.summary.get("threshold") if peers else None,
             constraint={k: spec[k] for k in _SPEC_KEYS if k in spec} if peers else None,
         )
