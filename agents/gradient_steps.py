@@ -5,8 +5,8 @@ fills every parameter's ``.grad`` and returns ``(policy_loss, value_loss, log_ra
 the diagnostics. :class:`~agents.ppo.PPO` clips the gradients and steps the optimiser after it.
 
 * :func:`ppo_gradient`: one reward stream, the fused loss (:class:`~agents.ppo_loss.FusedPPOLoss`).
-* :func:`bisector_gradient`: TNB's two streams; the actor moves along the bisector of the
-  task and novelty gradients (:func:`bisector`), the critic learns both value heads.
+* :func:`bisector_gradient`: TNB's two streams; all parameters move along the bisector of
+  the task and novelty gradients (:func:`bisector`) with the paper's stride (:func:`tnb_step`).
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import torch
 
-from .ppo_loss import FusedPPOLoss, reference_ppo_loss
+from .ppo_loss import FusedPPOLoss, reference_ppo_loss, value_losses
 
 if TYPE_CHECKING:
     from .ppo import ActorCritic
 
-__all__ = ["LossSettings", "GradientStep", "ppo_gradient", "bisector_gradient", "bisector"]
+__all__ = ["LossSettings", "GradientStep", "ppo_gradient", "bisector_gradient", "bisector", "tnb_step"]
 
 
 class LossSettings(NamedTuple):
@@ -50,26 +50,44 @@ def ppo_gradient(agent: "ActorCritic", loss_inputs: Sequence[torch.Tensor], sett
 
 
 def bisector_gradient(agent: "ActorCritic", loss_inputs: Sequence[torch.Tensor], settings: LossSettings):
-    """TNB: the actor's gradient along the bisector of the task and novelty surrogates' gradients.
+    """TNB: every parameter moves along the bisector of the task and novelty gradients.
 
-    The entropy bonus belongs to the task side; the critic's gradient is the plain value loss
-    of both heads.
+    As in the official implementation, each objective is a whole PPO loss of its own stream
+    (surrogate and value loss; the entropy bonus belongs to the task), differentiated with
+    respect to all parameters, actor and critic; the step is :func:`tnb_step`.
 
-    :param agent: the actor-critic whose actor parameters get the combined gradient.
+    :param agent: the actor-critic whose parameters get the combined gradient.
     :param loss_inputs: as for :func:`ppo_gradient`, with two columns in ``value``, ``adv``,
         ``ret`` and ``old_value`` (task, novelty).
     :param settings: clip range and coefficients.
     """
-    actor_params = agent.actor_parameters()
+    params = [p for p in agent.parameters() if p.requires_grad]
     _, pg_losses, v_loss, entropy, log_ratio = reference_ppo_loss(*loss_inputs, *settings)
-    pg_loss = pg_losses[0]
-    g_task = torch.autograd.grad(pg_loss - settings.ent_coef * entropy, actor_params, retain_graph=True)
-    g_nov = torch.autograd.grad(pg_losses[1], actor_params, retain_graph=True, allow_unused=True)
-    g_nov = [torch.zeros_like(p) if g is None else g for g, p in zip(g_nov, actor_params)]
-    direction = bisector(_flat(g_task), _flat(g_nov))
-    (settings.vf_coef * v_loss).backward()
-    _assign_flat(actor_params, direction)
-    return pg_loss, v_loss, log_ratio
+    value, ret, old_value = loss_inputs[2], loss_inputs[6], loss_inputs[7]
+    v_task, v_novelty = value_losses(value, ret, old_value, settings.clip, settings.clip_vloss)
+    task = pg_losses[0] - settings.ent_coef * entropy + settings.vf_coef * v_task
+    novelty = pg_losses[1] + settings.vf_coef * v_novelty
+    g_task = torch.autograd.grad(task, params, retain_graph=True, allow_unused=True)
+    g_nov = torch.autograd.grad(novelty, params, allow_unused=True)
+    _assign_flat(params, tnb_step(_flat(g_task, params), _flat(g_nov, params)))
+    return pg_losses[0], v_loss, log_ratio
+
+
+def tnb_step(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """TNB's update: the direction of :func:`bisector` with the stride ``(|g_f| + |g_g|) / 2``.
+
+    The paper fixes the stride to the mean of the two gradients' norms (Section 4 on TNB),
+    whatever the angle between them; the official code applies it.
+
+    :param task_grad: flat gradient of the task loss.
+    :param novelty_grad: flat gradient of the novelty loss, same shape.
+    :param eps: norms below this count as zero (then the task gradient, unscaled).
+    """
+    direction = bisector(task_grad, novelty_grad, eps)
+    norm = direction.norm()
+    if norm < eps or novelty_grad.norm() < eps or task_grad.norm() < eps:
+        return direction
+    return direction * ((task_grad.norm() + novelty_grad.norm()) / (2 * norm))
 
 
 def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
@@ -100,8 +118,11 @@ def bisector(task_grad: torch.Tensor, novelty_grad: torch.Tensor, eps: float = 1
     return task_grad - (nf / ng) * cos * novelty_grad
 
 
-def _flat(grads: Sequence[torch.Tensor]) -> torch.Tensor:
-    return torch.cat([g.reshape(-1) for g in grads])
+def _flat(grads: Sequence[torch.Tensor | None], params: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
+    """One flat vector; a parameter a loss does not reach contributes zeros."""
+    if params is None:
+        params = grads
+    return torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in zip(grads, params)])
 
 
 def _assign_flat(params: Sequence[torch.Tensor], flat: torch.Tensor) -> None:

@@ -11,8 +11,12 @@ method     peers    constraint   reward streams PPO learns from                v
 
 ``U`` is the learner's running uniqueness (``infos["uniqueness"]``); where it is not finite
 (no peers, or an env that does not measure it) the novelty term is 0. ``offset`` is a setting
-of its own (:class:`ShapingSettings`): the population run passes the threshold ``r0`` of its
-constraint, as the official code does.
+of its own (:class:`ShapingSettings`): 0 by default, as in the official WSR and TNB runs
+(``--thres 0.0``: the novelty reward is ``U`` itself), or the threshold ``r0`` for the paper's
+``U - r0`` form (``--novelty-offset r0``). With ``r0`` the novelty reward is negative on every
+step early in training, which on Hopper and Walker2d rewards falling sooner.
+
+WSR and TNB are Zhang, Yu and Turk's (*Learning Novel Policies for Tasks*, ICML 2019).
 
 Adding a method is one entry in :data:`METHODS` (and one test).
 """
@@ -39,7 +43,7 @@ class ShapingSettings:
     weight: float = 0.5
     """WSR's weight ``w`` of the novelty term"""
     novelty_offset: float = 0.0
-    """subtracted from ``U`` in the novelty term; the population run passes the threshold r0"""
+    """subtracted from ``U`` in the novelty term (0: the official runs; r0: the paper's form)"""
 
 
 def novelty(uniqueness: np.ndarray, offset: float) -> np.ndarray:

@@ -51,13 +51,17 @@ def reference_ppo_loss(mean, log_std, value, actions, old_logp, adv, ret, old_va
     ratio = log_ratio.exp()[:, None]
     policy = -torch.min(adv * ratio, adv * ratio.clamp(1 - clip, 1 + clip)).mean(0)
     entropy = gaussian_entropy(log_std)
-    if clip_vloss:
-        clipped = old_value + (value - old_value).clamp(-clip, clip)
-        v_loss = 0.5 * torch.max((value - ret).pow(2), (clipped - ret).pow(2)).mean(0).sum()
-    else:
-        v_loss = 0.5 * (value - ret).pow(2).mean(0).sum()
+    v_loss = value_losses(value, ret, old_value, clip, clip_vloss).sum()
     total = policy[0] - ent_coef * entropy + vf_coef * v_loss
     return total, policy, v_loss, entropy, log_ratio
+
+
+def value_losses(value, ret, old_value, clip: float, clip_vloss: bool) -> torch.Tensor:
+    """The (optionally clipped) value loss of each head, ``(V,)``, for values ``(B, V)``."""
+    if clip_vloss:
+        clipped = old_value + (value - old_value).clamp(-clip, clip)
+        return 0.5 * torch.max((value - ret).pow(2), (clipped - ret).pow(2)).mean(0)
+    return 0.5 * (value - ret).pow(2).mean(0)
 
 
 class FusedPPOLoss(torch.autograd.Function):

@@ -310,7 +310,7 @@ def test_cli_smoke_run_prints_the_member_table(tmp_path):
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "IPD population on Hopper-v5" in done.stdout
-    assert "U nearest earlier" in done.stdout
+    assert "U to its peers" in done.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert [m["index"] for m in summary["members"]] == [0, 1]
     assert (out / "tensorboard" / "member_001").is_dir()

@@ -75,3 +75,14 @@ def test_relative_uniqueness_and_training_early_ratio():
     member = rows((4, 1, 1, 0.5), (0, "", "", ""), (6, 1, 1, 0.0))
     assert training_early_ratio(member) == pytest.approx(2 / 10)
     assert math.isnan(training_early_ratio(rows((0, "", "", ""))))
+
+
+def test_a_partial_window_covers_what_there_is():
+    from agents.reporting.measures import window_score
+
+    metrics = rows((2, 100.0, 50.0, 0.5), (0, "", "", ""), (1, 400.0, 100.0, 0.0))
+    assert window_score(metrics, 2) is None  # 3 episodes, 200 steps: not enough
+    partial = window_score(metrics, 2, partial=True)
+    assert (partial.episodes, partial.steps, partial.first_iteration) == (3, 200.0, 1)
+    assert partial.mean_return == 200.0 and partial.early_ratio == pytest.approx(1 / 3)
+    assert window_score(rows((0, "", "", "")), 0, partial=True) is None

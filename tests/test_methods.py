@@ -67,12 +67,38 @@ def test_the_method_not_the_user_decides_enforce(tmp_path, name, enforce):
     assert (spec.enforce, spec.threshold, spec.vote_rule, spec.metric, spec.bound) == (enforce, 0.7, "majority", "l1", 0.3)
 
 
-def test_novelty_offset_is_the_threshold_unless_set(tmp_path):
-    assert small_population_config(tmp_path).shaping(0.7) == ShapingSettings(weight=0.5, novelty_offset=0.7)
-    assert small_population_config(tmp_path, novelty_offset=0.0, weight=2.0).shaping(0.7) == ShapingSettings(2.0, 0.0)
+def test_novelty_offset_is_zero_as_in_the_official_runs_or_r0_on_request(tmp_path):
+    from agents.training.config import parse_offset
+
+    assert small_population_config(tmp_path).shaping(0.7) == ShapingSettings(weight=0.5, novelty_offset=0.0)
+    assert small_population_config(tmp_path, novelty_offset=None).shaping(0.7) == ShapingSettings(0.5, 0.7)
+    assert small_population_config(tmp_path, novelty_offset=0.2, weight=2.0).shaping(0.7) == ShapingSettings(2.0, 0.2)
+    assert parse_offset("r0") is None and parse_offset("0.25") == 0.25
+    with pytest.raises(ValueError, match="a number or 'r0'"):
+        parse_offset("zero")
 
 
-def test_bisector_gradient_moves_the_actor_along_the_bisector():
+def test_tnb_step_on_hand_computed_gradients():
+    """|g_f| = 3, |g_g| = 4: the stride is (3 + 4) / 2 = 3.5, along the bisector (cos > 0) or along
+    the task gradient with its component against the novelty gradient removed (cos <= 0)."""
+    from agents.gradient_steps import tnb_step
+
+    f = torch.tensor([3.0, 0.0])
+    # orthogonal (cos = 0): the task gradient's direction
+    torch.testing.assert_close(tnb_step(f, torch.tensor([0.0, 4.0])), torch.tensor([3.5, 0.0]))
+    # 60 degrees apart: f + 3/4 g = [4.5, 1.5 sqrt 3] points at 30 degrees, the bisector
+    g = torch.tensor([2.0, 2.0 * 3**0.5])
+    torch.testing.assert_close(tnb_step(f, g), 3.5 * torch.tensor([3**0.5 / 2, 0.5]))
+    # opposed: the projection leaves nothing to follow
+    torch.testing.assert_close(tnb_step(f, torch.tensor([-4.0, 0.0])), torch.zeros(2))
+    # 135 degrees, |f| = 3 sqrt 2: f + 3/4 g = [0, 3], stride (3 sqrt 2 + 4) / 2
+    got = tnb_step(torch.tensor([3.0, 3.0]), torch.tensor([-4.0, 0.0]))
+    torch.testing.assert_close(got, torch.tensor([0.0, (3 * 2**0.5 + 4) / 2]))
+    # no novelty gradient: the task's, unscaled
+    torch.testing.assert_close(tnb_step(f, torch.zeros(2)), f)
+
+
+def test_bisector_gradient_moves_every_parameter_by_the_tnb_step():
     torch.manual_seed(0)
     agent = ActorCritic(4, 2, PPOConfig(actor_hidden=(8,), critic_hidden=(8,)), num_values=2)
     b = 16
@@ -81,16 +107,23 @@ def test_bisector_gradient_moves_the_actor_along_the_bisector():
     actions = (mean + torch.randn(b, 2)).detach()
     old_logp = torch.randn(b)
     adv, ret, old_value = torch.randn(b, 2), torch.randn(b, 2), value.detach() + 0.1
-    settings = LossSettings(clip=0.2, ent_coef=0.0, vf_coef=0.5, clip_vloss=True)
+    settings = LossSettings(clip=0.2, ent_coef=0.01, vf_coef=0.5, clip_vloss=True)
     inputs = (mean, agent.log_std, value, actions, old_logp, adv, ret, old_value)
     bisector_gradient(agent, inputs, settings)
-    got = torch.cat([p.grad.reshape(-1) for p in agent.actor_parameters()])
+    params = list(agent.parameters())
+    got = torch.cat([p.grad.reshape(-1) for p in params])
 
-    from agents.ppo_loss import reference_ppo_loss
+    from agents.gradient_steps import tnb_step
+    from agents.ppo_loss import reference_ppo_loss, value_losses
 
-    params = agent.actor_parameters()
-    _, pg, _, _, _ = reference_ppo_loss(agent.actor(obs), agent.log_std, agent.critic(obs), *inputs[3:], *settings)
-    g_task = torch.cat([g.reshape(-1) for g in torch.autograd.grad(pg[0], params, retain_graph=True)])
-    g_nov = torch.cat([g.reshape(-1) for g in torch.autograd.grad(pg[1], params)])
-    torch.testing.assert_close(got, bisector(g_task, g_nov))
-    assert agent.critic[0].weight.grad is not None  # both value heads learn
+    mean, value = agent.actor(obs), agent.critic(obs)
+    _, pg, _, entropy, _ = reference_ppo_loss(mean, agent.log_std, value, *inputs[3:], *settings)
+    v_task, v_nov = value_losses(value, ret, old_value, 0.2, True)
+    flat = lambda loss: torch.cat([  # noqa: E731
+        (torch.zeros_like(p) if g is None else g).reshape(-1)
+        for g, p in zip(torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True), params)
+    ])
+    g_task = flat(pg[0] - 0.01 * entropy + 0.5 * v_task)
+    g_nov = flat(pg[1] + 0.5 * v_nov)
+    torch.testing.assert_close(got, tnb_step(g_task, g_nov))
+    assert got.norm() == pytest.approx(float((g_task.norm() + g_nov.norm()) / 2), rel=1e-5)

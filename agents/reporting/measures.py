@@ -25,6 +25,7 @@ import numpy as np
 
 __all__ = [
     "WindowScore",
+    "window_score",
     "selection_scores",
     "rolling_mean",
     "final_training_return",
@@ -59,6 +60,43 @@ class WindowScore:
     first_iteration: int  #: the oldest iteration pooled into the window
 
 
+def window_score(
+    rows: Sequence[Mapping[str, Any]], end: int, *, min_steps: int = 2048, min_episodes: int = 10, partial: bool = False
+) -> WindowScore | None:
+    """The score of the checkpoint after row ``end``, over its trailing window.
+
+    The window pools rows ``end, end-1, ...`` until it holds at least ``min_steps`` steps and
+    ``min_episodes`` episodes. A window that cannot be filled gives ``None``, or with
+    ``partial`` the score over everything up to ``end`` (``None`` only with no episode at all).
+    """
+    if min_steps < 0 or min_episodes < 1:
+        raise ValueError(f"min_steps must be >= 0 and min_episodes >= 1, got {min_steps}, {min_episodes}")
+    episodes, steps, ret_sum, early_sum = 0, 0.0, 0.0, 0.0
+    for j in range(end, -1, -1):
+        n = _count(rows[j]["episodes"])
+        if n:
+            episodes += n
+            steps += n * _number(rows[j]["episode_length_mean"])
+            ret_sum += n * _number(rows[j]["episode_return_mean"])
+            early_sum += n * _number(rows[j]["early_ratio"])
+        if episodes >= min_episodes and steps >= min_steps:
+            break
+    else:
+        if not (partial and episodes):
+            return None
+        j = 0
+    mean_return, early_ratio = ret_sum / episodes, early_sum / episodes
+    return WindowScore(
+        iteration=int(_number(rows[end]["iteration"])),
+        score=mean_return * (1.0 - early_ratio),
+        mean_return=mean_return,
+        early_ratio=early_ratio,
+        episodes=episodes,
+        steps=steps,
+        first_iteration=int(_number(rows[j]["iteration"])),
+    )
+
+
 def selection_scores(
     rows: Sequence[Mapping[str, Any]], *, min_steps: int = 2048, min_episodes: int = 10
 ) -> list[WindowScore]:
@@ -70,36 +108,8 @@ def selection_scores(
     for a while over a lucky batch; the pooled episodes come from the last few policies, the
     price of scoring with training episodes only.
     """
-    if min_steps < 0 or min_episodes < 1:
-        raise ValueError(f"min_steps must be >= 0 and min_episodes >= 1, got {min_steps}, {min_episodes}")
-    n = [_count(r["episodes"]) for r in rows]
-    ret = [_number(r["episode_return_mean"]) for r in rows]
-    length = [_number(r["episode_length_mean"]) for r in rows]
-    early = [_number(r["early_ratio"]) for r in rows]
-    scores = []
-    for i, row in enumerate(rows):
-        episodes, steps, ret_sum, early_sum = 0, 0.0, 0.0, 0.0
-        for j in range(i, -1, -1):
-            if n[j]:
-                episodes += n[j]
-                steps += n[j] * length[j]
-                ret_sum += n[j] * ret[j]
-                early_sum += n[j] * early[j]
-            if episodes >= min_episodes and steps >= min_steps:
-                mean_return, early_ratio = ret_sum / episodes, early_sum / episodes
-                scores.append(
-                    WindowScore(
-                        iteration=int(_number(row["iteration"])),
-                        score=mean_return * (1.0 - early_ratio),
-                        mean_return=mean_return,
-                        early_ratio=early_ratio,
-                        episodes=episodes,
-                        steps=steps,
-                        first_iteration=int(_number(rows[j]["iteration"])),
-                    )
-                )
-                break
-    return scores
+    scores = [window_score(rows, i, min_steps=min_steps, min_episodes=min_episodes) for i in range(len(rows))]
+    return [s for s in scores if s is not None]
 
 
 def rolling_mean(values: Sequence[float], window: int = 5) -> np.ndarray:

@@ -63,7 +63,13 @@ def summarise(
 
 
 def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
-    """One member's figures; uniqueness is row ``i`` of the matrix (on the member's own states)."""
+    """One member's figures; uniqueness is row ``i`` of the matrix (on the member's own states).
+
+    ``uniqueness_to_peers`` is the paper's Definition 2 for the member: ``D^rho`` to the nearest
+    of the peers it trained against (seeded peers included), on its own states. ``early_ratio``
+    is over the episodes behind the chosen checkpoint's score (``selection_episodes``),
+    ``early_ratio_training`` over all its training episodes.
+    """
     others = [j for j in range(len(matrix)) if j != i]
     earlier = list(range(i))
     md = member.metadata
@@ -75,7 +81,13 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "uniqueness_min": float(matrix[i, others].min()) if others else None,
         "uniqueness_mean": float(matrix[i, others].mean()) if others else None,
         "uniqueness_nearest_earlier": float(matrix[i, earlier].min()) if earlier else None,
+        "uniqueness_to_peers": md.get("uniqueness_to_peers"),
+        "num_peers": md.get("num_peers"),
         "early_ratio": md.get("early_ratio"),
+        "early_ratio_training": md.get("early_ratio_training"),
+        "selection_episodes": md.get("selection_episodes"),
+        "selection_score": md.get("selection_score"),
+        "selected": md.get("selected"),
         "steps": md.get("steps"),
         "wall_time_s": md.get("wall_time_s"),
         "selected_iteration": md.get("selected_iteration"),
@@ -88,7 +100,7 @@ def _finite_or_none(x: float | None) -> float | None:
 
 
 def summary_table(summary: Mapping[str, Any]) -> str:
-    """A plain-text table of the members: return, uniqueness to the nearest earlier member, early ratio.
+    """A plain-text table of the members: return, uniqueness to their peers, early ratios (training, chosen).
 
     :param summary: from :func:`summarise` (or ``summary.json``).
     """
@@ -98,13 +110,16 @@ def summary_table(summary: Mapping[str, Any]) -> str:
 
     lines = [
         f"{summary['method'].upper()} population on {summary['env']} (threshold r0 = {summary['threshold']:.3g})",
-        f"{'member':>8} {'return':>16} {'U nearest earlier':>18} {'U min (all)':>12} {'early ratio':>12}",
+        f"{'member':>8} {'return':>16} {'U to its peers':>15} {'U min (all)':>12} {'early (train)':>14}"
+        f" {'early (chosen)':>15}",
     ]
     for r in summary["members"]:
         ret = f"{fmt(r['eval_return_mean'], '.1f')} ± {fmt(r['eval_return_std'], '.1f')}"
+        to_peers = r.get("uniqueness_to_peers", r.get("uniqueness_nearest_earlier"))
         lines.append(
-            f"{r['index']:>8} {ret:>16} {fmt(r['uniqueness_nearest_earlier'], '.3f'):>18} "
-            f"{fmt(r['uniqueness_min'], '.3f'):>12} {fmt(r['early_ratio'], '.3f'):>12}"
+            f"{r['index']:>8} {ret:>16} {fmt(to_peers, '.3f'):>15} "
+            f"{fmt(r['uniqueness_min'], '.3f'):>12} {fmt(r.get('early_ratio_training'), '.3f'):>14}"
+            f" {fmt(r['early_ratio'], '.3f'):>15}"
         )
     pop = summary["population"]
     lines.append(

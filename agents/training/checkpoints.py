@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +21,26 @@ __all__ = ["MemberState", "save_checkpoint", "load_checkpoint", "save_evaluation
 
 @dataclass
 class MemberState:
-    """What a member's training carries besides PPO: the best iteration so far, and time spent."""
+    """What a member's training carries besides PPO: the selection's state, episode counts, time spent."""
 
-    best: dict[str, Any] | None = None
+    selection: dict[str, Any] | None = None
+    """:meth:`~agents.training.selection.BestIteration.state`"""
+    episodes: int = 0
+    """training episodes finished so far"""
+    early_episodes: float = 0.0
+    """of which the constraint ended"""
     wall_time_s: float = 0.0
+
+    def count(self, metrics: dict[str, Any]) -> None:
+        """Add an iteration's finished episodes (for the early ratio over the whole training)."""
+        n = int(metrics["episodes"])
+        if n:
+            self.episodes += n
+            self.early_episodes += n * float(metrics["early_ratio"])
+
+    @property
+    def early_ratio_training(self) -> float | None:
+        return self.early_episodes / self.episodes if self.episodes else None
 
 
 def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
@@ -34,7 +51,7 @@ def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
     :param state: best iteration and wall-clock so far.
     """
     buf = io.BytesIO()
-    torch.save({"ppo": ppo.state_dict(), "best": state.best, "wall_time_s": state.wall_time_s}, buf)
+    torch.save({"ppo": ppo.state_dict(), **dataclasses.asdict(state)}, buf)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -48,7 +65,10 @@ def load_checkpoint(path: Path, ppo: PPO) -> MemberState:
         return MemberState()
     saved = torch.load(path, weights_only=False)  # our own file: it holds the frozen best policy
     ppo.load_state_dict(saved["ppo"])
-    return MemberState(saved["best"], saved["wall_time_s"])
+    if "best" in saved:  # written before the selection window: its best, no window history
+        saved["selection"] = {"best": saved.pop("best"), "recent": []}
+    fields = {f.name for f in dataclasses.fields(MemberState)}
+    return MemberState(**{k: v for k, v in saved.items() if k in fields})
 
 
 def save_evaluation(path: Path, evaluation: Evaluation) -> None:

@@ -37,6 +37,16 @@ def parse_threshold(text: str) -> float | str:
         raise ValueError(f"expected a number or 'auto', got {text!r}") from None
 
 
+def parse_offset(text: str) -> float | None:
+    """A number, or ``r0`` (the run's threshold: the paper's ``U - r0``), from the command line."""
+    if text == "r0":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected a number or 'r0', got {text!r}") from None
+
+
 def parse_hidden(text: str) -> tuple[int, ...]:
     """Layer sizes typed as ``64,64``."""
     try:
@@ -71,7 +81,8 @@ def _from_spec(name: str, **metadata: Any) -> Any:
 def _threshold_help() -> str:
     defaults = ", ".join(f"{family} {value}" for family, value in DEFAULT_THRESHOLDS.items())
     return (
-        f"minimal uniqueness r0 >= 0, or 'auto' = mean pairwise uniqueness of the --peers-from population; "
+        f"minimal uniqueness r0 >= 0, or 'auto' = the 25%% quantile of the --peers-from members' uniqueness to "
+        f"their nearest other member (feasible by construction); "
         f"left out, the paper's value for the task: {defaults}, and {FALLBACK_THRESHOLD} for other tasks"
     )
 
@@ -96,7 +107,11 @@ class PopulationConfig:
     metric: str = _from_spec("metric")
     weight: float = _setting(0.5, "WSR's weight w of the novelty term U - offset")
     novelty_offset: float | None = _setting(
-        None, "subtracted from U in WSR's and TNB's novelty term U - offset", parse=float, show="r0, the threshold"
+        0.0,
+        "subtracted from U in WSR's and TNB's novelty term U - offset: 0 as in the official runs (novelty = U), "
+        "or 'r0' for the paper's U - r0 form",
+        parse=parse_offset,
+        show="0",
     )
     hidden: tuple[int, ...] = _setting((64, 64), "actor hidden sizes, e.g. 64,64 or the paper's 32,10",
                                        parse=parse_hidden, show="64,64", metavar="SIZES")
@@ -108,8 +123,15 @@ class PopulationConfig:
     out: str = _setting("runs/population", "run directory (population store, metrics, logs, checkpoints)")
     peers_from: str | None = _setting(None, "population store whose members seed the peer set (same task)",
                                       show="none")
-    select: str = _setting("best", "checkpoint kept per member: best mean_return x (1 - early_ratio), or the last",
-                           choices=("best", "last"))
+    select: str = _setting(
+        "best",
+        "checkpoint kept per member: best = the iteration with the best mean_return x (1 - early_ratio) over its "
+        "trailing window of whole episodes (the official rule; see --select-min-steps/--select-min-episodes), "
+        "or the last",
+        choices=("best", "last"),
+    )
+    select_min_steps: int = _setting(2048, "steps of whole finished episodes a checkpoint's score must rest on")
+    select_min_episodes: int = _setting(10, "finished episodes a checkpoint's score must rest on")
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
     checkpoint_every: int = _setting(10, "PPO iterations between checkpoints")
     progress: bool = _setting(True, "progress bars")
@@ -144,7 +166,7 @@ class PopulationConfig:
         return ConstraintSpec(threshold=threshold, enforce=self.method_spec.enforce, **settings)
 
     def shaping(self, threshold: float) -> ShapingSettings:
-        """WSR's weight and the novelty offset (r0 unless set).
+        """WSR's weight and the novelty offset (``None``: r0, the paper's form).
 
         :param threshold: r0, resolved from ``self.threshold``.
         """
@@ -163,7 +185,8 @@ class PopulationConfig:
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
-        for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every"):
+        for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every",
+                     "select_min_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{_flag(name)} must be positive, got {getattr(self, name)}")
         if self.timesteps < self.batch_size:
@@ -171,6 +194,8 @@ class PopulationConfig:
                 f"--timesteps {self.timesteps} is less than one PPO batch "
                 f"(--num-envs {self.num_envs} x --num-steps {self.num_steps})"
             )
+        if self.select_min_steps < 0:
+            raise ValueError(f"--select-min-steps must be >= 0, got {self.select_min_steps}")
         self._check_threshold()
         self._check_constraint()
         self._check_paths()
@@ -219,8 +244,10 @@ class PopulationConfig:
         data = dict(data)
         if "constraint" in data and "rule" not in data:
             data["rule"] = data.pop("constraint")
+        if "novelty_offset" not in data:  # runs from before the setting used r0
+            data["novelty_offset"] = None
         for f in fields(cls):
-            if f.name not in data and f.name in CONSTRAINT_FIELDS + ("novelty_offset",):
+            if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes"):
                 data[f.name] = _default(f)
         return data
 

@@ -12,11 +12,13 @@ not bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
 from typing import Any, Callable
 
+from ipd_zoo.core.distances import uniqueness
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Population
@@ -30,7 +32,7 @@ from .metrics_log import MetricsLog
 from .progress import progress_bar
 from .run_dir import RunDirectory, write_json
 from .selection import BestIteration
-from .thresholds import auto_threshold, default_threshold
+from .thresholds import AUTO_QUANTILE, auto_threshold, default_threshold, store_checksum
 
 __all__ = ["PopulationRun", "train_population", "member_seed"]
 
@@ -96,11 +98,24 @@ class PopulationRun:
             return default_threshold(cfg.env)
         if cfg.threshold != "auto":
             return float(cfg.threshold)
+        checksum = store_checksum(cfg.peers_from)
         if self.dir.auto_threshold.exists():
-            return float(json.loads(self.dir.auto_threshold.read_text())["threshold"])
+            cached = json.loads(self.dir.auto_threshold.read_text())
+            if cached.get("store_checksum", checksum) != checksum:
+                raise ValueError(
+                    f"--peers-from {cfg.peers_from!r} changed since this run measured its threshold "
+                    f"(r0 = {cached['threshold']:.4f}); use another --out"
+                )
+            return float(cached["threshold"])
         value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=cfg.seed)
-        write_json(self.dir.auto_threshold, {"threshold": value, "peers_from": cfg.peers_from})
-        self.log(f"threshold auto: r0 = {value:.4f} (mean pairwise uniqueness of {cfg.peers_from})")
+        write_json(
+            self.dir.auto_threshold,
+            {"threshold": value, "peers_from": cfg.peers_from, "store_checksum": checksum, "quantile": AUTO_QUANTILE},
+        )
+        self.log(
+            f"threshold auto: r0 = {value:.4f} (the {AUTO_QUANTILE:.0%} quantile of the nearest-neighbour "
+            f"uniqueness of {cfg.peers_from})"
+        )
         return value
 
     def _note_rounding(self) -> None:
@@ -165,14 +180,14 @@ class PopulationRun:
             self._train(ppo, index, name, state)
         finally:
             envs.close()
-        self._freeze(ppo, index, name, state, num_peers=len(peers))
+        self._freeze(ppo, index, name, state, peers)
 
     def _train(self, ppo: PPO, index: int, name: str, state: MemberState) -> None:
         """The iterations left, each logged, scored and (every few) checkpointed."""
         from torch.utils.tensorboard import SummaryWriter  # slow to import: only when training
 
         cfg, batch = self.cfg, ppo.cfg.batch_size
-        best = BestIteration(state.best)
+        best = self._selection(state)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
         try:
@@ -185,7 +200,8 @@ class PopulationRun:
                     if math.isfinite(m[key]):
                         writer.add_scalar(f"train/{key}", m[key], m["global_step"])
                 best.offer(m, ppo.freeze)
-                state.best = best.best
+                state.selection = best.state()
+                state.count(m)
                 bar.update(batch)
                 bar.set_postfix(sps=f"{m['sps']:.0f}", ret=f"{m['episode_return_mean']:.0f}",
                                 early=f"{m['early_ratio']:.2f}", refresh=False)
@@ -195,10 +211,17 @@ class PopulationRun:
             bar.close()
             writer.close()
 
-    def _freeze(self, ppo: PPO, index: int, name: str, state: MemberState, num_peers: int) -> None:
+    def _selection(self, state: MemberState) -> BestIteration:
+        cfg = self.cfg
+        return BestIteration(state.selection, min_steps=cfg.select_min_steps, min_episodes=cfg.select_min_episodes)
+
+    def _freeze(self, ppo: PPO, index: int, name: str, state: MemberState, peers: list[FrozenMLP]) -> None:
         """Evaluate the selected policy and add it to the store with its metadata."""
         cfg = self.cfg
-        policy, chosen = BestIteration(state.best).choose(cfg.select, ppo.freeze())
+        selection = self._selection(state)
+        policy, chosen = selection.choose(cfg.select, ppo.freeze())
+        # The window behind the choice; for the last policy, the trailing one (as filled as it got).
+        window = chosen["window"] if chosen else _as_dict(selection.window(partial=True))
         seed = self.member_seed(index)
         evaluation = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed))
         save_evaluation(self.dir.evaluation(name), evaluation)
@@ -216,8 +239,15 @@ class PopulationRun:
             "eval_return_std": float(evaluation.returns.std()),
             "selected": cfg.select if chosen is not None else "last",
             "selected_iteration": chosen["iteration"] if chosen else ppo.iteration,
-            "early_ratio": chosen["early_ratio"] if chosen else None,
-            "num_peers": num_peers,
+            "selection_score": window["score"] if window else None,
+            "selection_episodes": window["episodes"] if window else 0,
+            "selection_steps": window["steps"] if window else 0,
+            "early_ratio": window["early_ratio"] if window else None,
+            "early_ratio_training": state.early_ratio_training,
+            "training_episodes": state.episodes,
+            # Definition 2: distance to the nearest peer it trained against, on its own states.
+            "uniqueness_to_peers": uniqueness(policy, peers, evaluation.states) if peers else None,
+            "num_peers": len(peers),
             "hidden": list(cfg.hidden),
         }
         self.store.freeze(policy, metadata=metadata, promote=True, name=name)
@@ -239,6 +269,10 @@ class PopulationRun:
             eval_episodes=cfg.eval_episodes,
             default_seed=self.member_seed,
         )
+
+
+def _as_dict(window: Any) -> dict[str, Any] | None:
+    return None if window is None else dataclasses.asdict(window)
 
 
 def train_population(config: PopulationConfig, log: Callable[[str], None] = print) -> dict[str, Any]:

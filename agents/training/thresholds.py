@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
 from ipd_zoo.store.population import Population
 
-from ..reporting.evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
+from ..reporting.evaluation import evaluate_policy, population_uniqueness
 
-__all__ = ["DEFAULT_THRESHOLDS", "FALLBACK_THRESHOLD", "default_threshold", "auto_threshold"]
+__all__ = [
+    "AUTO_QUANTILE",
+    "DEFAULT_THRESHOLDS",
+    "FALLBACK_THRESHOLD",
+    "auto_threshold",
+    "default_threshold",
+    "nearest_neighbour_quantile",
+    "store_checksum",
+]
 
 #: The paper's thresholds for its networks (Appendix D), by task family.
 DEFAULT_THRESHOLDS = {"Hopper": 0.6, "Walker2d": 1.1, "HalfCheetah": 1.3}
@@ -23,17 +36,47 @@ def default_threshold(env_id: str) -> float:
     return DEFAULT_THRESHOLDS.get(family, FALLBACK_THRESHOLD)
 
 
-def auto_threshold(peers_store: Population, env_id: str, episodes: int = 3, seed: int = 0) -> float:
-    """r0 = mean pairwise uniqueness of a (plain-PPO) population, on each member's own states.
+#: ``--threshold auto`` takes this quantile of the reference members' nearest-neighbour uniqueness.
+AUTO_QUANTILE = 0.25
+
+
+def auto_threshold(
+    peers_store: Population, env_id: str, episodes: int = 3, seed: int = 0, quantile: float = AUTO_QUANTILE
+) -> float:
+    """r0 measured on a (plain-PPO) reference population: feasible by construction.
+
+    Each reference member's uniqueness to its nearest other member is measured on its own
+    states (``D^rho``, Definition 2); r0 is the ``quantile`` of those values. So at least
+    ``1 - quantile`` of independent PPO seeds already clear r0 against the others: a new member
+    can satisfy the constraint, and one that copies a reference member cannot. (The mean
+    pairwise uniqueness, used before, sits above most nearest-neighbour values and proved
+    infeasible on Hopper.)
 
     :param peers_store: the population to measure (at least two members).
     :param env_id: the task.
     :param episodes: deterministic episodes per member to collect its states.
     :param seed: member ``i`` is evaluated with ``seed + i``.
+    :param quantile: in ``[0, 1]``; 0 is the closest pair, 0.5 the median member.
     """
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"quantile must be in [0, 1], got {quantile}")
     members = peers_store.members()
     if len(members) < 2:
         raise ValueError(f"--threshold auto needs at least 2 members in {peers_store.path}, found {len(members)}")
     policies = [m.policy for m in members]
     states = [evaluate_policy(p, env_id, episodes, seed=seed + i).states for i, p in enumerate(policies)]
-    return mean_pairwise_uniqueness(population_uniqueness(policies, states))
+    return nearest_neighbour_quantile(population_uniqueness(policies, states), quantile)
+
+
+def nearest_neighbour_quantile(matrix: np.ndarray, quantile: float = AUTO_QUANTILE) -> float:
+    """The ``quantile`` of each row's smallest off-diagonal entry (a member's nearest other member)."""
+    n = matrix.shape[0]
+    if n < 2:
+        raise ValueError("nearest-neighbour uniqueness needs at least 2 members")
+    off = matrix + np.diag(np.full(n, np.inf))
+    return float(np.quantile(off.min(axis=1), quantile))
+
+
+def store_checksum(store_path: str | Path) -> str:
+    """The reference store's identity: the sha256 of its manifest (which lists every member's checksum)."""
+    return hashlib.sha256((Path(store_path) / "manifest.json").read_bytes()).hexdigest()

@@ -1,0 +1,75 @@
+"""Checkpoint selection over a window of whole episodes, the auto threshold, and what summary.json says of both."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agents import train_population
+from agents.reporting.measures import training_early_ratio
+from agents.training.selection import BestIteration
+from agents.training.thresholds import nearest_neighbour_quantile
+from helpers import small_population_config
+
+
+def _row(iteration, episodes, ret, length=100.0, early=0.0):
+    return {"iteration": iteration, "episodes": episodes, "episode_return_mean": ret,
+            "episode_length_mean": length, "early_ratio": early}
+
+
+def test_a_lucky_iteration_does_not_pick_the_checkpoint():
+    """Iteration 2 has one 2000-return episode; iterations 3-4 are steadily good. The old rule
+    (best single iteration) kept 2; the window rule keeps 4."""
+    best = BestIteration(min_steps=1000, min_episodes=10)
+    frozen = []
+    rows = [_row(1, 10, 100.0), _row(2, 1, 2000.0), _row(3, 10, 300.0), _row(4, 12, 400.0)]
+    for r in rows:
+        best.offer(r, lambda: frozen.append(r["iteration"]) or r["iteration"])
+    assert best.best["iteration"] == 4 and frozen == [1, 2, 3, 4]
+    window = best.best["window"]
+    assert (window["episodes"], window["first_iteration"], window["score"]) == (12, 4, 400.0)
+    # iteration 2's window pooled 2 and 1: (2000 + 10 * 100) / 11 = 272.7, not 2000
+    saved = BestIteration(best.state(), min_steps=1000, min_episodes=10)  # a checkpoint round trip
+    assert saved.best == best.best and saved.recent == best.recent
+    policy, chosen = saved.choose("best", last_policy="last")
+    assert policy == 4 and chosen["iteration"] == 4
+    assert saved.choose("last", last_policy="last") == ("last", None)
+
+
+def test_a_run_too_short_for_a_window_keeps_the_last_policy():
+    best = BestIteration(min_steps=2048, min_episodes=10)
+    assert best.offer(_row(1, 3, 50.0), lambda: pytest.fail("nothing to freeze")) is None
+    assert best.choose("best", last_policy="last") == ("last", None)
+    assert best.window(partial=True).episodes == 3
+
+
+def test_auto_threshold_is_a_quantile_of_nearest_neighbour_uniqueness():
+    matrix = np.array([[0.0, 1.0, 4.0], [2.0, 0.0, 3.0], [5.0, 6.0, 0.0]])  # nearest: 1, 2, 5
+    assert nearest_neighbour_quantile(matrix, 0.0) == 1.0
+    assert nearest_neighbour_quantile(matrix, 0.5) == 2.0
+    assert nearest_neighbour_quantile(matrix, 0.25) == 1.5
+    with pytest.raises(ValueError, match="at least 2 members"):
+        nearest_neighbour_quantile(np.zeros((1, 1)))
+
+
+@pytest.mark.slow
+def test_summary_reports_the_selection_window_and_the_training_early_ratio(tmp_path):
+    out = tmp_path / "run"
+    cfg = small_population_config(out, timesteps=4096, threshold=0.9, select_min_steps=1024, select_min_episodes=5)
+    summary = train_population(cfg, log=lambda _: None)
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    m0, m1 = summary["members"]
+    for member in (m0, m1):
+        mine = [r for r in rows if int(r["member"]) == member["index"]]
+        assert member["early_ratio_training"] == pytest.approx(training_early_ratio(mine), abs=1e-5)
+        assert member["selection_episodes"] >= 5
+    assert m0["uniqueness_to_peers"] is None and m0["num_peers"] == 0  # the first member has no peers
+    assert m1["num_peers"] == 1 and m1["early_ratio_training"] > 0  # the constraint acted on member 1
+    # Definition 2 with one peer: D^rho to member 0 on member 1's own states, as in the matrix
+    assert m1["uniqueness_to_peers"] == pytest.approx(summary["uniqueness_matrix"][1][0], rel=1e-9)
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["members"][1]["selection_episodes"] == m1["selection_episodes"]
