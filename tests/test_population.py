@@ -41,13 +41,13 @@ def obs_batch(seed: int = 0, n: int = 64) -> np.ndarray:
 
 @pytest.fixture
 def pop(tmp_path) -> Population:
-    return Population(tmp_path / "pop", task=TASK, obs_dim=OBS, act_dim=ACT)
+    return Population(tmp_path / "pop", task=TASK, obs_dim=OBS, act_dim=ACT, create=True)
 
 
 # ---------------------------------------------------------------------- round trip
 def test_round_trip_frozen_and_torch(tmp_path):
     path = tmp_path / "pop"
-    pop = Population(path, task=TASK)
+    pop = Population(path, task=TASK, create=True)
     mlp = make_mlp(1)
     module = make_torch(2)
     mean, std = np.linspace(-1, 1, OBS), np.linspace(0.5, 2.0, OBS)
@@ -348,7 +348,7 @@ def test_freeze_mismatches(pop):
 
 
 def test_task_fixed_by_first_member(tmp_path):
-    pop = Population(tmp_path / "p")
+    pop = Population(tmp_path / "p", create=True)
     assert (pop.task, pop.obs_dim, pop.act_dim) == (None, None, None)
     pop.freeze(make_mlp(0), metadata={"task": "Ant-v4"})
     reopened = Population(tmp_path / "p")
@@ -366,4 +366,4 @@ def test_create_false_on_missing_path(tmp_path):
 def test_refuses_foreign_directory(tmp_path):
     (tmp_path / "notes.txt").write_text("hello")
     with pytest.raises(PopulationError, match="not a population store"):
-        Population(tmp_path)
+        Population(tmp_path, create=True)
