@@ -213,7 +213,7 @@ def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path)
     assert _csv_rows(tmp_path / "out")[(TASK, "ipd")]["success_rate"] == ""
     # grid.json: the planned budget (2048 steps ran: whole iterations), the members still missing, the preset.
     assert "2,048 environment steps per member (grid.json budget 2,500" in text
-    assert f"{TASK}/ipd has 2 of the grid's 3 members" in text and "preset = default" in text
+    assert f"{TASK}/ipd has 2 of the grid's 3 members" in text and "preset default; seed 0" in text
     # The heatmap evaluates the member again rather than failing.
     assert _png_size(tmp_path / "out" / f"uniqueness_{TASK}.png")[0] > 100
 

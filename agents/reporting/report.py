@@ -295,7 +295,8 @@ def _settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
         shown = {k: v for k, v in grid.spec.items() if isinstance(v, (str, int, float, bool)) or (
             isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (str, int, float)) for x in v))}
         if shown:
-            lines.append("- Grid (grid.json): " + ", ".join(f"{k} = {v}" for k, v in shown.items()) + ".")
+            text = {k: ", ".join(map(str, v)) if isinstance(v, list) else str(v) for k, v in shown.items()}
+            lines.append("- Grid (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
     return lines
 
 
