@@ -168,7 +168,7 @@ def test_table_numbers_equal_the_run_files(grid, report):
         done = n > 0
         early += (n[done] * e[done]).sum() / n[done].sum() / 2  # mean over the two members
     assert float(ipd["early_ratio"]) == pytest.approx(early, rel=1e-9, abs=1e-12)
-    assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"] == "best"
+    assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"].startswith("best (window ≥ 2,048 steps")
 
 
 def test_empty_run_directory_is_one_line(tmp_path):
@@ -216,6 +216,24 @@ def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path)
     assert f"{TASK}/ipd has 2 of the grid's 3 members" in text and "preset default; seed 0" in text
     # The heatmap evaluates the member again rather than failing.
     assert _png_size(tmp_path / "out" / f"uniqueness_{TASK}.png")[0] > 100
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tmp_path):
+    mixed = tmp_path / "mixed"
+    for method in ("ppo", "ipd"):
+        shutil.copytree(grid / TASK / method, mixed / TASK / method,
+                        ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    settings = mixed / TASK / "ipd" / "run_config.json"
+    settings.write_text(json.dumps({**json.loads(settings.read_text()), "select": "last"}))
+    write_report(mixed, tmp_path / "out", render=None, log=lambda line: None)
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "**the methods differ**, see the *Selection* column" in text
+    header = next(line for line in text.splitlines() if line.startswith("| Task |"))
+    column = [cell.strip() for cell in header.strip("|").split("|")].index("Selection")
+    cells = {line.split("|")[2].strip(): line.strip("|").split("|")[column].strip()
+             for line in text.splitlines() if line.startswith(f"| {TASK} |")}
+    assert cells["IPD"] == "last" and cells["PPO"].startswith("best (window")
 
 
 def _gl_missing() -> str | None:

@@ -42,6 +42,8 @@ __all__ = [
     "RenderSettings",
     "table_rows",
     "what_it_shows",
+    "selection_rule",
+    "novelty_offset",
     "pooled_uniqueness",
     "write_report",
     "build_parser",
@@ -57,6 +59,29 @@ _SELECTION_RULES = {
     "best": "the iteration with the best training score mean_return × (1 − early_ratio)",
     "last": "the policy at the end of training",
 }
+
+
+def selection_rule(pop: PopulationRuns) -> str | None:
+    """The population's checkpoint rule in a few words, with its scoring window when it has one.
+
+    :param pop: the population (its ``run_config.json``).
+    """
+    select = pop.setting("select")
+    if select != "best":
+        return select
+    steps, episodes = pop.setting("select_min_steps"), pop.setting("select_min_episodes")
+    if steps is None and episodes is None:  # runs from before the window scored one iteration's episodes
+        return "best (one iteration's episodes)"
+    return f"best (window ≥ {int(steps or 0):,} steps, ≥ {int(episodes or 1)} episodes)"
+
+
+def novelty_offset(pop: PopulationRuns) -> str:
+    """The offset of WSR's and TNB's novelty term ``U − offset``: a number, or ``r0`` (the paper's form).
+
+    :param pop: the population (its ``run_config.json``; a run without the setting used r0).
+    """
+    offset = pop.setting("novelty_offset")
+    return "r0" if offset is None else f"{float(offset):g}"
 _DASH = "—"
 
 
@@ -105,7 +130,7 @@ def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> Tab
         members=len(members),
         steps_per_member=pop.steps_per_member,
         threshold=pop.summary.get("threshold"),
-        select=pop.setting("select"),
+        select=selection_rule(pop),
         return_mean=mean,
         return_std=std,
         success_rate=None,
@@ -279,14 +304,18 @@ def _settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
             budget += " environment steps per member"
         bars = {r.success_bar for r in mine if r.success_bar is not None}
         bar = f"; success bar (PPO's mean final training return) {bars.pop():.1f}" if len(bars) == 1 else ""
-        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} "
-                     f"(IPD's constraint; WSR and TNB measure it and use it as the novelty offset){bar}")
+        shaped = [p for m, p in grid.populations[task].items() if m in ("wsr", "tnb")]
+        offsets = "; novelty term U − offset with offset " + ", ".join(
+            f"{p.method.upper()} {novelty_offset(p)}" for p in shaped) if shaped else ""
+        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} (IPD's constraint; measured only by WSR and "
+                     f"TNB){offsets}{bar}")
     rules = sorted({r.select for r in rows if r.select})
+    explained = "; ".join(f"{k.split(' ')[0]}: {_SELECTION_RULES.get(k.split(' ')[0], k)}" for k in
+                          dict.fromkeys(sorted(rules, key=lambda k: k.split(' ')[0])))
     if len(rules) == 1:
-        lines.append(f"- Checkpoint kept per member: **{rules[0]}**, {_SELECTION_RULES.get(rules[0], rules[0])}.")
+        lines.append(f"- Checkpoint kept per member: **{rules[0]}**, {explained.split(': ', 1)[-1]}.")
     elif rules:
-        lines.append("- Checkpoint kept per member: **the methods differ**, see the *selection* column ("
-                     + "; ".join(f"{k}: {_SELECTION_RULES.get(k, k)}" for k in rules) + ").")
+        lines.append(f"- Checkpoint kept per member: **the methods differ**, see the *Selection* column ({explained}).")
     lines.append(f"- Return: deterministic evaluation return of each member, mean ± std over the members. "
                  f"Success: a member's {WINDOW}-iteration rolling training return reaches the PPO population's "
                  f"mean final training return. Relative uniqueness: the population's mean pairwise uniqueness "
@@ -298,6 +327,18 @@ def _settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
             text = {k: ", ".join(map(str, v)) if isinstance(v, list) else str(v) for k, v in shown.items()}
             lines.append("- Grid (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
     return lines
+
+
+def _fallbacks(grid: Grid) -> list[str]:
+    """A note for each population where ``best`` kept the last policy (no scoring window filled)."""
+    notes = []
+    for pop in grid.all():
+        if pop.setting("select") != "best":
+            continue
+        last = [f"m{m['index']}" for m in pop.members if m.get("selected") == "last"]
+        if last:
+            notes.append(f"{pop.label}: {', '.join(last)} kept the last policy (no scoring window was filled)")
+    return notes
 
 
 def _missing_members(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
@@ -483,7 +524,7 @@ def write_report(
 
     md = [f"# Population report: {grid.path}", "", "## Table 1", ""]
     md += _settings_lines(grid, rows) + [""] + _table_markdown(rows) + [""]
-    notes = [n for r in rows for n in r.notes] + grid.skipped + _missing_members(grid, rows)
+    notes = [n for r in rows for n in r.notes] + grid.skipped + _missing_members(grid, rows) + _fallbacks(grid)
     if notes:
         md += ["Notes:", ""] + [f"- {n}" for n in dict.fromkeys(notes)] + [""]
     md += ["The same table, in full precision: [table1.csv](table1.csv).", "", "## What this shows", ""]
