@@ -1,4 +1,5 @@
-"""``scripts/report.py`` (:mod:`agents.reporting.report`): the report of a grid of population runs.
+"""``scripts/report.py`` (:mod:`agents.reporting.report`, :mod:`~agents.reporting.table1`): the report of a
+grid of population runs.
 
 A tiny grid (Hopper-v5, PPO and IPD, 2 members of 2048 steps each) is trained once for the
 module; the report's numbers are checked against figures recomputed here from the run files.
@@ -27,7 +28,8 @@ from helpers import small_population_config
 from agents import train_population
 from agents.reporting import figures
 from agents.reporting.grid_runs import GridError, load_grid
-from agents.reporting.report import RenderSettings, TableRow, pooled_uniqueness, what_it_shows, write_report
+from agents.reporting.report import RenderSettings, pooled_uniqueness, write_report
+from agents.reporting.table1 import TableRow, what_it_shows
 from ipd_zoo import Population, uniqueness_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
