@@ -7,19 +7,38 @@
 * :mod:`agents.cli` - the ``train_population`` command.
 """
 
-from .gradient_steps import bisector
-from .methods import METHODS, Method, get_method
-from .ppo import PPO, ActorCritic, PPOConfig
-from .training import PopulationConfig, train_population
+from __future__ import annotations
 
-__all__ = [
-    "METHODS",
-    "PPO",
-    "ActorCritic",
-    "Method",
-    "PPOConfig",
-    "PopulationConfig",
-    "bisector",
-    "get_method",
-    "train_population",
-]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: Public names and the submodule each lives in. Imported on first use, so that a command's
+#: argument checks (and ``agents.arguments``) answer before torch has loaded.
+_EXPORTS = {
+    "METHODS": "methods",
+    "Method": "methods",
+    "get_method": "methods",
+    "PPO": "ppo",
+    "ActorCritic": "ppo",
+    "PPOConfig": "ppo",
+    "bisector": "gradient_steps",
+    "PopulationConfig": "training",
+    "train_population": "training",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'agents' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value  # once found, an ordinary attribute
+    return value
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
+    from .gradient_steps import bisector  # noqa: F401
+    from .methods import METHODS, Method, get_method  # noqa: F401
+    from .ppo import PPO, ActorCritic, PPOConfig  # noqa: F401
+    from .training import PopulationConfig, train_population  # noqa: F401

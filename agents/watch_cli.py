@@ -16,24 +16,17 @@ import argparse
 import sys
 from pathlib import Path
 from typing import NoReturn, Sequence
+from .arguments import positive_int
 
 __all__ = ["build_parser", "main"]
 
 PEER_CHOICES = ("others", "earlier", "none")
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _size(text: str) -> int:
-    value = _positive(text)
+    value = positive_int(text)
     if value < 16 or value % 2:
         raise argparse.ArgumentTypeError(f"frame sizes must be even and at least 16, got {value}")
     return value
@@ -67,12 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default: watch/ next to the store, i.e. inside its run directory)")
     p.add_argument("--format", choices=("mp4", "gif"), default="mp4", help="video format")
     p.add_argument("--seed", type=int, default=0, help="seed of each episode's reset")
-    p.add_argument("--max-steps", type=_positive, default=None,
+    p.add_argument("--max-steps", type=positive_int, default=None,
                    help="stop each episode after this many steps (default: the task's time limit)")
     p.add_argument("--width", type=_size, default=320, help="frame width in pixels")
     p.add_argument("--height", type=_size, default=240, help="frame height in pixels")
-    p.add_argument("--every", type=_positive, default=1, help="keep every N-th frame (a shorter, faster video)")
-    p.add_argument("--snapshots", type=_positive, default=10, help="snapshots per member in the motion strip")
+    p.add_argument("--every", type=positive_int, default=1, help="keep every N-th frame (a shorter, faster video)")
+    p.add_argument("--snapshots", type=positive_int, default=10, help="snapshots per member in the motion strip")
     p.add_argument("--shadows", action="store_true", help="render shadows and reflections (slow without a GPU)")
     return p
 

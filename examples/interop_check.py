@@ -13,14 +13,61 @@ once per step, on ``s_t``) and turns what its library handed back for every step
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence, TypeVar
 
 import numpy as np
 import torch
 
-__all__ = ["MuRecorder", "StepRecord", "InteropReport", "summarize", "torch_peer", "peer_actions", "one_torch_thread"]
+__all__ = [
+    "MuRecorder",
+    "StepRecord",
+    "InteropReport",
+    "summarize",
+    "torch_peer",
+    "peer_actions",
+    "one_torch_thread",
+    "parse_example_args",
+]
+
+A = TypeVar("A")
+
+#: Help of the settings the examples share (each example's ``Args`` dataclass holds its own).
+ARG_HELP = {
+    "task": "Gymnasium id of the task",
+    "peers_from": "population store whose members are the peers (default: random peers)",
+    "timesteps": "env steps to train for",
+    "seed": "seeds the peers, the learner and the env",
+    "num_peers": "random frozen peers (at least 1: the example measures the distances to them)",
+    "threshold": "r0 (0.6 on Hopper)",
+    "start_step": "tS, steps before the constraint applies",
+    "max_cycles": "episode limit (default: the task's)",
+    "batch_size": "env steps per PPO iteration",
+    "n_steps": "env steps per PPO update (above 1)",
+}
+
+
+def parse_example_args(cls: type[A], description: str | None, argv: Sequence[str] | None = None) -> A:
+    """An example's ``Args`` dataclass from the command line: one ``--flag`` per field.
+
+    :param cls: the dataclass; its field defaults are the flags' defaults.
+    :param description: shown by ``--help`` (the example's docstring).
+    :param argv: arguments (default ``sys.argv[1:]``).
+    """
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(cls):
+        kind = {"int": int, "float": float}.get(str(f.type).split(" ")[0])
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default, help=ARG_HELP.get(f.name))
+    ns = vars(parser.parse_args(argv))
+    for name in ("timesteps", "batch_size", "num_peers"):
+        if name in ns and ns[name] < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1")
+    if "n_steps" in ns and ns["n_steps"] < 2:
+        parser.error("--n-steps must be above 1")
+    return cls(**ns)
 
 
 @contextlib.contextmanager

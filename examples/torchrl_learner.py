@@ -17,7 +17,6 @@ peer distance and the distance recomputed from the deterministic action.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from interop_check import (  # noqa: E402
     InteropReport,
     MuRecorder,
-    StepRecord,
     one_torch_thread,
+    parse_example_args,
+    StepRecord,
     summarize,
     torch_peer,
 )
@@ -57,25 +57,11 @@ class Args:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    """Parse the command line into :class:`Args`.
+    """Parse the command line into :class:`Args` (one ``--flag`` per field).
 
     :param argv: arguments (default ``sys.argv[1:]``)
     """
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", default=Args.task, help="Gymnasium id of the task")
-    parser.add_argument("--timesteps", type=int, default=Args.timesteps, help="env steps to train for")
-    parser.add_argument("--seed", type=int, default=Args.seed)
-    parser.add_argument("--num-peers", type=int, default=Args.num_peers, help="random frozen peers (at least 1)")
-    parser.add_argument("--threshold", type=float, default=Args.threshold, help="r0 (0.6 on Hopper)")
-    parser.add_argument("--start-step", type=int, default=Args.start_step, help="tS, steps before the constraint applies")
-    parser.add_argument("--max-cycles", type=int, default=None, help="episode limit (default: the task's)")
-    parser.add_argument("--batch-size", type=int, default=Args.batch_size, help="env steps per PPO iteration")
-    ns = parser.parse_args(argv)
-    if ns.timesteps <= 0 or ns.batch_size <= 0:
-        parser.error("--timesteps and --batch-size must be positive")
-    if ns.num_peers < 1:
-        parser.error("--num-peers must be at least 1: the peer group needs a member")
-    return Args(**vars(ns))
+    return parse_example_args(Args, __doc__, argv)
 
 
 def make_env(args: Args, peers: Sequence[nn.Module]):

@@ -24,6 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from ipd_zoo import Population, PopulationError, population_distance  # noqa: E402
 from ipd_zoo.store.atomic import atomic_write_bytes  # noqa: E402
+from agents.arguments import positive_int
 
 
 def _fail(message: str) -> NoReturn:
@@ -31,14 +32,6 @@ def _fail(message: str) -> NoReturn:
     raise SystemExit(2)
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def _open(path: Path, what: str) -> Population:
@@ -63,7 +56,7 @@ def main() -> None:
     parser = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("population", type=Path, help="population store directory (a run's DIR/population)")
     parser.add_argument("--reference", type=Path, help="a second store to measure uniqueness against (e.g. plain PPO)")
-    parser.add_argument("--episodes", type=_positive, default=10, help="deterministic episodes per member (default 10)")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="deterministic episodes per member (default 10)")
     parser.add_argument("--seed", type=int, default=12345, help="seed of member i's episodes is SEED + i (default 12345)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args()

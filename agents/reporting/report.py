@@ -31,6 +31,7 @@ import numpy as np
 from ipd_zoo.core.distances import uniqueness_matrix
 from ipd_zoo.store.atomic import atomic_write_bytes
 
+from ..arguments import positive_int
 from ..methods import METHODS
 from . import figures
 from .evaluation import evaluate_policy, evaluation_seed
@@ -283,14 +284,6 @@ class _Parser(argparse.ArgumentParser):
         _fail(message)
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -305,8 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-render", action="store_true", help="skip the motion strips (no off-screen rendering)")
     p.add_argument("--videos", action="store_true", help="also write a video of each member's episode")
     p.add_argument("--video-format", choices=("mp4", "gif"), default="mp4", help="format of --videos (default: mp4)")
-    p.add_argument("--snapshots", type=_positive, default=8, help="most snapshots per member in a motion strip (default: 8)")
-    p.add_argument("--max-steps", type=_positive, default=None,
+    p.add_argument("--snapshots", type=positive_int, default=8, help="most snapshots per member in a motion strip (default: 8)")
+    p.add_argument("--max-steps", type=positive_int, default=None,
                    help="stop each rendered episode after this many steps (default: the task's time limit)")
     return p
 
