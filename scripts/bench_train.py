@@ -94,10 +94,10 @@ def run_sb3(env_id: str, steps: int, seed: int, threads: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--env", default="Hopper-v5", help="Gymnasium task with Box actions")
     parser.add_argument("--steps", type=int, default=20480, help="steps per variant per round (multiple of 2048)")
-    parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--peers", type=int, default=9)
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (medians are reported)")
+    parser.add_argument("--peers", type=int, default=9, help="random frozen peers of the IPD variants")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     import torch

@@ -4,7 +4,7 @@ The task is ``TinyTask`` (``s_t = [t, z]``, never terminates by itself). Peers a
 callables with known actions; the learner's action is scripted, so every distance is known:
 with a peer answering ``[p, 0]`` and the learner playing ``[x_t, 0]``, ``d_t = |x_t - p|``.
 
-Semantics under test (DESIGN.md, "The mechanics, exactly"): ``t`` counts from 0 at the first
+Semantics under test (docs/mechanics.md): ``t`` counts from 0 at the first
 step; ``d_j,t`` is measured on ``s_t`` (the observation the action answers); ``u_j,t`` is the
 mean of ``d_j,0..t``; ``U_t = min_j u_j,t``;
 

@@ -1,4 +1,4 @@
-"""Policy distances and uniqueness (paper Section 3, DESIGN.md "The mechanics, exactly").
+"""Policy distances and uniqueness (paper Section 3; docs/mechanics.md).
 
 * per-step distance between deterministic actions: L2 (the official code) or L1;
 * D_TV between discrete action distributions, ``sum_i |p_i - q_i|``;
