@@ -47,7 +47,7 @@ def learner_info(task_info: Mapping[str, Any], result: StepResult, k: int, task_
 
 
 def peer_infos(names: Sequence[str], result: StepResult, k: int) -> dict[str, dict[str, Any]]:
-    actions = result.peer_actions[:, k]
+    actions = result.peer_actions[:, k].copy()  # one copy; each peer's row is a view of it
     return {
         name: {"distance": d, "uniqueness": u, "vote": v, "action": a}
         for name, d, u, v, a in zip(
@@ -55,7 +55,7 @@ def peer_infos(names: Sequence[str], result: StepResult, k: int) -> dict[str, di
             result.distances[k].tolist(),
             result.peer_uniqueness[k].tolist(),
             result.votes[k].tolist(),
-            actions.copy(),
+            actions,
         )
     }
 

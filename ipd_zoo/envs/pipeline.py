@@ -154,7 +154,13 @@ class StepPipeline:
             return self._no_peers
         actions = self.peer_actions(obs, supplied)  # (M, K, A)
         diff = actions - mu
-        if self.metric == "l2":
+        if self.num_envs == 1:  # the per-agent views: a 2-D reduction is cheaper than a 3-D one
+            diff = diff.reshape(self.num_peers, self.act_dim)
+            if self.metric == "l2":
+                distances = np.sqrt(np.einsum("ma,ma->m", diff, diff))[None, :]
+            else:
+                distances = np.abs(diff).sum(axis=1)[None, :]
+        elif self.metric == "l2":
             distances = np.sqrt(np.einsum("mka,mka->km", diff, diff))
         else:
             distances = np.abs(diff).sum(axis=2).T

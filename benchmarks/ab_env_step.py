@@ -1,0 +1,122 @@
+"""The env's per-step cost at two commits, measured side by side in one process.
+
+A refactor of the step path must not slow it down, and on a shared 2-core machine two
+separate benchmark runs differ by more than the effect sought. This loads the environment
+package of an older checkout under another name (``ipd_zoo_old``), builds the same variants
+from both (ParallelEnv with 9 peers, the vector env with 8 copies and 9 peers), and times
+them interleaved in rounds on the same actions; the figure is the median over rounds of
+new / old.
+
+    git worktree add /tmp/base <commit>
+    .venv/bin/python benchmarks/ab_env_step.py --old-tree /tmp/base [--steps 3000] [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import re
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import ipd_zoo
+
+TASKS = ("Hopper-v5", "HalfCheetah-v5")
+
+
+def load_old_package(tree: Path) -> object:
+    """The old checkout's ``ipd_zoo``, copied and renamed ``ipd_zoo_old`` so both can be imported."""
+    source = tree / "ipd_zoo"
+    if not (source / "__init__.py").exists():
+        raise SystemExit(f"ab_env_step: error: {tree} holds no ipd_zoo package")
+    target = Path(tempfile.mkdtemp(prefix="ab_env_")) / "ipd_zoo_old"
+    shutil.copytree(source, target, ignore=shutil.ignore_patterns("__pycache__"))
+    for path in target.rglob("*.py"):  # absolute self-imports, if any, point at the copy
+        text = path.read_text()
+        path.write_text(re.sub(r"\bipd_zoo\b(?=[.\s])", "ipd_zoo_old", text))
+    sys.path.insert(0, str(target.parent))
+    return importlib.import_module("ipd_zoo_old")
+
+
+def random_actor(pkg, obs_dim: int, act_dim: int, seed: int):
+    rng = np.random.default_rng(seed)
+    sizes = (obs_dim, 32, 64, act_dim)
+    weights = [rng.normal(size=(a, b)) / np.sqrt(a) for a, b in zip(sizes[:-1], sizes[1:])]
+    biases = [0.1 * rng.normal(size=b) for b in sizes[1:]]
+    return pkg.FrozenMLP(
+        weights, biases, ("tanh",) * 3,
+        obs_mean=0.1 * rng.normal(size=obs_dim), obs_std=1.0 + rng.random(obs_dim), obs_clip=10.0,
+    )
+
+
+def time_parallel(env, actions: np.ndarray, seed: int) -> float:
+    env.reset(seed=seed)
+    total = 0.0
+    for a in actions:
+        t = time.perf_counter()
+        env.step({"learner": a}, deterministic_action=a)
+        total += time.perf_counter() - t
+        if not env.agents:
+            env.reset()
+    return total / len(actions)
+
+
+def time_vector(envs, actions: np.ndarray, seed: int) -> float:
+    envs.reset(seed=seed)
+    k = envs.num_envs
+    batches = actions[: len(actions) // k * k].reshape(-1, k, actions.shape[1])
+    t = time.perf_counter()
+    for a in batches:
+        envs.step(a, a)
+    return (time.perf_counter() - t) / (len(batches) * k)
+
+
+def variants(pkg, task: str, act_dim: int, obs_dim: int):
+    peers = [random_actor(pkg, obs_dim, act_dim, seed) for seed in range(9)]
+    par = pkg.parallel_env(task, peers, threshold=0.1)
+    vec = pkg.SocialInfluenceVectorEnv(pkg.make_vector_task(task, 8, keep_task_info=False), peers, threshold=0.1)
+    return {"ParallelEnv, 9 peers": (par, time_parallel), "vector env, 8 copies, 9 peers": (vec, time_vector)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--old-tree", type=Path, required=True, help="checkout of the older commit")
+    parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
+    parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians are reported)")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    old = load_old_package(args.old_tree)
+    print(f"# ab_env_step: {os.cpu_count()} cores, numpy {np.__version__}, {time.strftime('%Y-%m-%d %H:%M')}")
+    print("| task | variant | old us/step | new us/step | new / old |")
+    print("|---|---|---:|---:|---:|")
+    rng = np.random.default_rng(0)
+    for task in TASKS:
+        probe = ipd_zoo.parallel_env(task)
+        obs_dim, act_dim = probe.obs_dim, probe.act_dim
+        probe.close()
+        actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
+        both = {"old": variants(old, task, act_dim, obs_dim), "new": variants(ipd_zoo, task, act_dim, obs_dim)}
+        for name in both["new"]:
+            times = {"old": [], "new": []}
+            for r in range(args.rounds):
+                for side in ("old", "new") if r % 2 == 0 else ("new", "old"):  # alternate who goes first
+                    env, timer = both[side][name]
+                    times[side].append(timer(env, actions, seed=r))
+            ratio = statistics.median(n / o for n, o in zip(times["new"], times["old"]))
+            print(f"| {task} | {name} | {statistics.median(times['old']) * 1e6:.1f} | "
+                  f"{statistics.median(times['new']) * 1e6:.1f} | {ratio:.3f} |")
+        for side in both.values():
+            for env, _ in side.values():
+                env.close()
+
+
+if __name__ == "__main__":
+    main()
