@@ -279,6 +279,23 @@ def record_episode(
     :raises RenderError: no off-screen GL, or the task cannot be made.
     :raises ValueError: a bad argument, or peers without a threshold.
     """
+    _check_recording(width, height, every, max_steps, peers, threshold)
+    check_gl()
+    env = _make_task(task, width, height)
+    try:
+        from gymnasium import spaces
+
+        discrete = isinstance(env.action_space, spaces.Discrete)
+        watch = _ConstraintWatch(peers, threshold, discrete, **(constraint or {})) if peers else None
+        camera = _Camera(env, follow=follow, shadows=shadows)
+        return _film(env, camera, policy, watch, task=task, seed=seed, max_steps=max_steps, every=every,
+                     height=height, discrete=discrete)
+    finally:
+        env.close()
+
+
+def _check_recording(width: int, height: int, every: int, max_steps: int | None, peers: Sequence[Policy],
+                     threshold: float | None) -> None:
     if width < 16 or height < 16 or width % 2 or height % 2:
         raise ValueError(f"width and height must be even and at least 16, got {width}x{height}")
     if every < 1:
@@ -287,62 +304,64 @@ def record_episode(
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     if peers and threshold is None:
         raise ValueError("peers were given without a threshold r0")
-    check_gl()
-    env = _make_task(task, width, height)
-    try:
-        from gymnasium import spaces
 
-        discrete = isinstance(env.action_space, spaces.Discrete)
-        watch = _ConstraintWatch(peers, threshold, discrete, **(constraint or {})) if peers else None
-        viewer = _offscreen_viewer(env)
-        if viewer is not None and not shadows:
-            _plain_rendering(viewer)
 
-        def render() -> Any:
-            if follow:
-                _follow(env, viewer)
-            return env.render()
+class _Camera:
+    """The task's off-screen viewer: plain lighting unless shadows are asked for, following the body."""
 
-        low = getattr(env.action_space, "low", None)
-        high = getattr(env.action_space, "high", None)
-        fps = float(env.metadata.get("render_fps") or 30)
-        obs, _ = env.reset(seed=seed)
-        first = render()
-        scale = _camera_scale(env, viewer, height)
-        if not isinstance(first, np.ndarray) or first.ndim != 3:
-            raise RenderError(f"task {task!r} does not render rgb_array frames (render() gave {type(first).__name__})")
-        frames, steps, xs, uniq = [first], [0], [_x_position(env)], []
-        widths = [_body_width(env)]
-        total, t, terminated, fired_step, fired_x = 0.0, 0, False, None, None
-        while True:
-            mu = np.asarray(policy(np.asarray(obs, dtype=np.float64)[None, :]), dtype=np.float64)[0]
-            if watch is not None:
-                fired, u = watch.step(np.asarray(obs, dtype=np.float64), mu)
-                uniq.append(u)
-                if fired and fired_step is None:
-                    fired_step, fired_x = t, _x_position(env)
-            if discrete:  # the policy gives action probabilities: take the likeliest action
-                action = int(np.argmax(mu))
-            else:
-                action = np.clip(mu, low, high) if low is not None else mu
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            t += 1
-            done = terminated or truncated or (max_steps is not None and t >= max_steps)
-            if t % every == 0 or done:
-                frames.append(render())
-                steps.append(t)
-                xs.append(_x_position(env))
-                widths.append(_body_width(env))
-            if done:
-                break
-    finally:
-        env.close()
-    has_x = all(x is not None for x in xs)
+    def __init__(self, env: Any, *, follow: bool, shadows: bool):
+        self.env, self.follow = env, follow
+        self.viewer = _offscreen_viewer(env)
+        if self.viewer is not None and not shadows:
+            _plain_rendering(self.viewer)
+
+    def frame(self) -> Any:
+        if self.follow:
+            _follow(self.env, self.viewer)
+        return self.env.render()
+
+
+def _act(policy: Policy, obs: Any, discrete: bool, low: Any, high: Any) -> tuple[np.ndarray, Any]:
+    """The policy's deterministic output on ``obs`` and the action the task takes from it."""
+    mu = np.asarray(policy(np.asarray(obs, dtype=np.float64)[None, :]), dtype=np.float64)[0]
+    if discrete:  # the policy gives action probabilities: take the likeliest action
+        return mu, int(np.argmax(mu))
+    return mu, (np.clip(mu, low, high) if low is not None else mu)
+
+
+def _film(env: Any, camera: _Camera, policy: Policy, watch: Any, *, task: str, seed: int, max_steps: int | None,
+          every: int, height: int, discrete: bool) -> Episode:
+    """One deterministic episode, every ``every``-th frame kept (and the first and last)."""
+    low, high = getattr(env.action_space, "low", None), getattr(env.action_space, "high", None)
+    fps = float(env.metadata.get("render_fps") or 30)
+    obs, _ = env.reset(seed=seed)
+    first = camera.frame()
+    scale = _camera_scale(env, camera.viewer, height)
+    if not isinstance(first, np.ndarray) or first.ndim != 3:
+        raise RenderError(f"task {task!r} does not render rgb_array frames (render() gave {type(first).__name__})")
+    frames, steps, xs, widths, uniq = [first], [0], [_x_position(env)], [_body_width(env)], []
+    total, t, terminated, fired_step, fired_x = 0.0, 0, False, None, None
+    while True:
+        mu, action = _act(policy, obs, discrete, low, high)
+        if watch is not None:
+            fired, u = watch.step(np.asarray(obs, dtype=np.float64), mu)
+            uniq.append(u)
+            if fired and fired_step is None:
+                fired_step, fired_x = t, _x_position(env)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total, t = total + float(reward), t + 1
+        done = terminated or truncated or (max_steps is not None and t >= max_steps)
+        if t % every == 0 or done:
+            frames.append(camera.frame())
+            steps.append(t)
+            xs.append(_x_position(env))
+            widths.append(_body_width(env))
+        if done:
+            break
     return Episode(
         frames=np.stack(frames).astype(np.uint8, copy=False),
         steps=np.asarray(steps, dtype=np.int64),
-        x=np.asarray(xs, dtype=np.float64) if has_x else None,
+        x=np.asarray(xs, dtype=np.float64) if all(x is not None for x in xs) else None,
         episode_return=total,
         length=t,
         terminated=bool(terminated),
@@ -487,6 +506,24 @@ def motion_strip(
     :param title: a title above the rows.
     :returns: the path written.
     """
+    labels = _check_strip(episodes, labels, snapshots)
+    frame_w = episodes[0].frames.shape[2]
+    if crop is None:
+        crop = _default_crop(episodes, frame_w)
+    crop = max(1, min(int(crop), frame_w))
+    layout = _StripLayout.of(episodes, crop, max_width)
+    rows = [_strip_row(e, _snapshot_picks(e, snapshots, layout.gap), crop, layout.left, layout.scale, layout.width)
+            for e in episodes]
+    png = _draw_strip(rows, episodes, labels, layout, crop, title)
+    from ipd_zoo.store.atomic import atomic_write_bytes
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, png)
+    return path
+
+
+def _check_strip(episodes: Sequence[Episode], labels: Sequence[str] | None, snapshots: int) -> list[str]:
     if not episodes:
         raise ValueError("motion_strip needs at least one episode")
     if snapshots < 1:
@@ -497,27 +534,40 @@ def motion_strip(
     heights = {e.frames.shape[1] for e in episodes}
     if len(heights) != 1:
         raise ValueError(f"the episodes' frames differ in height: {sorted(heights)}")
-    frame_w = episodes[0].frames.shape[2]
-    if crop is None:
-        crop = _default_crop(episodes, frame_w)
-    crop = max(1, min(int(crop), frame_w))
-    has_x = all(e.x is not None for e in episodes)
-    left = min(float(e.x.min()) for e in episodes) if has_x else 0.0
-    right = max(float(e.x.max()) for e in episodes) if has_x else 0.0
-    span = right - left
-    cameras = [e.px_per_metre for e in episodes if e.px_per_metre]
-    if has_x and span > 1e-6:
-        # Pixels per metre, the same for every row: the camera's own where the path fits (the
-        # strip is then a true panorama), smaller where it would be wider than max_width.
+    return labels
+
+
+@dataclass(frozen=True)
+class _StripLayout:
+    """Where the rows' snapshots go: one horizontal scale (pixels per metre) for every row."""
+
+    left: float  #: the x position at the strip's left edge
+    span: float  #: metres from the leftmost to the rightmost position reached
+    scale: float | None  #: pixels per metre (``None``: nobody moved, snapshots spaced in time)
+    gap: float | None  #: metres between snapshots that just touch
+    width: int  #: pixels of a row
+
+    @classmethod
+    def of(cls, episodes: Sequence[Episode], crop: int, max_width: int) -> "_StripLayout":
+        has_x = all(e.x is not None for e in episodes)
+        left = min(float(e.x.min()) for e in episodes) if has_x else 0.0
+        right = max(float(e.x.max()) for e in episodes) if has_x else 0.0
+        span = right - left
+        if not (has_x and span > 1e-6):  # nobody moved (or no positions): space snapshots in time
+            return cls(left, span, None, None, max_width)
+        # The camera's own scale where the path fits (the strip is then a true panorama),
+        # smaller where it would be wider than max_width.
         scale = (max_width - crop) / span
+        cameras = [e.px_per_metre for e in episodes if e.px_per_metre]
         if cameras:
             scale = min(scale, min(cameras))
-        gap = crop / scale  # metres between snapshots that just touch
         width = max(int(math.ceil(span * scale)) + crop, min(max_width, 640))  # room for the titles
-    else:  # nobody moved (or no positions): space snapshots in time
-        scale, gap, width = None, None, max_width
-    rows = [_strip_row(e, _snapshot_picks(e, snapshots, gap), crop, left, scale, width) for e in episodes]
+        return cls(left, span, scale, crop / scale, width)
 
+
+def _draw_strip(rows: list[np.ndarray], episodes: Sequence[Episode], labels: Sequence[str], layout: _StripLayout,
+                crop: int, title: str | None) -> bytes:
+    """The strip as PNG bytes: one labelled row per episode, a red line where the constraint fired."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -525,15 +575,15 @@ def motion_strip(
 
     height = rows[0].shape[0]
     dpi = 100  # one figure pixel per frame pixel (plus room for labels): snapshots keep their detail
-    fig, axes = plt.subplots(len(rows), 1, figsize=(width / dpi + 1.5, len(rows) * (height / dpi + 0.35) + 0.5),
+    fig, axes = plt.subplots(len(rows), 1, figsize=(layout.width / dpi + 1.5, len(rows) * (height / dpi + 0.35) + 0.5),
                              squeeze=False)
     for ax, row, episode, label in zip(axes[:, 0], rows, episodes, labels):
         ax.imshow(row, aspect="equal")
         ax.set_yticks([])
         ax.set_ylabel(label, rotation=0, ha="right", va="center")
         ax.set_xticks([])
-        if episode.fired_x is not None and scale is not None:
-            where = (episode.fired_x - left) * scale + crop / 2
+        if episode.fired_x is not None and layout.scale is not None:
+            where = (episode.fired_x - layout.left) * layout.scale + crop / 2
             ax.axvline(where, color="red", lw=2)
             ax.text(where, 4, f"constraint fires at step {episode.fired_step}", color="red", va="top", fontsize=8,
                     bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
@@ -543,17 +593,12 @@ def motion_strip(
             fontsize=8,
             loc="left",
         )
-    if scale is not None:
-        axes[-1, 0].set_xlabel(f"x position: {span:.2f} m across (from {left:.2f} m)")
+    if layout.scale is not None:
+        axes[-1, 0].set_xlabel(f"x position: {layout.span:.2f} m across (from {layout.left:.2f} m)")
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
     plt.close(fig)
-    from ipd_zoo.store.atomic import atomic_write_bytes
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, buffer.getvalue())
-    return path
+    return buffer.getvalue()
