@@ -323,3 +323,45 @@ def _rerun_finishes(out: Path) -> None:
         _stop(third)
     assert third.returncode == 0 and stdout.count("finished earlier") == 2, stdout
     assert {p: p.stat().st_mtime_ns for p in out.rglob("metrics.csv")} == before
+
+
+# ---------------------------------------------------------------------- the paper's peer pool
+def test_seed_peers_ppo_points_every_other_method_at_the_ppo_store(tmp_path):
+    grid = resolve_grid(["Hopper-v5"], ["ipd", "wsr"], 2, timesteps=2048, preset="default",
+                        threshold="auto", seed_peers="ppo", **SMALL)
+    assert grid.methods == ("ppo", "ipd", "wsr")
+    configs = {m: grid.population_config("Hopper-v5", m, tmp_path) for m in grid.methods}
+    assert configs["ppo"].peers_from is None
+    for m in ("ipd", "wsr"):
+        assert configs[m].peers_from == str(tmp_path / "Hopper-v5" / "ppo" / "population")
+        assert configs[m].threshold == "auto" and grid.depends_on_baseline(m)
+    assert not grid.depends_on_baseline("ppo")
+    assert grid.to_dict()["seed_peers"] == "ppo"
+    assert "seed_peers" not in resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=2048).to_dict()  # older grid.json
+    assert resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=2048, threshold=0.9).per_task["Hopper-v5"]["threshold"] == 0.9
+    with pytest.raises(GridError, match="--threshold auto measures r0 on the task's ppo population"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, threshold="auto")
+    with pytest.raises(GridError, match="--seed-peers must be"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, seed_peers="wsr")
+
+
+@pytest.mark.slow
+def test_a_seeded_grid_trains_ppo_first_and_measures_its_threshold_on_it(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "seeded"
+    argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--out", str(out), "--tasks", "Hopper-v5",
+            "--methods", "ppo,ipd", "--members", "2", "--num-cpus", "2", "--refresh", "1",
+            "--seed-peers", "ppo", "--threshold", "auto", *SMALL_FLAGS]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    ppo, ipd = (json.loads((out / "Hopper-v5" / m / "summary.json").read_text()) for m in ("ppo", "ipd"))
+    auto = json.loads((out / "Hopper-v5" / "ipd" / "auto_threshold.json").read_text())
+    assert ipd["threshold"] == auto["threshold"] > 0
+    # the IPD members trained against the 2 PPO members (and the earlier IPD members)
+    assert [m["num_peers"] for m in ipd["members"]] == [2, 3]
+    assert all(m["uniqueness_to_peers"] is not None for m in ipd["members"])
+    # the PPO population was finished before the IPD one started
+    ppo_end = (out / "Hopper-v5" / "ppo" / "summary.json").stat().st_mtime
+    ipd_log = (out / "Hopper-v5" / "ipd" / "train.log").read_text().splitlines()
+    started = time.mktime(time.strptime(ipd_log[0][:19], "%Y-%m-%d %H:%M:%S"))
+    assert started >= int(ppo_end) - 1 and len(ppo["members"]) == 2

@@ -40,6 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default="paper", choices=tuple(PRESETS),
                         help="; ".join(f"{k}: {p.description}" for k, p in PRESETS.items()) + " (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed of every population (default: 0)")
+    parser.add_argument("--threshold", default=None, type=_threshold,
+                        help="r0 for every task, over the preset's; 'auto': the 25%% quantile of the task's PPO "
+                             "members' nearest-neighbour uniqueness (needs --seed-peers ppo) (default: the preset's, "
+                             "else the task's)")
+    parser.add_argument("--seed-peers", default="none", choices=("none", BASELINE),
+                        help=f"'{BASELINE}': every method with peers starts its peer pool with the task's plain-PPO "
+                             f"members, as in the paper (those populations then train after the {BASELINE} one) "
+                             "(default: none)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster: 'auto' (this node's cluster) or ray://HOST:10001; "
                              "left out, an embedded Ray on this machine")
@@ -57,6 +65,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--refresh", type=float, default=None,
                         help="seconds between status updates (default: 5 in a terminal, 60 otherwise)")
     return parser
+
+
+def _threshold(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
 
 
 def _ppo_json(text: str | None) -> dict:
@@ -91,6 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parse_list(args.tasks, "tasks"), parse_list(args.methods, "methods"), args.members,
             timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
+            threshold=args.threshold, seed_peers=args.seed_peers,
         )
         out = Path(args.out) if args.address else Path(args.out).resolve()
         interactive = sys.stdout.isatty()

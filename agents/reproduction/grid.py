@@ -124,6 +124,8 @@ class Grid:
     """settings by task: hidden, threshold, ppo"""
     baseline_added: bool = False
     """``ppo`` was not asked for and was added as the baseline"""
+    seed_peers: str = "none"
+    """``"ppo"``: every method with peers starts from the task's plain-PPO members (the paper's peer pool)"""
 
     def cells(self) -> list[tuple[str, str]]:
         """``(task, method)`` of every population, the longest first (so they start first)."""
@@ -139,7 +141,12 @@ class Grid:
         :param extra: settings that do not change results (``checkpoint_every``).
         """
         settings = self.per_task[task]
+        seeded = self.seed_peers == BASELINE and method != BASELINE
+        threshold = settings["threshold"]
+        if threshold == "auto" and not seeded:  # the PPO population has no peers: nothing to measure with
+            threshold = None
         return PopulationConfig(
+            peers_from=str(self.seed_store(task, out)) if seeded else None,
             env=task,
             method=method,
             members=self.members,
@@ -148,14 +155,27 @@ class Grid:
             out=str(Path(out) / task / method),
             progress=False,
             hidden=tuple(settings["hidden"]),
-            threshold=settings["threshold"],
+            threshold=threshold,
             ppo=dict(settings["ppo"]),
             **dict(self.common),
             **extra,
         )
 
+    def seed_store(self, task: str, out: Path | str) -> Path:
+        """The store of the task's plain-PPO population, the seed of the others' peers."""
+        return Path(out) / task / BASELINE / "population"
+
+    def depends_on_baseline(self, method: str) -> bool:
+        """Whether the population of ``method`` must wait for its task's PPO population."""
+        return self.seed_peers == BASELINE and method != BASELINE
+
     def to_dict(self) -> dict[str, Any]:
-        """The grid as ``grid.json`` holds it (JSON types only)."""
+        """The grid as ``grid.json`` holds it (JSON types only; ``seed_peers`` only when set, so
+        grids written before the setting read the same)."""
+        extra = {"seed_peers": self.seed_peers} if self.seed_peers != "none" else {}
+        return {**self._base_dict(), **extra}
+
+    def _base_dict(self) -> dict[str, Any]:
         return json.loads(
             json.dumps(
                 {
@@ -181,6 +201,9 @@ class Grid:
         if self.baseline_added:
             lines.append(f"note: added {BASELINE}: the plain-PPO population is the baseline of success rate "
                          "and relative uniqueness")
+        if self.seed_peers == BASELINE:
+            lines.append(f"peers: every method with peers starts from the task's {BASELINE} members "
+                         f"(it trains after the {BASELINE} population)")
         lines.append("common: " + ", ".join(f"{k} {v}" for k, v in self.common.items()))
         for task in self.tasks:
             s = self.per_task[task]
@@ -208,8 +231,10 @@ def _budget(task: str, timesteps: str | int) -> int:
     return steps
 
 
-def _task_settings(preset: Preset, name: str, task: str, batch: int, ppo: Mapping[str, Any]) -> dict[str, Any]:
-    """hidden, threshold and PPO settings of one task: the preset's, then the user's ``ppo``."""
+def _task_settings(
+    preset: Preset, name: str, task: str, batch: int, ppo: Mapping[str, Any], threshold: float | str | None = None
+) -> dict[str, Any]:
+    """hidden, threshold and PPO settings of one task: the preset's, then the user's ``ppo`` and ``threshold``."""
     fam = family(task)
     if preset.hidden and fam not in preset.hidden:
         raise GridError(f"--preset {name} has no settings for {task} (it covers {', '.join(preset.hidden)}); "
@@ -225,7 +250,7 @@ def _task_settings(preset: Preset, name: str, task: str, batch: int, ppo: Mappin
     settings.update(ppo)
     return {
         "hidden": tuple(preset.hidden.get(fam, PopulationConfig().hidden)),
-        "threshold": preset.threshold.get(fam),
+        "threshold": preset.threshold.get(fam) if threshold is None else threshold,
         "ppo": settings,
     }
 
@@ -241,6 +266,8 @@ def resolve_grid(
     num_steps: int | None = None,
     eval_episodes: int | None = None,
     ppo: Mapping[str, Any] | None = None,
+    threshold: float | str | None = None,
+    seed_peers: str = "none",
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
@@ -256,6 +283,10 @@ def resolve_grid(
     :param num_steps: steps per env per iteration (``None``: the default).
     :param eval_episodes: evaluation episodes per member (``None``: the default).
     :param ppo: PPOConfig fields, over the preset's.
+    :param threshold: r0 for every task over the preset's, or ``"auto"`` (measured on the task's
+        PPO population: needs ``seed_peers="ppo"``); ``None``: the preset's or the task's default.
+    :param seed_peers: ``"none"``, or ``"ppo"`` to start every other method's peer pool with the
+        task's plain-PPO members (the paper's protocol).
     """
     tasks, methods = tuple(tasks), tuple(methods)
     if not tasks:
@@ -267,6 +298,12 @@ def resolve_grid(
         raise GridError(f"unknown --preset {preset!r}: choose from {', '.join(PRESETS)}")
     if members < 1:
         raise GridError(f"--members must be positive, got {members}")
+    if seed_peers not in ("none", BASELINE):
+        raise GridError(f"--seed-peers must be 'none' or '{BASELINE}', got {seed_peers!r}")
+    if threshold == "auto" and seed_peers != BASELINE:
+        raise GridError(f"--threshold auto measures r0 on the task's {BASELINE} population: add --seed-peers {BASELINE}")
+    if threshold is not None and threshold != "auto" and not (isinstance(threshold, (int, float)) and threshold >= 0):
+        raise GridError(f"--threshold must be a number >= 0 or 'auto', got {threshold!r}")
     added = BASELINE not in methods
     if added:
         methods = (BASELINE, *methods)
@@ -289,8 +326,9 @@ def resolve_grid(
         preset=preset,
         seed=seed,
         common=common,
-        per_task={t: _task_settings(chosen, preset, t, batch, dict(ppo or {})) for t in tasks},
+        per_task={t: _task_settings(chosen, preset, t, batch, dict(ppo or {}), threshold) for t in tasks},
         baseline_added=added,
+        seed_peers=seed_peers,
     )
 
 

@@ -9,6 +9,7 @@ The driver only submits, waits and reads ``metrics.csv`` for its status lines.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -26,7 +27,7 @@ from ipd_zoo.store.atomic import atomic_write_bytes
 from ..training.config import PopulationConfig
 from ..training.run import train_population
 from ..training.run_dir import RunDirectory
-from .grid import Grid, check_grid_file, write_grid_file
+from .grid import BASELINE, Grid, check_grid_file, write_grid_file
 from .locks import DirectoryLock, LockedError
 from .progress import PopulationStatus, StatusBoard
 
@@ -92,11 +93,13 @@ def _file_log(path: Path) -> Callable[[str], None]:
     return log
 
 
-def train_one(config: PopulationConfig, driver_pid: int) -> dict[str, Any]:
+def train_one(config: PopulationConfig, driver_pid: int, after: Any = None) -> dict[str, Any]:
     """The body of a population's Ray task: lock, train (or resume), summarise.
 
     :param config: the population's settings (``progress`` off).
     :param driver_pid: the driver's pid, recorded in the lock so a rerun can tell an orphan.
+    :param after: the result of a population this one builds on (Ray passes it once that one
+        has finished: the dependency is the argument; the value itself is not needed).
     :return: the population's headline figures.
     """
     directory = Path(config.out)
@@ -111,6 +114,15 @@ def train_one(config: PopulationConfig, driver_pid: int) -> dict[str, Any]:
             raise
         log("finished")
     return {"members": len(summary["members"]), **summary["population"]}
+
+
+def _checkable(config: PopulationConfig, seeded: bool) -> PopulationConfig:
+    """The settings to check before training: a seeded population's store and auto threshold
+    only exist once its task's PPO population has trained, so those two are checked then."""
+    if not seeded:
+        return config
+    threshold = None if config.threshold == "auto" else config.threshold
+    return dataclasses.replace(config, peers_from=None, threshold=threshold)
 
 
 def init_ray(options: RayOptions) -> Any:
@@ -189,7 +201,8 @@ class GridRun:
         check_grid_file(self.out, self.grid)  # first: it lists every difference at once
         for (task, method), cfg in self.configs.items():
             try:
-                cfg.validate()  # unknown tasks are caught here: it makes the env
+                # unknown tasks are caught here (it makes the env); a seed store may not exist yet
+                _checkable(cfg, self.grid.depends_on_baseline(method)).validate()
                 RunDirectory(cfg.out).check_settings(cfg)
             except ValueError as exc:
                 raise SetupError(f"{task} {method}: {exc}") from None
@@ -245,7 +258,7 @@ class GridRun:
         pending: dict[Any, tuple[str, str]] = {}
         try:
             remote = ray.remote(num_cpus=1, max_retries=self.ray_options.max_retries)(train_one)
-            pending = {remote.remote(cfg, os.getpid()): cell for cell, cfg in todo.items()}
+            pending = self._submit(remote, todo)
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=self.refresh_s)
                 for ref in ready:
@@ -275,6 +288,16 @@ class GridRun:
             refused = all(isinstance(e, (LockedError, ValueError)) for _, e in failures)
             return 2 if refused else 1
         return 0
+
+    def _submit(self, remote: Any, todo: dict[tuple[str, str], PopulationConfig]) -> dict[Any, tuple[str, str]]:
+        """Submit the populations; one seeded by its task's PPO population gets that task's ref
+        as an argument, so Ray starts it only once the PPO population is done."""
+        refs: dict[tuple[str, str], Any] = {}
+        order = sorted(todo, key=lambda cell: self.grid.depends_on_baseline(cell[1]))  # baselines first
+        for task, method in order:
+            after = refs.get((task, BASELINE)) if self.grid.depends_on_baseline(method) else None
+            refs[(task, method)] = remote.remote(todo[(task, method)], os.getpid(), after)
+        return {ref: cell for cell, ref in refs.items()}
 
     def _mark_running(self, statuses: dict, cells: Any, started: float) -> None:
         """A pending population is running once a worker of this run wrote its pid."""
