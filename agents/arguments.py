@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 
-__all__ = ["positive_int"]
+__all__ = ["positive_int", "json_object"]
 
 
 def positive_int(text: str) -> int:
@@ -15,4 +16,16 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def json_object(text: str) -> dict:
+    """A JSON object typed on the command line (e.g. ``--ppo '{"ent_coef": 0.01}'``), or a
+    ``ValueError`` saying what is wrong with it."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not valid JSON ({exc}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"expected a JSON object, got {text!r}")
     return value

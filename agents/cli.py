@@ -8,7 +8,6 @@ so each is documented once.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import MISSING, Field, fields
 from typing import Any, Callable, Sequence
@@ -17,22 +16,13 @@ from ipd_zoo.store.population import PopulationError
 
 from .reporting.summary import summary_table
 from .training.config import PopulationConfig
+from .arguments import json_object
 from .training.run import PopulationRun
 
 __all__ = ["build_parser", "main"]
 
 PROG = "train_population"
 INTERRUPTED = "interrupted — rerun the same command to resume"
-
-
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"not valid JSON ({exc}): {text!r}") from None
-    if not isinstance(value, dict):
-        raise ValueError(f"expected a JSON object, got {text!r}")
-    return value
 
 
 def _argument_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
@@ -55,11 +45,11 @@ def _default(f: Field) -> Any:
 def _add_flag(parser: argparse.ArgumentParser, f: Field) -> None:
     """``--name`` for the config field ``f``, its help ending with the default as one would type it."""
     meta, default = f.metadata, _default(f)
-    parse = meta.get("parse") or (_json_object if isinstance(default, dict) else type(default))
+    parse = meta.get("parse") or (json_object if isinstance(default, dict) else type(default))
     shown = meta.get("show", default)
     kwargs: dict[str, Any] = {"dest": f.name, "default": default, "help": f"{meta['help']} (default: {shown})"}
     if default is not None or "parse" in meta:
-        kwargs["type"] = _argument_type(parse) if "parse" in meta or parse is _json_object else parse
+        kwargs["type"] = _argument_type(parse) if "parse" in meta or parse is json_object else parse
     if "choices" in meta:
         kwargs["choices"] = meta["choices"]
     if "metavar" in meta:

@@ -31,6 +31,7 @@ __all__ = [
     "peer_actions",
     "one_torch_thread",
     "parse_example_args",
+    "ExampleArgs",
 ]
 
 A = TypeVar("A")
@@ -48,6 +49,20 @@ ARG_HELP = {
     "batch_size": "env steps per PPO iteration",
     "n_steps": "env steps per PPO update (above 1)",
 }
+
+
+@dataclass
+class ExampleArgs:
+    """The settings of the RLlib, TorchRL and Tianshou examples (``--timesteps`` etc.)."""
+
+    task: str = "Hopper-v5"
+    timesteps: int = 4000
+    seed: int = 0
+    num_peers: int = 2
+    threshold: float = 0.6
+    start_step: int = 20
+    max_cycles: int | None = None
+    batch_size: int = 1000
 
 
 def parse_example_args(cls: type[A], description: str | None, argv: Sequence[str] | None = None) -> A:

@@ -17,7 +17,6 @@ peer distance and the distance recomputed from the deterministic action.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -26,6 +25,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from interop_check import (  # noqa: E402
+    ExampleArgs,
     InteropReport,
     MuRecorder,
     one_torch_thread,
@@ -40,18 +40,7 @@ import ipd_zoo  # noqa: E402
 ENV_NAME = "ipd_zoo_learner_only"
 
 
-@dataclass
-class Args:
-    """Command-line settings (``--timesteps`` etc.)."""
-
-    task: str = "Hopper-v5"
-    timesteps: int = 4000
-    seed: int = 0
-    num_peers: int = 2
-    threshold: float = 0.6
-    start_step: int = 20
-    max_cycles: int | None = None
-    batch_size: int = 1000
+Args = ExampleArgs  # the shared settings: --task, --timesteps, --seed, ...
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import logging
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -44,6 +43,7 @@ from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from interop_check import (  # noqa: E402
+    ExampleArgs,
     InteropReport,
     MuRecorder,
     one_torch_thread,
@@ -56,18 +56,7 @@ from interop_check import (  # noqa: E402
 import ipd_zoo  # noqa: E402
 
 
-@dataclass
-class Args:
-    """Command-line settings (``--timesteps`` etc.)."""
-
-    task: str = "Hopper-v5"
-    timesteps: int = 4000
-    seed: int = 0
-    num_peers: int = 2
-    threshold: float = 0.6
-    start_step: int = 20
-    max_cycles: int | None = None
-    batch_size: int = 1000
+Args = ExampleArgs  # the shared settings: --task, --timesteps, --seed, ...
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Args:

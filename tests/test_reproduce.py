@@ -197,7 +197,7 @@ def _main(capsys, *argv: str) -> tuple[int, str]:
         (["--tasks", "Hopper-v9"], "unknown environment 'Hopper-v9'"),
         (["--members", "0"], "--members must be positive"),
         (["--timesteps", "0"], "--timesteps must be positive"),
-        (["--ppo", "{oops"], "--ppo is not valid JSON"),
+        (["--ppo", "{oops"], "--ppo: not valid JSON"),
         (["--num-cpus", "2", "--address", "auto"], "--num-cpus"),
         (["--address", "auto", "--out", "relative/out"], "must be an absolute path"),
     ],

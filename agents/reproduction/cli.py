@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Sequence
 
+from ..arguments import json_object
 from ..methods import METHODS
 from .grid import BASELINE, PAPER_BUDGETS, PRESETS, GridError, parse_list, resolve_grid
 from .runner import INTERRUPTED, GridRun, RayOptions, SetupError
@@ -83,12 +83,9 @@ def _ppo_json(text: str | None) -> dict:
     if text is None:
         return {}
     try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise GridError(f"--ppo is not valid JSON ({exc})") from None
-    if not isinstance(value, dict):
-        raise GridError(f"--ppo must be a JSON object, got {text!r}")
-    return value
+        return json_object(text)
+    except ValueError as exc:
+        raise GridError(f"--ppo: {exc}") from None
 
 
 def _error(message: str) -> int:
