@@ -73,3 +73,50 @@ def test_summary_reports_the_selection_window_and_the_training_early_ratio(tmp_p
     assert m1["uniqueness_to_peers"] == pytest.approx(summary["uniqueness_matrix"][1][0], rel=1e-9)
     saved = json.loads((out / "summary.json").read_text())
     assert saved["members"][1]["selection_episodes"] == m1["selection_episodes"]
+
+
+def test_a_checkpoint_keeps_the_best_policy_a_policy(tmp_path, make_mlp):
+    """The selection's best policy survives save and load as a FrozenMLP (a resume that has no
+    iteration left to train freezes it straight away)."""
+    from agents.training.checkpoints import MemberState, load_checkpoint, save_checkpoint
+    from ipd_zoo import FrozenMLP, make_vector_task
+    from agents import PPO, PPOConfig
+
+    envs = make_vector_task("Hopper-v5", 2)
+    try:
+        ppo = PPO(envs, PPOConfig(num_envs=2, num_steps=64, num_minibatches=2), total_timesteps=256)
+        best = BestIteration(min_steps=0, min_episodes=1)
+        best.offer(_row(1, 3, 10.0), lambda: make_mlp(0, 11, 3))
+        state = MemberState(selection=best.state(), episodes=3, early_episodes=1.0, wall_time_s=2.0)
+        save_checkpoint(tmp_path / "m.pt", ppo, state)
+        loaded = load_checkpoint(tmp_path / "m.pt", ppo)
+    finally:
+        envs.close()
+    policy, chosen = BestIteration(loaded.selection).choose("best", last_policy=None)
+    assert isinstance(policy, FrozenMLP) and chosen["iteration"] == 1
+    assert (loaded.episodes, loaded.early_episodes, loaded.wall_time_s) == (3, 1.0, 2.0)
+
+
+def test_a_checkpoint_with_the_policy_flattened_to_a_dict_is_repaired(tmp_path, make_mlp):
+    """Checkpoints of the one day when save_checkpoint deep-copied the policy into a dict still resume."""
+    import dataclasses
+
+    import torch
+
+    from agents.training.checkpoints import load_checkpoint
+    from ipd_zoo import FrozenMLP, make_vector_task
+    from agents import PPO, PPOConfig
+
+    envs = make_vector_task("Hopper-v5", 2)
+    try:
+        ppo = PPO(envs, PPOConfig(num_envs=2, num_steps=64, num_minibatches=2), total_timesteps=256)
+        mlp = make_mlp(0, 11, 3)
+        best = {"score": 1.0, "policy": dataclasses.asdict(mlp), "iteration": 1, "metrics": {}, "window": {}}
+        torch.save({"ppo": ppo.state_dict(), "selection": {"best": best, "recent": []}, "episodes": 1,
+                    "early_episodes": 0.0, "wall_time_s": 1.0}, tmp_path / "old.pt")
+        loaded = load_checkpoint(tmp_path / "old.pt", ppo)
+    finally:
+        envs.close()
+    policy = loaded.selection["best"]["policy"]
+    obs = np.random.default_rng(0).normal(size=(5, 11))
+    assert isinstance(policy, FrozenMLP) and np.array_equal(policy(obs), mlp(obs))

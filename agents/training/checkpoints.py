@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..ppo import PPO
@@ -51,7 +52,9 @@ def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
     :param state: best iteration and wall-clock so far.
     """
     buf = io.BytesIO()
-    torch.save({"ppo": ppo.state_dict(), **dataclasses.asdict(state)}, buf)
+    # Shallow on purpose: dataclasses.asdict would turn the frozen best policy (a dataclass) into a dict.
+    fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
+    torch.save({"ppo": ppo.state_dict(), **fields}, buf)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -68,7 +71,18 @@ def load_checkpoint(path: Path, ppo: PPO) -> MemberState:
     if "best" in saved:  # written before the selection window: its best, no window history
         saved["selection"] = {"best": saved.pop("best"), "recent": []}
     fields = {f.name for f in dataclasses.fields(MemberState)}
-    return MemberState(**{k: v for k, v in saved.items() if k in fields})
+    state = MemberState(**{k: v for k, v in saved.items() if k in fields})
+    _repair_best_policy(state)
+    return state
+
+
+def _repair_best_policy(state: MemberState) -> None:
+    """Checkpoints written on 2026-12-13 between the selection window and its fix hold the best
+    policy as the dict of its fields (``dataclasses.asdict`` went too deep): rebuild it."""
+    best = (state.selection or {}).get("best")
+    if best is not None and isinstance(best.get("policy"), dict):
+        init = {f.name for f in dataclasses.fields(FrozenMLP) if f.init}
+        best["policy"] = FrozenMLP(**{k: v for k, v in best["policy"].items() if k in init})
 
 
 def save_evaluation(path: Path, evaluation: Evaluation) -> None:
