@@ -9,6 +9,7 @@ from typing import Sequence
 
 from ..arguments import json_object
 from ..methods import METHODS
+from ..training.config import parse_threshold
 from .grid import BASELINE, PAPER_BUDGETS, PRESETS, GridError, parse_list, resolve_grid
 from .runner import INTERRUPTED, GridRun, RayOptions, SetupError
 
@@ -68,13 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _threshold(text: str) -> float | str:
-    if text == "auto":
-        return text
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
-    if not value >= 0:
+        value = parse_threshold(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if value != "auto" and not value >= 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
     return value
 

@@ -299,8 +299,13 @@ def _check_max_cycles(max_cycles: Any) -> None:
         raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
 
 
+def _has_display() -> bool:
+    """Whether a window could open ("human" rendering): on POSIX, an X11 or Wayland display."""
+    return os.name != "posix" or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _check_render_mode(render_mode: str | None) -> None:
-    if render_mode == "human" and os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if render_mode == "human" and not _has_display():
         raise ValueError(
             "render_mode='human' needs a display (DISPLAY is not set); use render_mode='rgb_array' "
             "and save the frames, or run under a display server"
@@ -311,7 +316,7 @@ def _metadata(task: Any) -> dict[str, Any]:
     meta = dict(SocialInfluenceEnv.metadata)
     task_meta = getattr(task, "metadata", {}) or {}
     modes = list(task_meta.get("render_modes", ["rgb_array"]))
-    if os.name == "posix" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not _has_display():
         modes = [m for m in modes if m != "human"]  # advertise only what can work here
     meta["render_modes"] = modes
     meta["render_fps"] = task_meta.get("render_fps", 30)

@@ -24,6 +24,7 @@ from gymnasium import spaces
 
 from ..core.constraint import ConstraintSpec, UniquenessConstraint
 from ..peers import ExternalPeer, PeerGroup
+from .checks import check_probabilities
 
 __all__ = ["StepPipeline", "StepResult", "LearnerActionSource", "EXECUTED", "check_action_space", "resolve_peers"]
 
@@ -134,7 +135,7 @@ class StepPipeline:
         if self._group is not None:
             out[self.held_index] = self._group(obs)
         for j, peer in zip(self.held_index, self._discrete_peers):
-            out[j] = _checked_probabilities(peer.action_probabilities(obs), (self.num_envs, self.act_dim), f"peer_{j}")
+            out[j] = check_probabilities(peer.action_probabilities(obs), (self.num_envs, self.act_dim), f"peer_{j}")
         if self.any_external:
             for j in np.flatnonzero(self.external):
                 if supplied is None or j not in supplied:
@@ -186,15 +187,6 @@ class StepPipeline:
             raise ValueError(f"a peer failed on observations of shape {probe.shape}: {exc}") from exc
         if out.shape != (len(self._group), 2, self.act_dim):
             raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
-
-
-def _checked_probabilities(probs: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
-    array = np.asarray(probs, dtype=np.float64)
-    if array.shape != shape:
-        raise ValueError(f"{what} gave probabilities of shape {array.shape}, expected {shape}")
-    if not np.isfinite(array).all() or (array < 0).any() or (np.abs(array.sum(axis=-1) - 1.0) > 1e-5).any():
-        raise ValueError(f"{what} probabilities must be finite, non-negative and sum to 1, got {array}")
-    return array
 
 
 class LearnerActionSource:
