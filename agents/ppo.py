@@ -10,6 +10,11 @@
 * time limits bootstrap (``truncated``), terminations do not; a constraint termination is a
   true terminal.
 
+Sampling and the update compute in numpy (:mod:`agents.mlp`, :mod:`agents.ppo_loss`,
+:mod:`agents.adam`) on parameters that a ``torch.nn.Module`` holds: with 64-unit layers and
+64-sample minibatches, torch's per-op overhead, not arithmetic, set the pace (the numpy step
+is ~4x faster; ``tests/test_numpy_update.py`` checks it against torch autograd and Adam).
+
 One iteration is :meth:`PPO.collect` (a batch of ``num_steps`` steps in each env) then
 :meth:`PPO.update`. A population method changes PPO through two hooks only
 (:mod:`agents.methods`): ``reward_streams`` maps each step's task reward and uniqueness to
@@ -26,21 +31,24 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
 from gymnasium.vector import AutoresetMode
+from threadpoolctl import threadpool_limits
 
 from ipd_zoo.peers import FrozenMLP
 
+from .adam import FlatAdam
 from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
+from .mlp import FlatParameters, NumpyMLP
 from .normalization import RewardScaler, RunningMeanStd
-from .ppo_loss import gaussian_entropy, normalise_advantages
+from .ppo_loss import gaussian_entropy, normalise_advantages, ppo_loss
 
-__all__ = ["PPOConfig", "ActorCritic", "PPO", "Rollout", "bisector", "task_reward"]
+__all__ = ["PPOConfig", "ActorCritic", "Forward", "PPO", "Rollout", "bisector", "task_reward"]
 
 
 @dataclass
@@ -76,7 +84,8 @@ class PPOConfig:
     norm_reward: bool = True
     log_std_init: float = 0.0
     torch_threads: int = 1
-    """torch intra-op threads (1 is fastest for these small networks)"""
+    """threads of torch and of numpy's BLAS (1 is fastest for these small networks: more
+    threads only wait on each other, and on a busy machine much longer)"""
 
     @property
     def batch_size(self) -> int:
@@ -125,21 +134,72 @@ def _mlp(n_in: int, hidden: Sequence[int], n_out: int, out_std: float, squash: b
     return nn.Sequential(*layers)
 
 
+class Forward(NamedTuple):
+    """One forward pass of both networks: every layer's output, for the backward pass."""
+
+    actor: list[np.ndarray]
+    critic: list[np.ndarray]
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.actor[-1]
+
+    @property
+    def value(self) -> np.ndarray:
+        return self.critic[-1]
+
+
 class ActorCritic(nn.Module):
-    """Gaussian policy with a tanh-squashed mean, and a critic with one value head per reward stream."""
+    """Gaussian policy with a tanh-squashed mean, and a critic with one value head per reward stream.
+
+    A ``torch.nn.Module`` for its parameters (initialisation, ``state_dict``, freezing), which
+    live on one flat vector (:class:`~agents.mlp.FlatParameters`); training computes on them
+    in numpy (:meth:`forward_pass`, :meth:`backward_pass`, :mod:`agents.mlp`).
+    """
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1):
         super().__init__()
         self.actor = _mlp(obs_dim, cfg.actor_hidden, act_dim, 0.01, squash=True)
         self.critic = _mlp(obs_dim, cfg.critic_hidden, num_values, 1.0, squash=False)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.log_std_init)))
+        self.flat = FlatParameters(self)
+        values, grads = self.flat.views(self.flat.values), self.flat.views(self.flat.grads)
+        index = {id(p): i for i, p in enumerate(self.parameters())}
+
+        def numpy_mlp(seq: nn.Sequential, squash: bool) -> NumpyMLP:
+            linears = [m for m in seq if isinstance(m, nn.Linear)]
+            w = [index[id(m.weight)] for m in linears]
+            b = [index[id(m.bias)] for m in linears]
+            return NumpyMLP([values[i] for i in w], [values[i] for i in b],
+                            [grads[i] for i in w], [grads[i] for i in b], squash)
+
+        self.actor_np = numpy_mlp(self.actor, squash=True)
+        self.critic_np = numpy_mlp(self.critic, squash=False)
+        self.log_std_np = values[index[id(self.log_std)]]
+        self._log_std_grad = grads[index[id(self.log_std)]]
+
+    @property
+    def grads(self) -> np.ndarray:
+        """The flat gradient vector, laid out like the parameters (:meth:`backward_pass` writes it)."""
+        return self.flat.grads
+
+    def forward_pass(self, obs: np.ndarray) -> Forward:
+        """Both networks on ``(B, obs_dim)`` float32 observations, in numpy."""
+        return Forward(self.actor_np.forward(obs), self.critic_np.forward(obs))
+
+    def backward_pass(self, forward: Forward, g_mean: np.ndarray, g_log_std: np.ndarray, g_value: np.ndarray) -> None:
+        """Write the gradient of a loss into :attr:`grads`, from its gradients with respect to
+        the action mean ``(B, A)``, the log-std ``(A,)`` and the values ``(B, V)``."""
+        self.actor_np.backward(forward.actor, g_mean)
+        self.critic_np.backward(forward.critic, g_value)
+        self._log_std_grad[:] = g_log_std
 
     def actor_parameters(self) -> list[nn.Parameter]:
         return [*self.actor.parameters(), self.log_std]
 
-    def entropy(self) -> torch.Tensor:
+    def entropy(self) -> float:
         """Entropy of the policy; the std is state-independent, so it is the same for every state."""
-        return gaussian_entropy(self.log_std)
+        return gaussian_entropy(self.log_std_np)
 
 
 def task_reward(reward: np.ndarray, uniqueness: np.ndarray) -> list[np.ndarray]:
@@ -218,6 +278,7 @@ class PPO:
         if total_timesteps < config.batch_size:
             raise ValueError(f"total_timesteps={total_timesteps} is less than one batch ({config.batch_size})")
         torch.set_num_threads(config.torch_threads)
+        threadpool_limits(config.torch_threads, user_api="blas")
         torch.manual_seed(seed)
         self.envs = envs
         self.seed = seed
@@ -229,7 +290,7 @@ class PPO:
         self.num_values = num_values
         self.gradient_step = gradient_step
         self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values)
-        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, fused=True)
+        self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5)
         self.obs_rms = RunningMeanStd((self.obs_dim,))
         self.reward_scalers = [RewardScaler(config.num_envs, config.gamma) for _ in range(num_values)]
         low, high = envs.single_action_space.low, envs.single_action_space.high
@@ -288,8 +349,7 @@ class PPO:
         cfg = self.cfg
         frac = 1.0 - self.iteration / self.num_iterations
         lr = cfg.learning_rate * (frac if cfg.anneal_lr else 1.0)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
+        self.optimizer.lr = lr
         return lr, cfg.clip_coef * (frac if cfg.anneal_clip else 1.0)
 
     def collect(self) -> Rollout:
@@ -299,15 +359,13 @@ class PPO:
         cfg, agent = self.cfg, self.agent
         T, K, A = cfg.num_steps, cfg.num_envs, self.act_dim
         batch = Rollout.empty(T, K, self.obs_dim, A, self.num_values)
-        std = np.exp(agent.log_std.detach().numpy()).astype(np.float32)
-        log_norm = float(agent.log_std.detach().sum()) + 0.5 * A * math.log(2 * math.pi)
+        std = np.exp(agent.log_std_np).astype(np.float32)
+        log_norm = float(agent.log_std_np.sum()) + 0.5 * A * math.log(2 * math.pi)
         next_obs = self._next_obs
         for step in range(T):
             batch.obs[step] = next_obs
-            with torch.no_grad():
-                x = torch.from_numpy(next_obs)
-                mean = agent.actor(x).numpy()
-                batch.values[step] = agent.critic(x).numpy()
+            mean = agent.actor_np(next_obs)
+            batch.values[step] = agent.critic_np(next_obs)
             noise = self.rng.standard_normal((K, A), dtype=np.float32)
             action = mean + std * noise
             batch.actions[step] = action
@@ -319,8 +377,7 @@ class PPO:
             next_obs = self._observe(raw_obs)
         self._next_obs = next_obs
         self.global_step += T * K
-        with torch.no_grad():
-            batch.last_value = agent.critic(torch.from_numpy(next_obs)).numpy()
+        batch.last_value = agent.critic_np(next_obs)
         return batch
 
     def _record(self, batch: Rollout, step: int, reward, terminated, truncated, infos: dict) -> None:
@@ -342,9 +399,7 @@ class PPO:
         cut = truncated & ~terminated
         if cut.any():
             final = np.stack(infos["final_obs"][cut]).astype(np.float64)
-            with torch.no_grad():
-                final_v = self.agent.critic(torch.from_numpy(self._normalise(final))).numpy()
-            batch.rewards[step, cut] += self.cfg.gamma * final_v
+            batch.rewards[step, cut] += self.cfg.gamma * self.agent.critic_np(self._normalise(final))
 
     def _track_episodes(self, batch: Rollout, reward: np.ndarray, done: np.ndarray, infos: dict) -> None:
         self._episode_return += reward
@@ -369,34 +424,29 @@ class PPO:
         advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
         returns = advantages + batch.values
         n, size = cfg.batch_size, cfg.minibatch_size
-        flat = [
-            torch.from_numpy(x.reshape(n, -1))
-            for x in (batch.obs, batch.actions, batch.logp[..., None], advantages, returns, batch.values)
-        ]
-        params = list(agent.parameters())
+        flat = [x.reshape(n, -1) for x in (batch.obs, batch.actions, batch.logp, advantages, returns, batch.values)]
         settings = LossSettings(clip, cfg.ent_coef, cfg.vf_coef, cfg.clip_vloss)
-        clipfracs, kls = [], []
-        pg_loss = v_loss = torch.zeros(())
+        log_ratios: list[np.ndarray] = []
+        loss = None
         for epoch in range(cfg.update_epochs):
             # One gather per epoch; minibatches are then contiguous slices (views).
-            order = torch.from_numpy(self.rng.permutation(n))
+            order = self.rng.permutation(n)
             b_obs, b_act, b_logp, b_adv, b_ret, b_val = (x[order] for x in flat)
             diagnose = cfg.target_kl is not None or epoch == cfg.update_epochs - 1
             for start in range(0, n, size):
                 mb = slice(start, start + size)
                 adv = normalise_advantages(b_adv[mb]) if cfg.norm_adv else b_adv[mb]
-                obs = b_obs[mb]
-                loss_inputs = (agent.actor(obs), agent.log_std, agent.critic(obs), b_act[mb], b_logp[mb, 0],
-                               adv, b_ret[mb], b_val[mb])
-                self.optimizer.zero_grad(set_to_none=True)
-                pg_loss, v_loss, log_ratio = self.gradient_step(agent, loss_inputs, settings)
-                _clip_grad_norm(params, cfg.max_grad_norm)
-                self.optimizer.step()
+                forward = agent.forward_pass(b_obs[mb])
+                loss = ppo_loss(forward.mean, agent.log_std_np, forward.value, b_act[mb], b_logp[mb, 0],
+                                adv, b_ret[mb], b_val[mb], clip, cfg.clip_vloss)
+                self.gradient_step(agent, forward, loss, settings)
+                _clip_grad_norm(agent.grads, cfg.max_grad_norm)
+                self.optimizer.step(agent.grads)
                 if diagnose:
-                    _record_kl(log_ratio, clip, kls, clipfracs)
-            if cfg.target_kl is not None and float(torch.stack(kls[-cfg.num_minibatches :]).mean()) > cfg.target_kl:
+                    log_ratios.append(loss.log_ratio)
+            if cfg.target_kl is not None and _approx_kl(log_ratios[-cfg.num_minibatches :]) > cfg.target_kl:
                 break
-        return _update_metrics(pg_loss, v_loss, agent.entropy(), kls, clipfracs, batch.values, returns)
+        return _update_metrics(loss, agent.entropy(), log_ratios, clip, batch.values, returns)
 
     # ------------------------------------------------------------------ freezing
     def freeze(self) -> FrozenMLP:
@@ -487,29 +537,31 @@ def _gae(rewards, values, dones, last_value, gamma: float, lam: float) -> np.nda
     return adv
 
 
-def _record_kl(log_ratio: torch.Tensor, clip: float, kls: list, clipfracs: list) -> None:
-    with torch.no_grad():  # kept as tensors: one conversion at the end
-        log_ratio = log_ratio.detach()
-        kls.append((log_ratio.exp() - 1 - log_ratio).mean())
-        clipfracs.append(((log_ratio.exp() - 1.0).abs() > clip).float().mean())
+def _approx_kl(log_ratios: Sequence[np.ndarray]) -> float:
+    """The ``(r - 1) - log r`` estimate of KL(old || new), over these minibatches."""
+    log_ratio = np.concatenate(log_ratios)
+    return float((np.expm1(log_ratio) - log_ratio).mean())
 
 
-def _update_metrics(pg_loss, v_loss, entropy, kls, clipfracs, values: np.ndarray, returns: np.ndarray) -> dict:
+def _update_metrics(loss, entropy: float, log_ratios: list, clip: float, values: np.ndarray, returns: np.ndarray) -> dict:
     n = values.shape[0] * values.shape[1]
     y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
     var_y = np.var(y_true)
+    log_ratio = np.concatenate(log_ratios)
     return {
-        "policy_loss": float(pg_loss.detach()),
-        "value_loss": float(v_loss.detach()),
-        "entropy": float(entropy.detach()),
-        "approx_kl": float(torch.stack(kls).mean()),
-        "clipfrac": float(torch.stack(clipfracs).mean()),
+        "policy_loss": float(loss.policy[0]),
+        "value_loss": float(loss.value.sum()),
+        "entropy": entropy,
+        "approx_kl": _approx_kl(log_ratios),
+        "clipfrac": float((np.abs(np.expm1(log_ratio)) > clip).mean()),
         "explained_variance": float(1 - np.var(y_true - y_pred) / var_y) if var_y > 0 else math.nan,
     }
 
 
-def _clip_grad_norm(params: Sequence[torch.Tensor], max_norm: float) -> None:
-    """``nn.utils.clip_grad_norm_`` in three foreach ops (it costs ~2x more per call here)."""
-    grads = [p.grad for p in params if p.grad is not None]
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+def _clip_grad_norm(grads: np.ndarray, max_norm: float) -> None:
+    """Scale the flat gradient in place so that its norm is at most ``max_norm`` (as torch's
+    ``clip_grad_norm_``: by ``max_norm / (norm + 1e-6)`` where that is below 1)."""
+    norm = math.sqrt(float(np.dot(grads, grads)))
+    scale = max_norm / (norm + 1e-6)
+    if scale < 1.0:
+        grads *= scale

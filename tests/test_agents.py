@@ -35,28 +35,26 @@ def _small(tmp_path: Path, **overrides) -> PopulationConfig:
 
 # ---------------------------------------------------------------------- TNB's bisector
 def test_bisector_aligned_gradients_follow_the_bisector():
-    f = torch.tensor([1.0, 0.0])
-    g = torch.tensor([3.0, 3.0])  # 45 degrees, a longer vector
+    f = np.array([1.0, 0.0])
+    g = np.array([3.0, 3.0])  # 45 degrees, a longer vector
     p = bisector(f, g)
-    expected = f + (1.0 / g.norm()) * g  # |f| (f_hat + g_hat)
-    assert torch.allclose(p, expected)
-    cos_pf = torch.dot(p, f) / (p.norm() * f.norm())
-    cos_pg = torch.dot(p, g) / (p.norm() * g.norm())
-    assert torch.isclose(cos_pf, cos_pg)  # equal angles: the bisector
+    np.testing.assert_allclose(p, f + g / np.linalg.norm(g))  # |f| (f_hat + g_hat)
+    cos = lambda a, b: a @ b / (np.linalg.norm(a) * np.linalg.norm(b))  # noqa: E731
+    assert cos(p, f) == pytest.approx(cos(p, g))  # equal angles: the bisector
 
 
 def test_bisector_conflicting_gradients_do_not_decrease_novelty():
-    f = torch.tensor([1.0, 0.0])
-    g = torch.tensor([-1.0, 1.0])  # 135 degrees apart
+    f = np.array([1.0, 0.0])
+    g = np.array([-1.0, 1.0])  # 135 degrees apart
     p = bisector(f, g)
-    assert torch.allclose(p, torch.tensor([0.5, 0.5]))
-    assert torch.dot(p, g).abs() < 1e-6  # orthogonal to the novelty gradient
-    assert torch.dot(p, f) > 0  # still improves the task
+    np.testing.assert_allclose(p, [0.5, 0.5])
+    assert abs(p @ g) < 1e-12  # orthogonal to the novelty gradient
+    assert p @ f > 0  # still improves the task
 
 
 def test_bisector_zero_novelty_gradient_is_plain_task_gradient():
-    f = torch.tensor([0.3, -0.2, 0.1])
-    assert torch.equal(bisector(f, torch.zeros(3)), f)
+    f = np.array([0.3, -0.2, 0.1])
+    np.testing.assert_array_equal(bisector(f, np.zeros(3)), f)
 
 
 # ---------------------------------------------------------------------- PPO

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from agents import METHODS, PPOConfig, get_method
-from agents.gradient_steps import LossSettings, bisector, bisector_gradient, ppo_gradient
+from agents.gradient_steps import LossSettings, bisector_gradient, ppo_gradient
 from agents.methods import ShapingSettings, novelty
 from agents.ppo import ActorCritic
 from helpers import small_population_config
@@ -83,47 +83,53 @@ def test_tnb_step_on_hand_computed_gradients():
     the task gradient with its component against the novelty gradient removed (cos <= 0)."""
     from agents.gradient_steps import tnb_step
 
-    f = torch.tensor([3.0, 0.0])
+    close = np.testing.assert_allclose
+    f = np.array([3.0, 0.0])
     # orthogonal (cos = 0): the task gradient's direction
-    torch.testing.assert_close(tnb_step(f, torch.tensor([0.0, 4.0])), torch.tensor([3.5, 0.0]))
+    close(tnb_step(f, np.array([0.0, 4.0])), [3.5, 0.0])
     # 60 degrees apart: f + 3/4 g = [4.5, 1.5 sqrt 3] points at 30 degrees, the bisector
-    g = torch.tensor([2.0, 2.0 * 3**0.5])
-    torch.testing.assert_close(tnb_step(f, g), 3.5 * torch.tensor([3**0.5 / 2, 0.5]))
+    close(tnb_step(f, np.array([2.0, 2.0 * 3**0.5])), 3.5 * np.array([3**0.5 / 2, 0.5]))
     # opposed: the projection leaves nothing to follow
-    torch.testing.assert_close(tnb_step(f, torch.tensor([-4.0, 0.0])), torch.zeros(2))
+    close(tnb_step(f, np.array([-4.0, 0.0])), [0.0, 0.0], atol=1e-12)
     # 135 degrees, |f| = 3 sqrt 2: f + 3/4 g = [0, 3], stride (3 sqrt 2 + 4) / 2
-    got = tnb_step(torch.tensor([3.0, 3.0]), torch.tensor([-4.0, 0.0]))
-    torch.testing.assert_close(got, torch.tensor([0.0, (3 * 2**0.5 + 4) / 2]))
+    close(tnb_step(np.array([3.0, 3.0]), np.array([-4.0, 0.0])), [0.0, (3 * 2**0.5 + 4) / 2], atol=1e-12)
     # no novelty gradient: the task's, unscaled
-    torch.testing.assert_close(tnb_step(f, torch.zeros(2)), f)
+    close(tnb_step(f, np.zeros(2)), f)
 
 
 def test_bisector_gradient_moves_every_parameter_by_the_tnb_step():
+    """The TNB step over all parameters, against torch autograd of the two PPO losses."""
+    from agents.gradient_steps import tnb_step
+    from agents.ppo_loss import ppo_loss
+    from torch_reference import reference_ppo_loss, value_losses
+
     torch.manual_seed(0)
     agent = ActorCritic(4, 2, PPOConfig(actor_hidden=(8,), critic_hidden=(8,)), num_values=2)
+    rng = np.random.default_rng(0)
     b = 16
-    obs = torch.randn(b, 4)
-    mean, value = agent.actor(obs), agent.critic(obs)
-    actions = (mean + torch.randn(b, 2)).detach()
-    old_logp = torch.randn(b)
-    adv, ret, old_value = torch.randn(b, 2), torch.randn(b, 2), value.detach() + 0.1
+    obs = rng.normal(size=(b, 4)).astype(np.float32)
+    forward = agent.forward_pass(obs)
+    actions = (forward.mean + rng.normal(size=(b, 2))).astype(np.float32)
+    old_logp = rng.normal(size=b).astype(np.float32)
+    adv, ret = rng.normal(size=(b, 2)).astype(np.float32), rng.normal(size=(b, 2)).astype(np.float32)
+    old_value = forward.value + np.float32(0.1)
     settings = LossSettings(clip=0.2, ent_coef=0.01, vf_coef=0.5, clip_vloss=True)
-    inputs = (mean, agent.log_std, value, actions, old_logp, adv, ret, old_value)
-    bisector_gradient(agent, inputs, settings)
+    loss = ppo_loss(forward.mean, agent.log_std_np, forward.value, actions, old_logp, adv, ret, old_value,
+                    settings.clip, settings.clip_vloss)
+    bisector_gradient(agent, forward, loss, settings)
+    got = agent.grads.copy()
+
+    t = torch.from_numpy
     params = list(agent.parameters())
-    got = torch.cat([p.grad.reshape(-1) for p in params])
-
-    from agents.gradient_steps import tnb_step
-    from agents.ppo_loss import reference_ppo_loss, value_losses
-
-    mean, value = agent.actor(obs), agent.critic(obs)
-    _, pg, _, entropy, _ = reference_ppo_loss(mean, agent.log_std, value, *inputs[3:], *settings)
-    v_task, v_nov = value_losses(value, ret, old_value, 0.2, True)
+    mean, value = agent.actor(t(obs)), agent.critic(t(obs))
+    _, pg, _, entropy, _ = reference_ppo_loss(mean, agent.log_std, value, t(actions), t(old_logp), t(adv), t(ret),
+                                              t(old_value), *settings)
+    v_task, v_nov = value_losses(value, t(ret), t(old_value), 0.2, True)
     flat = lambda loss: torch.cat([  # noqa: E731
         (torch.zeros_like(p) if g is None else g).reshape(-1)
         for g, p in zip(torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True), params)
-    ])
+    ]).numpy()
     g_task = flat(pg[0] - 0.01 * entropy + 0.5 * v_task)
     g_nov = flat(pg[1] + 0.5 * v_nov)
-    torch.testing.assert_close(got, tnb_step(g_task, g_nov))
-    assert got.norm() == pytest.approx(float((g_task.norm() + g_nov.norm()) / 2), rel=1e-5)
+    np.testing.assert_allclose(got, tnb_step(g_task, g_nov), rtol=1e-4, atol=1e-6)
+    assert np.linalg.norm(got) == pytest.approx((np.linalg.norm(g_task) + np.linalg.norm(g_nov)) / 2, rel=1e-4)
