@@ -1,0 +1,639 @@
+"""Time to return: wall-clock seconds until PPO's training return first reaches a target.
+
+Three learners, each as its user would run it, every iteration a rollout of 2048 env steps:
+
+* ``ours``: :class:`agents.PPO` with :class:`agents.PPOConfig` defaults (8 envs x 256 steps,
+  1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``; its learning
+  rate anneals over ``total_timesteps = --max-steps``;
+* ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy", Monitor(gymnasium.make(task)), seed=seed)``
+  with its defaults (1 env, n_steps 2048, batch 64, 10 epochs, constant learning rate) on the
+  CPU (``device="cpu"``: SB3 itself advises the CPU for MLP policies) and torch's default
+  thread count;
+* ``cleanrl``: ``benchmarks/cleanrl_ppo.py``, CleanRL's ``ppo_continuous_action.py`` settings
+  (1 env x 2048 steps, its wrappers, torch's default thread count); its learning rate anneals
+  over ``total_timesteps = --max-steps``, as CleanRL's ``--total-timesteps``.
+
+**The training return** of an iteration is the mean raw task return (stochastic policy, no
+normalisation) of the episodes that ended during that iteration's rollout; an iteration where
+none ended has none. **The rolling mean** at iteration i (from i = ``--window``, 5) is the mean of
+the returns of the last 5 iterations that have one (none if none of the 5 has). The run stops at
+the first iteration whose rolling mean reaches the task's target (``reached``), or at
+``--max-steps`` or ``--max-seconds`` (not reached: its best rolling mean is recorded). An
+iteration is time-stamped when its update is done (ours: ``train_iteration`` returned; SB3:
+its next rollout starts or ``learn`` returned; CleanRL: after its update).
+
+**Times**, both recorded for every iteration and at the target:
+
+* ``t_process``: seconds since the learner's process was spawned: Python's start-up, the
+  imports (torch, SB3...), building the envs and the model, and training;
+* ``t_loop``: seconds since the training loop started (envs and model built, just before the
+  first reset), so the training itself. ``setup_s`` is the ``t_process`` at that moment.
+
+Each (learner, task, seed) runs in its own fresh subprocess, one at a time, interleaved
+seed-major (seed 0: every task x learner, then seed 1...) so that drifts in the machine's load
+hit every learner alike. The JSON (``--out``) is rewritten atomically after each run and runs
+already in it are skipped, so a killed benchmark resumes where it stopped (the run in flight is
+redone). At the end a markdown table is printed (and written to ``--report``): per task and
+learner the runs that reached the target, median times and steps, and the speed-up of ours over
+each other learner as the median of per-seed ratios. ``--torch-threads N`` runs every learner with
+N torch threads instead of its own default (on a loaded machine torch's default of one thread per
+core can slow the baselines several times; say which was used).
+
+    .venv/bin/python scripts/bench_time_to_return.py                       # the full benchmark (hours)
+    .venv/bin/python scripts/bench_time_to_return.py --learners ours --seeds 0 --tasks Hopper-v5 \\
+        --targets Hopper-v5=500 --max-steps 100000 --out /tmp/ttr.json     # a short check
+
+Needs ``pip install -e .[bench]`` (Stable-Baselines3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import MISSING, Field, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
+
+from agents.arguments import positive_int  # noqa: E402  (light: loads no torch)
+
+PROG = "bench_time_to_return"
+LEARNERS = ("ours", "sb3", "cleanrl")
+#: Env steps per iteration, the same for all three learners (ours: 8 envs x 256 steps).
+ITERATION_STEPS = 2048
+#: What makes two records of one (learner, task, seed) the same run.
+RUN_SETTINGS = ("target", "max_steps", "max_seconds", "window", "torch_threads")
+PROGRESS_EVERY = 10  # iterations between progress lines on stderr
+CHILD = "_child"  # argv[1] of a learner's subprocess
+SPEED_UP_GOAL = 5.0  # issue 8: ours at least 5x faster than SB3
+
+
+# ---------------------------------------------------------------------------------------- settings
+def parse_names(text: str) -> tuple[str, ...]:
+    """Comma-separated names, none repeated."""
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not names:
+        raise ValueError(f"expected comma-separated names, got {text!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a name is repeated in {text!r}")
+    return names
+
+
+def parse_learners(text: str) -> tuple[str, ...]:
+    """Comma-separated learners, of :data:`LEARNERS`."""
+    names = parse_names(text)
+    unknown = [n for n in names if n not in LEARNERS]
+    if unknown:
+        raise ValueError(f"unknown learner {unknown[0]!r}; expected some of {', '.join(LEARNERS)}")
+    return names
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """Comma-separated integer seeds, none repeated."""
+    try:
+        seeds = tuple(int(x) for x in parse_names(text))
+    except ValueError as exc:
+        raise ValueError(f"expected comma-separated integer seeds like 0,1,2, got {text!r} ({exc})") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"a seed is repeated in {text!r}")
+    return seeds
+
+
+def parse_targets(text: str) -> dict[str, float]:
+    """``TASK=RETURN,...`` (a return may be ``inf`` or ``-inf``)."""
+    targets: dict[str, float] = {}
+    for part in parse_names(text):
+        task, sep, value = part.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not task.strip() or math.isnan(number):
+            raise ValueError(f"expected TASK=RETURN pairs like Hopper-v5=2000, got {part!r}")
+        targets[task.strip()] = number
+    return targets
+
+
+def parse_optional_seconds(text: str) -> float | None:
+    """A positive number of seconds, or ``none``."""
+    if text.lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"expected a number of seconds or 'none', got {text!r}") from None
+    if not value > 0 or math.isinf(value):
+        raise ValueError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
+def parse_optional_threads(text: str) -> int | None:
+    """A positive thread count, or ``default``."""
+    return None if text.lower() == "default" else positive_int(text)
+
+
+def _setting(default: Any, help: str, parse: Callable[[str], Any], show: str | None = None) -> Any:
+    """A settings field with its command-line help and parser."""
+    kind = {"default_factory": default} if callable(default) else {"default": default}
+    return field(**kind, metadata={"help": help, "parse": parse, "show": show})
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    """The benchmark's settings, one command-line flag each (``--max-steps`` for ``max_steps``)."""
+
+    tasks: tuple[str, ...] = _setting(("Hopper-v5", "HalfCheetah-v5"), "comma-separated Gymnasium tasks", parse_names,
+                                      "Hopper-v5,HalfCheetah-v5")
+    targets: dict[str, float] = _setting(lambda: {"Hopper-v5": 2000.0, "HalfCheetah-v5": 1500.0},
+                                         "target training return of each task, TASK=RETURN,...", parse_targets,
+                                         "Hopper-v5=2000,HalfCheetah-v5=1500")
+    learners: tuple[str, ...] = _setting(LEARNERS, f"comma-separated, of {', '.join(LEARNERS)}", parse_learners,
+                                         ",".join(LEARNERS))
+    seeds: tuple[int, ...] = _setting((0, 1, 2), "comma-separated seeds", parse_seeds, "0,1,2")
+    max_steps: int = _setting(1_000_000, "env steps per run at most; also ours' and CleanRL's anneal horizon",
+                              positive_int)
+    max_seconds: float | None = _setting(None, "wall seconds per run at most (t_process), or none", parse_optional_seconds,
+                                         "none")
+    window: int = _setting(5, "iterations of the rolling mean", positive_int)
+    torch_threads: int | None = _setting(None, "torch threads of every learner, or default (ours 1, the others "
+                                         "torch's default)", parse_optional_threads, "default")
+    out: Path = _setting(ROOT / "benchmarks" / "data" / "time_to_return.json", "results JSON (resumable)", Path,
+                         "benchmarks/data/time_to_return.json")
+    report: Path | None = _setting(None, "also write the markdown table here", Path, "print only")
+
+    def validate(self) -> "BenchSettings":
+        """Raise ``ValueError`` naming the first impossible setting; return ``self``."""
+        missing = [t for t in self.tasks if t not in self.targets]
+        if missing:
+            raise ValueError(f"no target for {missing[0]}: add it to --targets, e.g. {missing[0]}=1000")
+        if self.max_steps < ITERATION_STEPS:
+            raise ValueError(f"--max-steps {self.max_steps} is less than one iteration ({ITERATION_STEPS} steps)")
+        import gymnasium as gym  # the parent only: a learner's process imports what it needs itself
+
+        for task in self.tasks:
+            try:
+                gym.spec(task)
+            except gym.error.Error as exc:
+                raise ValueError(f"unknown task {task!r}: {exc}") from None
+        return self
+
+    def run_settings(self, task: str) -> dict[str, Any]:
+        """What a record of ``task`` must match to be skipped (as written in the JSON)."""
+        return {"target": _finite(self.targets[task]), "max_steps": self.max_steps, "max_seconds": self.max_seconds,
+                "window": self.window, "torch_threads": self.torch_threads}
+
+
+def _finite(x: float | None) -> float | None:
+    """Strict JSON has no infinities: they are written as ``null``."""
+    return x if x is not None and math.isfinite(x) else None
+
+
+def _argument_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = getattr(parse, "__name__", "value")
+    return convert
+
+
+def _default(f: Field) -> Any:
+    return f.default_factory() if f.default_factory is not MISSING else f.default
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """One flag per :class:`BenchSettings` field, its help ending with the default."""
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in fields(BenchSettings):
+        shown = f.metadata["show"] if f.metadata["show"] is not None else _default(f)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=_default(f),
+                            type=_argument_type(f.metadata["parse"]), help=f"{f.metadata['help']} (default: {shown})")
+    return parser
+
+
+# ------------------------------------------------------------------------- inside a learner's process
+class ReturnTracker:
+    """Times each iteration, keeps the curve and the rolling mean, and says when to stop.
+
+    :param target: the return to reach.
+    :param window: iterations of the rolling mean.
+    :param max_seconds: stop once ``t_process`` passes this (``None``: no limit).
+    :param spawned_at: ``time.time()`` when the parent spawned this process.
+    :param label: names the run in progress lines.
+    """
+
+    def __init__(self, target: float, window: int, max_seconds: float | None, spawned_at: float, label: str):
+        self.target, self.window, self.max_seconds = target, window, max_seconds
+        self.spawned_at, self.label = spawned_at, label
+        self.loop_start: float | None = None
+        self.setup_s: float | None = None
+        self.curve: dict[str, list] = {"steps": [], "t_process": [], "t_loop": [], "return": [], "episodes": [],
+                                       "rolling": []}
+        self.reached_at: dict[str, float | int] | None = None
+        self.best_rolling: float | None = None
+        self.stopped = "max_steps"
+
+    def start_loop(self) -> None:
+        """The training loop starts now (envs and model are built)."""
+        self.loop_start = time.perf_counter()
+        self.setup_s = time.time() - self.spawned_at
+
+    def record(self, steps: int, returns: Sequence[float]) -> bool:
+        """An iteration ended at ``steps`` env steps with these episode returns; ``True``: stop.
+
+        :param steps: env steps so far.
+        :param returns: the raw returns of the episodes that ended in this iteration.
+        """
+        if self.loop_start is None:
+            raise RuntimeError("record() before start_loop()")
+        t_loop = time.perf_counter() - self.loop_start
+        t_process = time.time() - self.spawned_at
+        c = self.curve
+        c["steps"].append(int(steps))
+        c["t_process"].append(round(t_process, 3))
+        c["t_loop"].append(round(t_loop, 3))
+        c["return"].append(round(float(statistics.fmean(returns)), 2) if returns else None)
+        c["episodes"].append(len(returns))
+        rolling = self._rolling()
+        c["rolling"].append(None if rolling is None else round(rolling, 2))
+        if rolling is not None and (self.best_rolling is None or rolling > self.best_rolling):
+            self.best_rolling = rolling
+        n = len(c["steps"])
+        if rolling is not None and rolling >= self.target:
+            self.reached_at = {"steps": int(steps), "t_process": t_process, "t_loop": t_loop, "iteration": n}
+            self.stopped = "target"
+        elif self.max_seconds is not None and t_process >= self.max_seconds:
+            self.stopped = "max_seconds"
+        if self.stopped != "max_steps" or n % PROGRESS_EVERY == 0:
+            shown = "-" if rolling is None else f"{rolling:.0f}"
+            print(f"[{self.label}] iteration {n}, {steps} steps, {t_process:.0f} s: rolling return {shown}"
+                  + ("" if self.stopped == "max_steps" else f" -> stop ({self.stopped})"), file=sys.stderr, flush=True)
+        return self.stopped != "max_steps"
+
+    def _rolling(self) -> float | None:
+        returns = self.curve["return"]
+        if len(returns) < self.window:
+            return None
+        have = [r for r in returns[-self.window:] if r is not None]
+        return statistics.fmean(have) if have else None
+
+    def result(self) -> dict[str, Any]:
+        """The run's record (without the run's settings, which the parent adds)."""
+        c, hit = self.curve, self.reached_at
+        return {
+            "reached": hit is not None,
+            "steps": hit["steps"] if hit else None,
+            "t_process": round(hit["t_process"], 3) if hit else None,
+            "t_loop": round(hit["t_loop"], 3) if hit else None,
+            "iterations": len(c["steps"]),
+            "best_rolling": None if self.best_rolling is None else round(self.best_rolling, 2),
+            "stopped": self.stopped,
+            "total_steps": c["steps"][-1] if c["steps"] else 0,
+            "total_t_process": c["t_process"][-1] if c["steps"] else None,
+            "total_t_loop": c["t_loop"][-1] if c["steps"] else None,
+            "setup_s": None if self.setup_s is None else round(self.setup_s, 3),
+            "curve": c,
+        }
+
+
+def _iterations(max_steps: int) -> int:
+    return max_steps // ITERATION_STEPS
+
+
+def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
+    import torch
+
+    from agents import PPO, PPOConfig
+    from ipd_zoo import make_vector_task
+
+    cfg = PPOConfig() if spec["torch_threads"] is None else PPOConfig(torch_threads=spec["torch_threads"])
+    if cfg.batch_size != ITERATION_STEPS:
+        raise RuntimeError(f"PPOConfig's batch is {cfg.batch_size} steps, the benchmark's iteration {ITERATION_STEPS}")
+    envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False)
+    try:
+        ppo = PPO(envs, cfg, total_timesteps=spec["max_steps"], seed=spec["seed"])
+        tracker.start_loop()
+        for _ in range(ppo.num_iterations):
+            # The returns of the iteration's episodes are given as their mean and count.
+            m = ppo.train_iteration()
+            n = int(m["episodes"])
+            if tracker.record(ppo.global_step, [float(m["episode_return_mean"])] * n):
+                break
+    finally:
+        envs.close()
+    return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__}
+
+
+def _run_sb3(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
+    import gymnasium as gym
+    import stable_baselines3
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    if spec["torch_threads"] is not None:
+        torch.set_num_threads(spec["torch_threads"])
+
+    class EndOfIteration(BaseCallback):
+        """Collects the Monitor's episode returns; an iteration ends when its update has run,
+        i.e. when the next rollout starts (or ``learn`` returns)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.returns: list[float] = []
+            self.pending_steps: int | None = None
+            self.stop = False
+
+        def _on_rollout_end(self) -> None:
+            self.pending_steps = self.model.num_timesteps
+
+        def _on_rollout_start(self) -> None:
+            self.close_iteration()
+
+        def close_iteration(self) -> None:
+            if self.pending_steps is not None:
+                self.stop = tracker.record(self.pending_steps, self.returns)
+                self.pending_steps, self.returns = None, []
+
+        def _on_step(self) -> bool:
+            if self.stop:  # one step into the next rollout: stop before it goes on
+                return False
+            self.returns.extend(float(info["episode"]["r"]) for info in self.locals["infos"] if "episode" in info)
+            return True
+
+    model = PPO("MlpPolicy", Monitor(gym.make(spec["task"])), seed=spec["seed"], device="cpu", verbose=0)
+    if model.n_steps * model.n_envs != ITERATION_STEPS:
+        raise RuntimeError(f"SB3's rollout is {model.n_steps * model.n_envs} steps, the benchmark's {ITERATION_STEPS}")
+    hook = EndOfIteration()
+    tracker.start_loop()
+    model.learn(total_timesteps=_iterations(spec["max_steps"]) * ITERATION_STEPS, callback=hook)
+    hook.close_iteration()
+    model.env.close()
+    return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__}
+
+
+def _run_cleanrl(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
+    import torch
+
+    path = ROOT / "benchmarks" / "cleanrl_ppo.py"
+    module_spec = importlib.util.spec_from_file_location("cleanrl_ppo", path)
+    assert module_spec is not None and module_spec.loader is not None, path
+    cleanrl = importlib.util.module_from_spec(module_spec)
+    sys.modules[module_spec.name] = cleanrl  # its dataclass looks itself up there
+    module_spec.loader.exec_module(cleanrl)
+    if spec["torch_threads"] is not None:
+        torch.set_num_threads(spec["torch_threads"])
+    settings = cleanrl.CleanRLSettings()
+    if settings.num_steps != ITERATION_STEPS:
+        raise RuntimeError(f"cleanrl_ppo's rollout is {settings.num_steps} steps, the benchmark's {ITERATION_STEPS}")
+    cleanrl.train(spec["task"], _iterations(spec["max_steps"]) * ITERATION_STEPS, spec["seed"],
+                  on_iteration=tracker.record, settings=settings, on_start=tracker.start_loop)
+    return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__}
+
+
+RUNNERS: dict[str, Callable[[Mapping[str, Any], ReturnTracker], dict[str, Any]]] = {
+    "ours": _run_ours, "sb3": _run_sb3, "cleanrl": _run_cleanrl,
+}
+
+
+def _child(spec_text: str) -> int:
+    """A learner's process: train, then write the run's record to ``spec["result"]``."""
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    spec = json.loads(spec_text)
+    label = f"{spec['learner']} {spec['task']} seed {spec['seed']}"
+    tracker = ReturnTracker(spec["target"], spec["window"], spec["max_seconds"], spec["spawned_at"], label)
+    used = RUNNERS[spec["learner"]](spec, tracker)
+    import gymnasium
+    import numpy
+
+    record = {
+        **tracker.result(),
+        **used,
+        "gymnasium": gymnasium.__version__,
+        "numpy": numpy.__version__,
+        "python": platform.python_version(),
+        "machine": {"node": platform.node(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    Path(spec["result"]).write_text(json.dumps(record, allow_nan=False))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- the parent
+def _key(record: Mapping[str, Any]) -> tuple[str, str, int]:
+    return record["learner"], record["task"], record["seed"]
+
+
+def load_runs(path: Path) -> list[dict[str, Any]]:
+    """The records already in ``path`` (none if it does not exist)."""
+    if not path.exists():
+        return []
+    try:
+        data = json.loads(path.read_text())
+        runs = data["runs"]
+        for r in runs:
+            _key(r)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path} is not a results file of {PROG} ({type(exc).__name__}: {exc})") from None
+    return runs
+
+
+def write_runs(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
+    """Atomically, one run per line (its curve included), so the file stays small and diffable."""
+    from ipd_zoo.store.atomic import atomic_write_bytes
+    from ipd_zoo.store.jsonio import to_jsonable
+
+    head = {"benchmark": PROG, "iteration_steps": ITERATION_STEPS,
+            "doc": "scripts/bench_time_to_return.py's docstring defines every field"}
+    lines = [json.dumps(to_jsonable(r, "run"), allow_nan=False, separators=(",", ":")) for r in runs]
+    text = json.dumps(head)[:-1] + ', "runs": [\n' + ",\n".join(lines) + "\n]}\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> None:
+    """Refuse to mix runs of other settings into the same file."""
+    for r in runs:
+        if r["task"] in settings.tasks:
+            want, have = settings.run_settings(r["task"]), {k: r.get(k) for k in RUN_SETTINGS}
+            if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
+                diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in RUN_SETTINGS if want[k] != have[k])
+                raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "
+                                 "use another --out, or remove that file to start over")
+
+
+def run_one(settings: BenchSettings, learner: str, task: str, seed: int) -> dict[str, Any]:
+    """Train one (learner, task, seed) in a fresh Python process; return its record."""
+    with tempfile.TemporaryDirectory(prefix="ttr-") as tmp:
+        result = Path(tmp) / "run.json"
+        spec = {"learner": learner, "task": task, "seed": seed, "target": settings.targets[task],
+                "max_steps": settings.max_steps, "max_seconds": settings.max_seconds, "window": settings.window,
+                "torch_threads": settings.torch_threads, "result": str(result)}
+        spec["spawned_at"] = time.time()
+        done = subprocess.run([sys.executable, str(Path(__file__).resolve()), CHILD, json.dumps(spec)], cwd=ROOT)
+        if done.returncode != 0 or not result.exists():
+            raise RuntimeError(f"the {learner} run on {task}, seed {seed} failed (exit status {done.returncode}; "
+                               "its error is above)")
+        record = json.loads(result.read_text())
+    return {"learner": learner, "task": task, "seed": seed, **settings.run_settings(task), **record}
+
+
+def _log(line: str) -> None:
+    print(line, flush=True)  # before the next child's own lines
+
+
+def run_all(settings: BenchSettings, log: Callable[[str], None] = _log) -> list[dict[str, Any]]:
+    """Every run not yet in ``settings.out``, seed-major; returns all the file's records."""
+    runs = load_runs(settings.out)
+    _check_resumable(runs, settings)
+    done = {_key(r) for r in runs}
+    for seed in settings.seeds:
+        for task in settings.tasks:
+            for learner in settings.learners:
+                if (learner, task, seed) in done:
+                    log(f"skip {learner} {task} seed {seed}: already in {settings.out}")
+                    continue
+                log(f"run {learner} {task} seed {seed} (target {settings.targets[task]:g})")
+                record = run_one(settings, learner, task, seed)
+                runs.append(record)
+                write_runs(settings.out, runs)
+                where = (f"reached in {record['t_process']:.1f} s ({record['t_loop']:.1f} s of training), "
+                         f"{record['steps']} steps" if record["reached"] else
+                         f"not reached ({record['stopped']}; best rolling mean {record['best_rolling']})")
+                log(f"  {learner} {task} seed {seed}: {where}")
+    return runs
+
+
+# ------------------------------------------------------------------------------------------ the report
+def _median(xs: Sequence[float], digits: int = 1) -> str:
+    return f"{statistics.median(xs):.{digits}f}" if xs else "-"
+
+
+def _speed_ups(ours: Mapping[int, Mapping], other: Mapping[int, Mapping], time_key: str) -> list[tuple[float, str]]:
+    """Per seed: other's time / ours (``=``), or a bound where one of them did not reach the target."""
+    out = []
+    for seed in sorted(set(ours) & set(other)):
+        a, b = ours[seed], other[seed]
+        ta, tb = a[time_key] if a["reached"] else a["total_" + time_key], b[time_key] if b["reached"] else b["total_" + time_key]
+        if not ta or tb is None:
+            continue
+        kind = "=" if a["reached"] and b["reached"] else ">=" if a["reached"] else "<=" if b["reached"] else "?"
+        out.append((tb / ta, kind))
+    return out
+
+
+def _speed_up_cell(values: list[tuple[float, str]]) -> str:
+    if not values:
+        return "-"
+    shown = ", ".join(("" if k == "=" else "≥" if k == ">=" else "≤" if k == "<=" else "?") + f"{v:.2f}" for v, k in values)
+    if all(k == "=" for _, k in values):
+        return f"**{statistics.median(v for v, _ in values):.2f}x** ({shown})"
+    return f"({shown})"
+
+
+def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
+    """The markdown table of the runs of ``settings``' tasks, learners and seeds."""
+    chosen = [r for r in runs if r["task"] in settings.tasks and r["learner"] in settings.learners
+              and r["seed"] in settings.seeds]
+    machines = sorted({(r["machine"]["node"], r["machine"]["cpus"]) for r in chosen})
+    dates = sorted(r["date"][:10] for r in chosen)
+    threads = sorted({f"{r['learner']} {r['torch_threads_used']}" for r in chosen})
+    versions = sorted({f"torch {r['torch']}" for r in chosen} | {f"SB3 {r['stable_baselines3']}" for r in chosen
+                                                              if "stable_baselines3" in r})
+    lines = [
+        f"# {PROG}: wall seconds to a {settings.window}-iteration rolling training return "
+        f"(iterations of {ITERATION_STEPS} steps), cap {settings.max_steps} steps"
+        + (f" / {settings.max_seconds:g} s" if settings.max_seconds else ""),
+        f"machine{'s' if len(machines) > 1 else ''}: " + "; ".join(f"{n} ({c} cores)" for n, c in machines)
+        + (f"; {dates[0]}..{dates[-1]}" if dates else "") + "; " + ", ".join(versions)
+        + "; torch threads: " + ", ".join(threads),
+        "t_process: from the learner's process start (imports, env and model built); t_loop: training only. "
+        "Speed-up: the other's time / ours, per seed (≥/≤: a bound, one of the two did not reach the target "
+        "and its whole run is used), median in bold.",
+        "",
+        "| task | target | learner | reached | t_process (median s) | t_loop (median s) | steps (median) "
+        "| ours' speed-up, t_process | ours' speed-up, t_loop |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    verdicts = []
+    for task in settings.tasks:
+        by_learner = {lr: {r["seed"]: r for r in chosen if r["task"] == task and r["learner"] == lr}
+                      for lr in settings.learners}
+        for learner in settings.learners:
+            rs = list(by_learner[learner].values())
+            hit = [r for r in rs if r["reached"]]
+            best = [r["best_rolling"] for r in rs if not r["reached"] and r["best_rolling"] is not None]
+            reached = f"{len(hit)}/{len(rs)}" + (f" (best {max(best):.0f})" if best else "")
+            if learner != "ours" and "ours" in by_learner:
+                cells = [_speed_up_cell(_speed_ups(by_learner["ours"], by_learner[learner], k))
+                         for k in ("t_process", "t_loop")]
+            else:
+                cells = ["", ""]
+            lines.append(f"| {task} | {settings.targets[task]:g} | {learner} | {reached} "
+                         f"| {_median([r['t_process'] for r in hit])} | {_median([r['t_loop'] for r in hit])} "
+                         f"| {_median([r['steps'] for r in hit], 0)} | {cells[0]} | {cells[1]} |")
+        if "ours" in by_learner and "sb3" in by_learner:
+            values = _speed_ups(by_learner["ours"], by_learner["sb3"], "t_process")
+            if values:
+                med = statistics.median(v for v, _ in values)
+                exact = all(k == "=" for _, k in values)
+                verdicts.append(f"{task}: ours {med:.2f}x SB3's speed (t_process, median per seed"
+                                f"{'' if exact else ', with bounds'}): goal {SPEED_UP_GOAL:g}x "
+                                f"{'met' if med >= SPEED_UP_GOAL else 'not met'}")
+    if verdicts:
+        lines += [""] + verdicts
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark; returns the exit status (2 for bad settings, 1 when a run failed).
+
+    :param argv: the arguments (default: ``sys.argv[1:]``).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == [CHILD]:
+        return _child(argv[1])
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = BenchSettings(**vars(args)).validate()
+        _check_resumable(load_runs(settings.out), settings)
+    except ValueError as exc:
+        parser.error(str(exc))
+    try:
+        runs = run_all(settings)
+    except RuntimeError as exc:
+        print(f"{PROG}: error: {exc}; the runs before it are in {settings.out}, rerun to go on", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted; the finished runs are in {settings.out}, rerun the same command to go on",
+              file=sys.stderr)
+        return 130
+    table = report(runs, settings)
+    print()
+    print(table)
+    if settings.report is not None:
+        settings.report.parent.mkdir(parents=True, exist_ok=True)
+        settings.report.write_text(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

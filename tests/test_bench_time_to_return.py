@@ -1,0 +1,103 @@
+"""scripts/bench_time_to_return.py: records per run, resumes, reached/not reached, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "bench_time_to_return.py"
+LEARNERS = ("ours", "sb3", "cleanrl")
+FIELDS = ("learner", "task", "seed", "target", "max_steps", "reached", "steps", "t_process", "t_loop", "best_rolling",
+          "stopped", "iterations", "setup_s", "total_steps", "total_t_process", "total_t_loop", "torch_threads_used",
+          "curve")
+
+
+def _bench(out: Path, target: str, *extra: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    # Two iterations at most, a 1-iteration rolling mean, one thread each (the machine may be loaded).
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), "--tasks", "Hopper-v5", "--targets", f"Hopper-v5={target}", "--seeds", "0",
+         "--learners", ",".join(LEARNERS), "--max-steps", "4096", "--window", "1", "--torch-threads", "1",
+         "--out", str(out), *extra],
+        capture_output=True, text=True, timeout=timeout, cwd=out.parent,
+    )
+
+
+def _runs(out: Path) -> dict[str, dict]:
+    data = json.loads(out.read_text())
+    assert data["iteration_steps"] == 2048
+    return {r["learner"]: r for r in data["runs"]}
+
+
+@pytest.mark.slow
+def test_every_learner_reaches_minus_inf_at_once_and_a_rerun_skips_them(tmp_path):
+    out, md = tmp_path / "ttr.json", tmp_path / "ttr.md"
+    done = _bench(out, "-inf", "--report", str(md))
+    assert done.returncode == 0, done.stderr[-3000:]
+    runs = _runs(out)
+    assert sorted(runs) == sorted(LEARNERS)
+    for learner, r in runs.items():
+        assert set(FIELDS) <= set(r), f"{learner} lacks {set(FIELDS) - set(r)}"
+        # Any finished episode reaches -inf: the first iteration stops the run.
+        assert r["reached"] and r["stopped"] == "target" and r["iterations"] == 1 and r["steps"] == 2048, r
+        assert r["target"] is None  # strict JSON: the infinite target is written as null
+        assert 0 < r["setup_s"] < r["t_process"] and 0 < r["t_loop"] < r["t_process"]
+        assert r["torch_threads_used"] == 1
+        curve = r["curve"]
+        assert curve["steps"] == [2048] and curve["episodes"][0] > 0
+        # Hopper's random-policy episodes are short; the raw return is a few tens, not a normalised figure.
+        assert 1 < curve["return"][0] < 200
+    table = md.read_text()
+    assert table in done.stdout
+    for learner in LEARNERS:
+        assert f"| Hopper-v5 | -inf | {learner} | 1/1 |" in table
+
+    before = out.read_bytes()
+    again = _bench(out, "-inf", timeout=120)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert all(f"skip {learner} Hopper-v5 seed 0" in again.stdout for learner in LEARNERS)
+    assert out.read_bytes() == before
+
+    # The same file with other settings is refused, not mixed.
+    other = _bench(out, "100", timeout=120)
+    assert other.returncode == 2 and "already has" in other.stderr and "target" in other.stderr
+
+
+@pytest.mark.slow
+def test_plus_inf_is_never_reached_and_the_run_is_kept(tmp_path):
+    out = tmp_path / "ttr.json"
+    done = _bench(out, "inf")
+    assert done.returncode == 0, done.stderr[-3000:]
+    runs = _runs(out)
+    assert sorted(runs) == sorted(LEARNERS)
+    for learner, r in runs.items():
+        assert not r["reached"] and r["stopped"] == "max_steps", r
+        assert r["steps"] is None and r["t_process"] is None and r["t_loop"] is None
+        assert r["iterations"] == 2 and r["total_steps"] == 4096 and r["curve"]["steps"] == [2048, 4096]
+        assert math.isfinite(r["best_rolling"]) and r["best_rolling"] == max(r["curve"]["rolling"])
+        assert r["total_t_loop"] < r["total_t_process"]
+    assert "| Hopper-v5 | inf | sb3 | 0/1 (best" in done.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--learners", "ours,rllib"], "unknown learner 'rllib'"),
+        (["--tasks", "Walker2d-v5"], "no target for Walker2d-v5"),
+        (["--targets", "Hopper-v5:2000"], "TASK=RETURN"),
+        (["--tasks", "NoSuchTask-v0", "--targets", "NoSuchTask-v0=1"], "unknown task 'NoSuchTask-v0'"),
+        (["--max-steps", "1000"], "less than one iteration"),
+        (["--seeds", "0,0"], "repeated"),
+    ],
+)
+def test_bad_input_is_a_usage_error(tmp_path, args, message):
+    done = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path / "x.json"), *args],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr
+    assert not (tmp_path / "x.json").exists()
