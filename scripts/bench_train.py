@@ -6,6 +6,13 @@ with its defaults (``MlpPolicy``, 1 env, n_steps 2048, batch 64, 10 epochs) and 
 default thread count, as a user would run it. Needs ``pip install -e .[bench]``.
 
     .venv/bin/python scripts/bench_train.py [--env Hopper-v5] [--steps 20480] [--rounds 3]
+
+``--whole-process`` times what a user waits for instead: ``train_population.py --method ppo
+--members 1`` (imports, env creation, training, the final 10-episode evaluation, saving) and a
+fresh Python process running SB3's ``PPO("MlpPolicy", env).learn(N)``, each as its own
+subprocess, steps per wall-clock second from process start to exit:
+
+    .venv/bin/python scripts/bench_train.py --whole-process [--steps 100000] [--sb3-steps 40960]
 """
 
 from __future__ import annotations
@@ -14,8 +21,12 @@ import argparse
 import os
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -92,14 +103,68 @@ def run_sb3(env_id: str, steps: int, seed: int, threads: int) -> float:
     return model.num_timesteps / elapsed
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+_SB3_PROCESS = """
+import sys, gymnasium as gym
+from stable_baselines3 import PPO
+env_id, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+PPO("MlpPolicy", gym.make(env_id), seed=seed, device="cpu").learn(total_timesteps=steps)
+"""
+
+
+def _timed(cmd: list[str]) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+    return time.perf_counter() - t
+
+
+def process_ours(env_id: str, steps: int, seed: int) -> float:
+    """Env-steps per second of a whole ``train_population.py`` run of one plain-PPO member."""
+    with tempfile.TemporaryDirectory() as out:
+        wall = _timed([sys.executable, "scripts/train_population.py", "--env", env_id, "--method", "ppo",
+                       "--members", "1", "--timesteps", str(steps), "--seed", str(seed), "--out", f"{out}/run",
+                       "--no-progress"])
+    return (steps // 2048 * 2048) / wall
+
+
+def process_sb3(env_id: str, steps: int, seed: int) -> float:
+    """Env-steps per second of a fresh process running SB3's PPO with its defaults."""
+    return steps / _timed([sys.executable, "-c", _SB3_PROCESS, env_id, str(steps), str(seed)])
+
+
+def whole_process(args: argparse.Namespace) -> None:
+    results: dict[str, list[float]] = {"sb3": [], "ours": []}
+    for r in range(args.rounds):
+        results["sb3"].append(process_sb3(args.env, args.sb3_steps, seed=r))
+        results["ours"].append(process_ours(args.env, args.steps, seed=r))
+        print(f"round {r}: SB3 {results['sb3'][-1]:.0f} sps, ours {results['ours'][-1]:.0f} sps", flush=True)
+    ratios = [o / s for o, s in zip(results["ours"], results["sb3"])]
+    print(f"\n# bench_train --whole-process: {args.env}, ours {args.steps} steps (train_population.py, 1 member, "
+          f"final evaluation included), SB3 {args.sb3_steps} steps (defaults), {args.rounds} rounds, "
+          f"{os.cpu_count()} cores, python {platform.python_version()}, {time.strftime('%Y-%m-%d')}")
+    print("| process | env-steps/s (median) | ratio to SB3 |")
+    print("|---|---:|---:|")
+    print(f"| Stable-Baselines3 PPO, `learn({args.sb3_steps})` | {statistics.median(results['sb3']):.0f} | 1.00 |")
+    print(f"| `train_population.py --method ppo --members 1 --timesteps {args.steps}` | "
+          f"{statistics.median(results['ours']):.0f} | {statistics.median(ratios):.2f} |")
+    print("per-round ratios: " + ", ".join(f"{x:.2f}" for x in ratios))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Hopper-v5", help="Gymnasium task with Box actions")
     parser.add_argument("--steps", type=int, default=20480, help="steps per variant per round (multiple of 2048)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (medians are reported)")
     parser.add_argument("--peers", type=int, default=9, help="random frozen peers of the IPD variants")
+    parser.add_argument("--whole-process", action="store_true",
+                        help="time whole processes (train_population.py against a fresh SB3 process)")
+    parser.add_argument("--sb3-steps", type=int, default=40960, help="SB3's steps with --whole-process")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    if args.whole_process:
+        whole_process(args)
+        return
     import torch
 
     default_threads = torch.get_num_threads()

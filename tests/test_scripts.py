@@ -77,6 +77,15 @@ def test_bench_train_runs_side_by_side():
 
 
 @pytest.mark.slow
+def test_bench_train_times_whole_processes():
+    pytest.importorskip("stable_baselines3")
+    done = _script("bench_train.py", "--whole-process", "--steps", "4096", "--sb3-steps", "2048", "--rounds", "1",
+                   timeout=600)
+    assert "| `train_population.py --method ppo --members 1 --timesteps 4096` |" in done.stdout
+    assert "per-round ratios:" in done.stdout
+
+
+@pytest.mark.slow
 def test_examples_run():
     external = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "external_peers.py")], capture_output=True, text=True, timeout=300
