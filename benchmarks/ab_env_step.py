@@ -7,6 +7,10 @@ from both (ParallelEnv with 9 peers, the vector env with 8 copies and 9 peers), 
 them interleaved in rounds on the same actions; the figure is the median over rounds of
 new / old.
 
+Before timing, both packages run the same episodes (every view, every constraint rule, both
+metrics, peers that clip and peers that do not) and every returned object is compared bit for
+bit, so a speed-up that changes a result is caught (``--check-steps 0`` skips this).
+
     git worktree add /tmp/base <commit>
     .venv/bin/python benchmarks/ab_env_step.py --old-tree /tmp/base [--steps 3000] [--rounds 7]
 """
@@ -24,6 +28,7 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,15 +51,94 @@ def load_old_package(tree: Path) -> object:
     return importlib.import_module("ipd_zoo_old")
 
 
-def random_actor(pkg, obs_dim: int, act_dim: int, seed: int):
+def random_actor(pkg, obs_dim: int, act_dim: int, seed: int, obs_clip: float = 10.0):
     rng = np.random.default_rng(seed)
     sizes = (obs_dim, 32, 64, act_dim)
     weights = [rng.normal(size=(a, b)) / np.sqrt(a) for a, b in zip(sizes[:-1], sizes[1:])]
     biases = [0.1 * rng.normal(size=b) for b in sizes[1:]]
     return pkg.FrozenMLP(
         weights, biases, ("tanh",) * 3,
-        obs_mean=0.1 * rng.normal(size=obs_dim), obs_std=1.0 + rng.random(obs_dim), obs_clip=10.0,
+        obs_mean=0.1 * rng.normal(size=obs_dim), obs_std=1.0 + rng.random(obs_dim), obs_clip=obs_clip,
     )
+
+
+def first_difference(a: Any, b: Any, where: str = "") -> str | None:
+    """Where ``a`` and ``b`` differ (types, keys, shapes, dtypes or any bit), or ``None``."""
+    if type(a) is not type(b):
+        return f"{where}: {type(a).__name__} vs {type(b).__name__}"
+    if isinstance(a, dict):
+        if list(a) != list(b):
+            return f"{where}: keys {list(a)} vs {list(b)}"
+        for key in a:
+            found = first_difference(a[key], b[key], f"{where}[{key!r}]")
+            if found:
+                return found
+        return None
+    if isinstance(a, (tuple, list)):
+        if len(a) != len(b):
+            return f"{where}: length {len(a)} vs {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = first_difference(x, y, f"{where}[{i}]")
+            if found:
+                return found
+        return None
+    if isinstance(a, np.ndarray):
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return f"{where}: {a.shape} {a.dtype} vs {b.shape} {b.dtype}"
+        if a.dtype == object:
+            return first_difference(a.tolist(), b.tolist(), where)
+        return None if a.tobytes() == b.tobytes() else f"{where}: {a} vs {b}"
+    if isinstance(a, float):
+        return None if np.float64(a).tobytes() == np.float64(b).tobytes() else f"{where}: {a!r} vs {b!r}"
+    return None if a == b else f"{where}: {a!r} vs {b!r}"
+
+
+CHECKED_SPECS = (
+    dict(threshold=0.1),
+    dict(threshold=2.0, constraint="average", metric="l1", start_step=5),
+    dict(threshold=1.5, constraint="instant", vote_rule="majority", start_step=3),
+    dict(threshold=3.0, bound=0.5, vote_rule=2, enforce=False),
+)
+
+
+def check_same(old, task: str, obs_dim: int, act_dim: int, steps: int) -> int:
+    """Run both packages on the same inputs and compare every output; return the steps compared.
+
+    :raises SystemExit: naming the first output that differs.
+    """
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, size=(steps, 8, act_dim)).astype(np.float32)
+    mus = np.clip(actions + rng.normal(scale=0.3, size=actions.shape), -1, 1)
+    compared = 0
+    for n, spec in enumerate(CHECKED_SPECS):
+        clip = (10.0, 0.5)[n % 2]  # tight windows make the peers clip (the exact path)
+        envs = {}
+        for name, pkg in (("old", old), ("new", ipd_zoo)):
+            peers = [random_actor(pkg, obs_dim, act_dim, seed, clip) for seed in range(9)]
+            envs[name] = (
+                pkg.parallel_env(task, peers, **spec),
+                pkg.parallel_env(task, peers[:3], peers_as_agents=False, **spec),
+                pkg.SocialInfluenceVectorEnv(pkg.make_vector_task(task, 8), peers, **spec),
+            )
+        for view in range(3):
+            outputs = {}
+            for name in ("old", "new"):
+                env, out = envs[name][view], []
+                out.append(env.reset(seed=n))
+                for t in range(steps):
+                    if view == 2:
+                        out.append(env.step(actions[t], mus[t]))
+                        continue
+                    out.append(env.step({"learner": actions[t, 0]}, deterministic_action=mus[t, 0]))
+                    if not env.agents:
+                        out.append(env.reset())
+                env.close()
+                outputs[name] = out
+            found = first_difference(outputs["old"], outputs["new"])
+            if found:
+                raise SystemExit(f"ab_env_step: {task}, {spec}, view {view}: old and new differ at {found}")
+            compared += steps
+    return compared
 
 
 def time_parallel(env, actions: np.ndarray, seed: int) -> float:
@@ -91,9 +175,19 @@ def main() -> None:
     parser.add_argument("--old-tree", type=Path, required=True, help="checkout of the older commit")
     parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians are reported)")
+    parser.add_argument(
+        "--check-steps", type=int, default=300, help="steps per view and setting compared bit for bit first (0: skip)"
+    )
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     old = load_old_package(args.old_tree)
+    if args.check_steps > 0:
+        for task in TASKS:
+            probe = ipd_zoo.parallel_env(task)
+            compared = check_same(old, task, probe.obs_dim, probe.act_dim, args.check_steps)
+            probe.close()
+            print(f"# {task}: old and new outputs identical bit for bit over {compared} steps "
+                  f"({len(CHECKED_SPECS)} settings x 3 views)")
     print(f"# ab_env_step: {os.cpu_count()} cores, numpy {np.__version__}, {time.strftime('%Y-%m-%d %H:%M')}")
     print("| task | variant | old us/step | new us/step | new / old |")
     print("|---|---|---:|---:|---:|")
