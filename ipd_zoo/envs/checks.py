@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from typing import Any
@@ -19,11 +18,12 @@ def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarr
     array = np.asarray(action)
     if array.shape != shape:
         raise ValueError(f"{what} has shape {array.shape}, expected {shape}")
-    if array.dtype.kind not in "fiu":
+    kind = array.dtype.kind
+    if kind not in "fiu":
         raise TypeError(f"{what} must be numeric, got dtype {array.dtype}")
-    # One reduction instead of isfinite + all; the sum is only non-finite if an entry is
-    # (or on overflow, which the exact check then clears).
-    if not math.isfinite(np.add.reduce(array, axis=None)) and not np.isfinite(array).all():
+    # Integers are always finite. For floats, two element-wise calls are cheaper per step than
+    # a ufunc reduction, and unlike a sum they cannot overflow (no warning on huge entries).
+    if kind == "f" and np.count_nonzero(np.isfinite(array)) != array.size:
         raise ValueError(f"{what} contains NaN or infinite values: {array}")
     return array
 

@@ -39,9 +39,10 @@ __all__ = [
 
 def learner_info(task_info: Mapping[str, Any], result: StepResult, k: int, task_terminated: bool) -> dict[str, Any]:
     info = dict(task_info)
-    info["uniqueness"] = float(result.uniqueness[k])
-    info["constraint_terminated"] = bool(result.terminated[k])
-    info["constraint_violated"] = bool(result.violated[k])
+    # ``.item`` gives the Python float / bool directly (one call instead of index + convert)
+    info["uniqueness"] = result.uniqueness.item(k)
+    info["constraint_terminated"] = result.terminated.item(k)
+    info["constraint_violated"] = result.violated.item(k)
     info["task_terminated"] = bool(task_terminated)
     return info
 
@@ -52,9 +53,9 @@ def peer_infos(names: Sequence[str], result: StepResult, k: int) -> dict[str, di
         name: {"distance": d, "uniqueness": u, "vote": v, "action": a}
         for name, d, u, v, a in zip(
             names,
-            result.distances[k].tolist(),
-            result.peer_uniqueness[k].tolist(),
-            result.votes[k].tolist(),
+            result.distances.tolist()[k],  # the per-agent views have K = 1: no row view to make
+            result.peer_uniqueness.tolist()[k],
+            result.votes.tolist()[k],
             actions,
         )
     }

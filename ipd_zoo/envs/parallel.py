@@ -28,6 +28,7 @@ from .tasks import make_task, probe_step_info
 __all__ = ["SocialInfluenceEnv", "parallel_env", "LEARNER"]
 
 LEARNER = "learner"
+_LEARNER_ACTION = f"{LEARNER}'s action"  # the checks' label, built once rather than per step
 
 
 class SocialInfluenceEnv(ParallelEnv):
@@ -137,8 +138,10 @@ class SocialInfluenceEnv(ParallelEnv):
 
         self._declare_agents(obs_space, act_space)
         self._step_keys = probe_step_info(self.task)
+        self._act_shape = (self.act_dim,)
         self.agents: list[str] = []
-        self._obs: np.ndarray | None = None
+        #: ``s_t`` as a ``(1, obs_dim)`` row, our own copy (the peers take batches)
+        self._obs_row: np.ndarray | None = None
         self._t = 0
 
     def _declare_agents(self, obs_space: spaces.Space, act_space: spaces.Space) -> None:
@@ -178,7 +181,7 @@ class SocialInfluenceEnv(ParallelEnv):
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, task_info = self.task.reset(seed=seed, options=options)
-        self._obs = np.array(obs, copy=True)  # ours: a caller editing what we return changes nothing
+        self._obs_row = np.array(obs, copy=True, ndmin=2)  # ours: a caller editing what we return changes nothing
         self._pipeline.reset()
         self._learner_action.pending = None
         self._t = 0
@@ -186,7 +189,7 @@ class SocialInfluenceEnv(ParallelEnv):
         observations = dict.fromkeys(self.agents, obs)
         learner = packing.reset_learner_info(task_info, self._step_keys)
         supplied = {j: np.full((1, self.act_dim), np.nan) for j in self._external_names.values()}
-        peer_actions = self._pipeline.peer_actions(self._obs[None], supplied)[:, 0]
+        peer_actions = self._pipeline.peer_actions(self._obs_row, supplied)[:, 0]
         if self.peers_as_agents:
             infos = packing.reset_peer_infos(self.peer_agents, peer_actions)
         else:
@@ -203,25 +206,34 @@ class SocialInfluenceEnv(ParallelEnv):
         if LEARNER not in actions:
             raise ValueError("actions has no entry for 'learner'")
         action = actions[LEARNER]
-        executed = self._check_learner_action(action)
-        explicit = None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
+        if self.discrete:
+            executed = self._check_learner_action(action)
+            explicit = None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
+        else:  # the Box checks inline: this runs every step
+            executed = check_box_action(action, self._act_shape, _LEARNER_ACTION)
+            explicit = (
+                None
+                if deterministic_action is None
+                else check_box_action(deterministic_action, self._act_shape, "deterministic action")
+            )
         supplied = self._supplied_peer_actions(actions) if len(actions) > 1 or self._external_names else None
-        obs = self._obs
-        mu = self._learner_action.resolve(executed, obs, explicit)
+        row = self._obs_row
+        source = self._learner_action
+        mu = explicit if explicit is not None else source.resolve(executed, row[0], None)
         if mu is None:
             mu = one_hot(executed, self.act_dim) if self.discrete else executed
-        elif explicit is None and mu is not self._learner_action.pending:
+        elif explicit is None and mu is not source.pending:
             mu = self._check_mu(mu, "learner_policy's action")
-        result = self._pipeline.step(obs[None], mu, supplied)
-        self._learner_action.pending = None  # forgotten only once every check has passed
+        result = self._pipeline.step(row, mu, supplied)
+        source.pending = None  # forgotten only once every check has passed
 
         next_obs, reward, task_terminated, truncated, task_info = self.task.step(action)
-        self._obs = np.array(next_obs, copy=True)
+        self._obs_row = np.array(next_obs, copy=True, ndmin=2)
         self._t += 1
-        fired = bool(result.terminated[0])
-        terminated = bool(task_terminated) or fired
+        task_terminated = bool(task_terminated)
+        terminated = task_terminated or result.terminated.item(0)
         truncated = bool(truncated) or (self.max_cycles is not None and self._t >= self.max_cycles)
-        return self._pack(next_obs, float(reward), terminated, truncated, task_info, bool(task_terminated), result)
+        return self._pack(next_obs, float(reward), terminated, truncated, task_info, task_terminated, result)
 
     def _pack(self, obs, reward, terminated, truncated, task_info, task_terminated, result):
         agents = self.agents
@@ -243,9 +255,9 @@ class SocialInfluenceEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ extras
     def state(self) -> np.ndarray:
-        if self._obs is None:
+        if self._obs_row is None:
             raise RuntimeError("call reset() before state()")
-        return self._obs.copy()
+        return self._obs_row[0].copy()
 
     def render(self, *args: Any, **kwargs: Any):
         """The task's frame (PettingZoo and RLlib callers may pass a mode; the env's own is used).
@@ -284,9 +296,10 @@ class SocialInfluenceEnv(ParallelEnv):
         return check_box_action(action, (self.act_dim,), f"{agent}'s action")
 
     def _check_learner_action(self, action: Any, agent: str = LEARNER) -> np.ndarray:
+        what = _LEARNER_ACTION if agent == LEARNER else f"{agent}'s action"
         if self.discrete:
-            return check_discrete_action(action, self.act_dim, (), f"{agent}'s action")
-        return check_box_action(action, (self.act_dim,), f"{agent}'s action")
+            return check_discrete_action(action, self.act_dim, (), what)
+        return check_box_action(action, self._act_shape, what)
 
     def _check_mu(self, action: Any, what: str) -> np.ndarray:
         if self.discrete:

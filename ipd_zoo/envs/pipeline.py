@@ -26,6 +26,14 @@ from ..core.constraint import ConstraintSpec, UniquenessConstraint
 from ..peers import ExternalPeer, PeerGroup
 from .checks import check_probabilities
 
+try:  # np.einsum minus its Python wrapper, which only forwards to this when optimize=False
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - numpy < 2 keeps it under numpy.core
+    try:
+        from numpy.core.multiarray import c_einsum as _einsum
+    except ImportError:
+        _einsum = np.einsum
+
 __all__ = ["StepPipeline", "StepResult", "LearnerActionSource", "EXECUTED", "check_action_space", "resolve_peers"]
 
 #: ``learner_policy=EXECUTED`` compares the executed action on purpose (no warning).
@@ -107,6 +115,10 @@ class StepPipeline:
             self.peers[j] = p
         k, m = self.num_envs, self.num_peers
         self._all_held_box = self._group is not None and len(self.held_index) == m
+        #: every peer in one group: the per-step path calls its evaluation directly
+        self._forward = self._group.evaluate if self._all_held_box else None
+        self._l2 = self.metric == "l2"
+        self._enforce = bool(spec.enforce)
         self._actions = np.zeros((m, k, self.act_dim))
         self._never = np.zeros(k, dtype=bool)
         self._no_peers = StepResult(
@@ -153,20 +165,18 @@ class StepPipeline:
         if not self.num_peers:
             self.constraint.step(None)
             return self._no_peers
-        actions = self.peer_actions(obs, supplied)  # (M, K, A)
-        diff = actions - mu
-        if self.num_envs == 1:  # the per-agent views: a 2-D reduction is cheaper than a 3-D one
-            diff = diff.reshape(self.num_peers, self.act_dim)
-            if self.metric == "l2":
-                distances = np.sqrt(np.einsum("ma,ma->m", diff, diff))[None, :]
-            else:
-                distances = np.abs(diff).sum(axis=1)[None, :]
-        elif self.metric == "l2":
-            distances = np.sqrt(np.einsum("mka,mka->km", diff, diff))
+        forward = self._forward
+        actions = forward(obs) if forward is not None else self.peer_actions(obs, supplied)  # (M, K, A)
+        diff = actions - mu  # a fresh array: the reductions below may work in it
+        # (K, M) distances. One 3-D reduction serves every K: per row it sums the same terms in
+        # the same order as a 2-D one, and the K = 1 reshapes it saves are calls per step.
+        if self._l2:
+            distances = _einsum("mka,mka->km", diff, diff)
+            np.sqrt(distances, out=distances)
         else:
-            distances = np.abs(diff).sum(axis=2).T
+            distances = np.add.reduce(np.abs(diff, out=diff), axis=2).T
         decided = self.constraint.step(distances)
-        terminated = decided.terminated if self.spec.enforce else self._never
+        terminated = decided.terminated if self._enforce else self._never
         return StepResult(
             actions,
             distances,

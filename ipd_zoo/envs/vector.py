@@ -190,11 +190,17 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         self._learner_action.pending = None
 
         obs, rewards, task_terminated, truncated, infos = self.envs.step(actions)
-        terminated = task_terminated | result.terminated
-        restart = result.terminated & ~(task_terminated | truncated)
-        if restart.any():
-            obs = self._restart(obs, restart, infos, result, task_terminated)
-        self._pipeline.reset(terminated | truncated)
+        fired = result.terminated
+        terminated = task_terminated | fired
+        # count_nonzero is the cheapest "any" on a small bool array; most steps end nothing, and
+        # resetting no episode would still cost masked writes and re-arm the start-step masking.
+        if np.count_nonzero(fired):
+            restart = fired & ~(task_terminated | truncated)
+            if np.count_nonzero(restart):
+                obs = self._restart(obs, restart, infos, result, task_terminated)
+        ended = terminated | truncated
+        if np.count_nonzero(ended):
+            self._pipeline.reset(ended)
         self._obs = np.array(obs, copy=True)
         vector_infos(infos, result, task_terminated)
         return obs, rewards, terminated, truncated, infos

@@ -389,6 +389,7 @@ class _StackedMLPs:
         self.clips = np.array(
             [m.obs_clip if (m.obs_clip is not None and m.obs_mean is not None) else np.inf for m in mlps]
         )[:, None, None]
+        self.neg_clips = -self.clips
         self.ws = [np.stack([m.weights[i] for m in mlps]) for i in range(1, len(first.weights))]
         self.bs = [np.stack([m.biases[i] for m in mlps])[:, None, :] for i in range(1, len(first.weights))]
         self.fns = first._fns
@@ -410,13 +411,21 @@ class _StackedMLPs:
             self.always_exact
             or np.maximum.reduce(np.abs(obs - self.safe_centre) * self.safe_inv_half, axis=None) > 1.0
         ):
-            z = np.clip((obs - self.means) / self.stds, -self.clips, self.clips)  # (M, B, D), exact
+            # (M, B, D), exact. np.maximum/np.minimum in place give np.clip's values without
+            # its Python wrapper, which costs more than the arithmetic at these sizes.
+            z = np.subtract(obs, self.means)
+            np.divide(z, self.stds, out=z)
+            np.maximum(z, self.neg_clips, out=z)
+            np.minimum(z, self.clips, out=z)
             h = np.matmul(z, self.raw_w0)
             h += self.raw_b0
         else:
             h = obs @ self.w0  # normalisation folded in: one product for all peers, (B, M*H0)
             h += self.b0
-            h = h.reshape(batch, self.size, self.hidden0).transpose(1, 0, 2)  # (M, B, H0)
+            if batch == 1:  # the per-agent views: one reshape gives the same (M, 1, H0) values
+                h = h.reshape(self.size, 1, self.hidden0)
+            else:
+                h = h.reshape(batch, self.size, self.hidden0).transpose(1, 0, 2)  # (M, B, H0)
         h = np.tanh(h, out=h) if tanh else self.fns[0](h)
         for w, b, fn in zip(self.ws, self.bs, self.fns[1:]):
             h = np.matmul(h, w)
@@ -467,6 +476,11 @@ class PeerGroup:
             if len(self._stacks) == 1 and not self._singles and list(self._stacks[0][0]) == list(range(len(self.peers)))
             else None
         )
+        #: ``group(obs)`` with no dispatch: the stacked evaluation itself when one stack holds every
+        #: peer in order (the per-step path calls this; a Python call level is not free per step)
+        self.evaluate: Callable[[np.ndarray], np.ndarray] = (
+            self._single_stack if self._single_stack is not None else self._evaluate_parts
+        )
 
     def __len__(self) -> int:
         return len(self.peers)
@@ -477,8 +491,11 @@ class PeerGroup:
         return len(self._stacks) + len(self._singles)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if self._single_stack is not None:
-            return self._single_stack(obs)
+        """``(B, obs_dim)`` observations -> ``(M, B, act_dim)`` actions of every peer, in order."""
+        return self.evaluate(obs)
+
+    def _evaluate_parts(self, obs: np.ndarray) -> np.ndarray:
+        """Several stacks and/or single peers, gathered into one ``(M, B, act_dim)`` array."""
         batch = obs.shape[0]
         out = np.empty((len(self.peers), batch, self.act_dim))
         for idx, stack in self._stacks:
