@@ -208,7 +208,9 @@ class SocialInfluenceEnv(ParallelEnv):
         action = actions[LEARNER]
         if self.discrete:
             executed = self._check_learner_action(action)
-            explicit = None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
+            explicit = (
+                None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
+            )
         else:  # the Box checks inline: this runs every step
             executed = check_box_action(action, self._act_shape, _LEARNER_ACTION)
             explicit = (

@@ -348,6 +348,32 @@ def as_peer(obj: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- batched evaluation
+def _largest_within(inv: np.ndarray) -> np.ndarray:
+    """Per entry, the largest ``t >= 0`` with ``fl(t * inv) <= 1.0`` (``inf`` where ``inv == 0``).
+
+    Rounded multiplication by ``inv >= 0`` is monotone, so for every ``v >= 0`` the comparison
+    ``v > t`` decides exactly what ``v * inv > 1.0`` does, bit for bit, without the product.
+
+    :param inv: non-negative finite factors.
+    """
+    inv = np.asarray(inv, dtype=np.float64)
+    pos = inv > 0
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        t = np.where(pos, 1.0 / np.where(pos, inv, 1.0), np.inf)  # within an ulp or two of the answer
+        for _ in range(64):
+            down = pos & (t * inv > 1.0)
+            if not down.any():
+                break
+            t = np.where(down, np.nextafter(t, 0.0), t)
+        for _ in range(64):
+            up = np.nextafter(t, np.inf)
+            grow = pos & (up * inv <= 1.0)
+            if not grow.any():
+                break
+            t = np.where(grow, up, t)
+    return t
+
+
 class _StackedMLPs:
     """Several FrozenMLPs with one architecture, evaluated in one batched pass.
 
@@ -382,6 +408,8 @@ class _StackedMLPs:
         self.always_exact = bool(np.any(finite & (hi0 <= lo0)))
         self.safe_centre = 0.5 * (lo0 + hi0)
         self.safe_inv_half = np.where(hi0 > lo0, 2.0 / np.where(hi0 > lo0, hi0 - lo0, 1.0), 0.0)
+        # The test "|obs - centre| * inv_half > 1" as one comparison: the same decision, one call less.
+        self.safe_reach = _largest_within(self.safe_inv_half)
         self.raw_w0 = np.stack([m.weights[0] for m in mlps])  # (M, D, H0), exact path only
         self.raw_b0 = np.stack([m.biases[0] for m in mlps])[:, None, :]
         self.means = np.stack([m.obs_mean if m.obs_mean is not None else np.zeros(dim) for m in mlps])[:, None]
@@ -409,7 +437,7 @@ class _StackedMLPs:
         tanh = self.all_tanh  # the common case runs in place: these arrays are tiny, allocations count
         if self.any_clip and (
             self.always_exact
-            or np.maximum.reduce(np.abs(obs - self.safe_centre) * self.safe_inv_half, axis=None) > 1.0
+            or np.count_nonzero(np.abs(obs - self.safe_centre) > self.safe_reach)
         ):
             # (M, B, D), exact. np.maximum/np.minimum in place give np.clip's values without
             # its Python wrapper, which costs more than the arithmetic at these sizes.
