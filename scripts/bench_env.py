@@ -14,17 +14,14 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 import warnings
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import ipd_zoo  # noqa: E402
-from ipd_zoo import FrozenMLP  # noqa: E402
+import ipd_zoo
+from ipd_zoo import FrozenMLP
 
 TASKS = ("Hopper-v5", "HalfCheetah-v5")
 PEER_COUNTS = (0, 1, 3, 9)
