@@ -106,9 +106,11 @@ def run_sb3(env_id: str, steps: int, seed: int, threads: int) -> float:
 ROOT = Path(__file__).resolve().parents[1]
 
 _SB3_PROCESS = """
-import sys, gymnasium as gym
+import sys, gymnasium as gym, torch
 from stable_baselines3 import PPO
-env_id, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+env_id, steps, seed, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+if threads:
+    torch.set_num_threads(threads)
 PPO("MlpPolicy", gym.make(env_id), seed=seed, device="cpu").learn(total_timesteps=steps)
 """
 
@@ -128,15 +130,16 @@ def process_ours(env_id: str, steps: int, seed: int) -> float:
     return (steps // 2048 * 2048) / wall
 
 
-def process_sb3(env_id: str, steps: int, seed: int) -> float:
-    """Env-steps per second of a fresh process running SB3's PPO with its defaults."""
-    return steps / _timed([sys.executable, "-c", _SB3_PROCESS, env_id, str(steps), str(seed)])
+def process_sb3(env_id: str, steps: int, seed: int, threads: int = 0) -> float:
+    """Env-steps per second of a fresh process running SB3's PPO with its defaults
+    (``threads`` torch threads; 0: torch's default)."""
+    return steps / _timed([sys.executable, "-c", _SB3_PROCESS, env_id, str(steps), str(seed), str(threads)])
 
 
 def whole_process(args: argparse.Namespace) -> None:
     results: dict[str, list[float]] = {"sb3": [], "ours": []}
     for r in range(args.rounds):
-        results["sb3"].append(process_sb3(args.env, args.sb3_steps, seed=r))
+        results["sb3"].append(process_sb3(args.env, args.sb3_steps, seed=r, threads=args.sb3_threads))
         results["ours"].append(process_ours(args.env, args.steps, seed=r))
         print(f"round {r}: SB3 {results['sb3'][-1]:.0f} sps, ours {results['ours'][-1]:.0f} sps", flush=True)
     ratios = [o / s for o, s in zip(results["ours"], results["sb3"])]
@@ -145,7 +148,8 @@ def whole_process(args: argparse.Namespace) -> None:
           f"{os.cpu_count()} cores, python {platform.python_version()}, {time.strftime('%Y-%m-%d')}")
     print("| process | env-steps/s (median) | ratio to SB3 |")
     print("|---|---:|---:|")
-    print(f"| Stable-Baselines3 PPO, `learn({args.sb3_steps})` | {statistics.median(results['sb3']):.0f} | 1.00 |")
+    threads = f"{args.sb3_threads} torch thread(s)" if args.sb3_threads else "torch's default threads"
+    print(f"| Stable-Baselines3 PPO, `learn({args.sb3_steps})`, {threads} | {statistics.median(results['sb3']):.0f} | 1.00 |")
     print(f"| `train_population.py --method ppo --members 1 --timesteps {args.steps}` | "
           f"{statistics.median(results['ours']):.0f} | {statistics.median(ratios):.2f} |")
     print("per-round ratios: " + ", ".join(f"{x:.2f}" for x in ratios))
@@ -160,6 +164,8 @@ def main() -> None:
     parser.add_argument("--whole-process", action="store_true",
                         help="time whole processes (train_population.py against a fresh SB3 process)")
     parser.add_argument("--sb3-steps", type=int, default=40960, help="SB3's steps with --whole-process")
+    parser.add_argument("--sb3-threads", type=int, default=0,
+                        help="SB3's torch threads with --whole-process (0: torch's default, as a user runs it)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     if args.whole_process:
