@@ -165,7 +165,7 @@ def main() -> None:
                         help="time whole processes (train_population.py against a fresh SB3 process)")
     parser.add_argument("--sb3-steps", type=int, default=40960, help="SB3's steps with --whole-process")
     parser.add_argument("--sb3-threads", type=int, default=0,
-                        help="SB3's torch threads with --whole-process (0: torch's default, as a user runs it)")
+                        help="SB3's torch threads (0: torch's default, as a user runs it)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     if args.whole_process:
@@ -179,7 +179,7 @@ def main() -> None:
     probe.close()
     peers = random_peers(args.env, obs_dim, act_dim, args.peers)
     variants = {
-        "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=default_threads),
+        "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=args.sb3_threads or default_threads),
         "sync": lambda r: run_ours(args.env, args.steps, [], r, "sync"),
         "split": lambda r: run_ours(args.env, args.steps, [], r, "split"),
         "sync_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "sync"),
@@ -196,7 +196,7 @@ def main() -> None:
 
     med = {k: statistics.median(v) for k, v in results.items()}
     print(f"\n# bench_train: {args.env}, {args.steps} steps x {args.rounds} rounds, {os.cpu_count()} cores, "
-          f"torch {torch.__version__} (SB3 with torch's default {default_threads} threads, ours with 1), python {platform.python_version()}, "
+          f"torch {torch.__version__} (SB3 with {args.sb3_threads or default_threads} torch threads, ours with 1), python {platform.python_version()}, "
           f"{time.strftime('%Y-%m-%d')}")
     print("| variant | env-steps/s (median) | ratio to SB3 |")
     print("|---|---:|---:|")
