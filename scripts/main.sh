@@ -1,9 +1,29 @@
 #!/usr/bin/env bash
-# The main job: set up (if needed), train a small 3-member IPD population on Hopper-v5 and
-# print its members (return, uniqueness to the nearest earlier member, early ratio).
+# The main job: set up (if needed), train a small 3-member IPD population on Hopper-v5, print
+# its members (return, uniqueness to the earlier members, share of training episodes the
+# constraint ended), then film them: one video per member and a motion strip of their gaits.
 # Resumable: run it again after an interruption. Extra arguments go to train_population.py.
+#
+# Why these numbers (README, "The main job"): three members of 500k steps fit the job's 10
+# minutes on a 2-core machine; at r0 = 0.5 the constraint ends some of the last member's
+# early training episodes and lets it learn past them (at 0.8 it ended most episodes and
+# held the members back). THRESHOLD=... and OUT=... change them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/hopper-ipd}
+THRESHOLD=${THRESHOLD:-0.5}
+
 bash scripts/setup.sh
-exec .venv/bin/python scripts/train_population.py \
-    --env Hopper-v5 --method ipd --members 3 --timesteps 300000 --out runs/hopper-ipd "$@"
+.venv/bin/python scripts/train_population.py \
+    --env Hopper-v5 --method ipd --members 3 --timesteps 500000 --threshold "$THRESHOLD" \
+    --out "$OUT" "$@"
+
+echo
+echo "filming the members (one deterministic episode each, off-screen)..."
+if .venv/bin/python scripts/watch.py "$OUT/population" --peers earlier --every 4 --out "$OUT/watch" \
+        > "$OUT/watch.log" 2>&1; then
+    sed 's/^/  /' "$OUT/watch.log"
+    echo "gaits: $OUT/watch/motion_strip.png (a video per member beside it)"
+else
+    echo "could not film the members: $(tail -n 1 "$OUT/watch.log")" >&2
+fi
