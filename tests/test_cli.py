@@ -92,8 +92,10 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path, capsys, monkeypatch):
 @pytest.mark.slow
 def test_sigint_of_the_real_command_then_resume(tmp_path):
     out = tmp_path / "run"
+    # Long enough (160 iterations per member) that the signal lands mid-run: the numpy
+    # update finishes 4096 steps in well under a second.
     args = [sys.executable, str(ROOT / "scripts" / "train_population.py"), "--out", str(out), "--members", "2",
-            "--timesteps", "4096", "--num-envs", "2", "--num-steps", "128", "--checkpoint-every", "1",
+            "--timesteps", "40960", "--num-envs", "2", "--num-steps", "128", "--checkpoint-every", "1",
             "--eval-episodes", "1", "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
