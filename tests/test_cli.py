@@ -97,7 +97,10 @@ def test_sigint_of_the_real_command_then_resume(tmp_path):
     args = [sys.executable, str(ROOT / "scripts" / "train_population.py"), "--out", str(out), "--members", "2",
             "--timesteps", "40960", "--num-envs", "2", "--num-steps", "128", "--checkpoint-every", "1",
             "--eval-episodes", "1", "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # A shell's background job inherits SIGINT ignored, and Python then never raises
+    # KeyboardInterrupt: give the child the default disposition, as a terminal would.
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not (out / "checkpoints" / "member_000.pt").exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
