@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import MISSING, Field
+from typing import Any, Callable
 
-__all__ = ["positive_int", "json_object"]
+__all__ = ["positive_int", "json_object", "argparse_type", "field_default"]
 
 
 def positive_int(text: str) -> int:
@@ -29,3 +31,21 @@ def json_object(text: str) -> dict:
     if not isinstance(value, dict):
         raise ValueError(f"expected a JSON object, got {text!r}")
     return value
+
+
+def argparse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """``parse`` with its ``ValueError`` turned into argparse's own one-line usage error."""
+
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = getattr(parse, "__name__", "value")  # argparse names the type in its message
+    return convert
+
+
+def field_default(f: Field) -> Any:
+    """A dataclass field's default, calling its ``default_factory`` when it has one."""
+    return f.default_factory() if f.default_factory is not MISSING else f.default

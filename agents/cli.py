@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import MISSING, Field, fields
-from typing import Any, Callable, Sequence
+from dataclasses import Field, fields
+from typing import Any, Sequence
 
 from ipd_zoo.store.population import PopulationError
 
 from .reporting.summary import summary_table
 from .training.config import PopulationConfig
-from .arguments import json_object
+from .arguments import argparse_type, field_default, json_object
 from .training.run import PopulationRun
 
 __all__ = ["build_parser", "main"]
@@ -25,31 +25,16 @@ PROG = "train_population"
 INTERRUPTED = "interrupted — rerun the same command to resume"
 
 
-def _argument_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
-    """``parse`` with its ``ValueError`` turned into argparse's own one-line error."""
-
-    def convert(text: str) -> Any:
-        try:
-            return parse(text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    convert.__name__ = getattr(parse, "__name__", "value")
-    return convert
-
-
-def _default(f: Field) -> Any:
-    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def _add_flag(parser: argparse.ArgumentParser, f: Field) -> None:
     """``--name`` for the config field ``f``, its help ending with the default as one would type it."""
-    meta, default = f.metadata, _default(f)
+    meta, default = f.metadata, field_default(f)
     parse = meta.get("parse") or (json_object if isinstance(default, dict) else type(default))
     shown = meta.get("show", default)
     kwargs: dict[str, Any] = {"dest": f.name, "default": default, "help": f"{meta['help']} (default: {shown})"}
     if default is not None or "parse" in meta:
-        kwargs["type"] = _argument_type(parse) if "parse" in meta or parse is json_object else parse
+        kwargs["type"] = argparse_type(parse) if "parse" in meta or parse is json_object else parse
     if "choices" in meta:
         kwargs["choices"] = meta["choices"]
     if "metavar" in meta:

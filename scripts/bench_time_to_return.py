@@ -59,14 +59,14 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import MISSING, Field, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
 
-from agents.arguments import positive_int  # noqa: E402  (light: loads no torch)
+from agents.arguments import argparse_type, field_default, positive_int  # noqa: E402  (light: loads no torch)
 
 PROG = "bench_time_to_return"
 LEARNERS = ("ours", "sb3", "cleanrl")
@@ -199,28 +199,15 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
-def _argument_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
-    def convert(text: str) -> Any:
-        try:
-            return parse(text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    convert.__name__ = getattr(parse, "__name__", "value")
-    return convert
-
-
-def _default(f: Field) -> Any:
-    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def build_parser() -> argparse.ArgumentParser:
     """One flag per :class:`BenchSettings` field, its help ending with the default."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in fields(BenchSettings):
-        shown = f.metadata["show"] if f.metadata["show"] is not None else _default(f)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=_default(f),
-                            type=_argument_type(f.metadata["parse"]), help=f"{f.metadata['help']} (default: {shown})")
+        shown = f.metadata["show"] if f.metadata["show"] is not None else field_default(f)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=field_default(f),
+                            type=argparse_type(f.metadata["parse"]), help=f"{f.metadata['help']} (default: {shown})")
     return parser
 
 
