@@ -25,8 +25,6 @@ PROG = "train_population"
 INTERRUPTED = "interrupted — rerun the same command to resume"
 
 
-
-
 def _add_flag(parser: argparse.ArgumentParser, f: Field) -> None:
     """``--name`` for the config field ``f``, its help ending with the default as one would type it."""
     meta, default = f.metadata, field_default(f)

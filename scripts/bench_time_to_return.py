@@ -199,8 +199,6 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
-
-
 def build_parser() -> argparse.ArgumentParser:
     """One flag per :class:`BenchSettings` field, its help ending with the default."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
