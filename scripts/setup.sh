@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # Fresh-machine set-up: a virtual environment at .venv with ipd-zoo installed.
 # The CPU build of torch goes in first: a bare "torch" requirement would pull a multi-GB CUDA build.
+# Every package is installed at the version requirements/lock.txt names (regenerate it with
+# scripts/lock.sh), so that a fresh clone computes what the committed figures say.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/extras.sh
+lock=requirements/lock.txt
 
 PYTHON=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
@@ -15,14 +19,21 @@ if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
     # TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu picks the index; unset, pip's own.
     torch_index=()
     if [ -n "${TORCH_INDEX_URL:-}" ]; then torch_index=(--index-url "$TORCH_INDEX_URL"); fi
-    .venv/bin/python -m pip install --quiet "${torch_index[@]}" "torch==2.13.0"
+    .venv/bin/python -m pip install --quiet "${torch_index[@]}" -c "$lock" torch
 fi
-# Reinstall the project only when its requirements changed.
+# Reinstall the project only when its requirements or the lock changed.
 stamp=.venv/.ipd-zoo-installed
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+want=$(cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "[setup] installing ipd-zoo and its dependencies"
-    .venv/bin/python -m pip install --quiet -e ".[train,report,test,bench,rllib,torchrl,tianshou,sb3,render,grid]"
+    .venv/bin/python -m pip install --quiet -c "$lock" -e ".[$IPD_ZOO_ALL_EXTRAS]"
+    # An older set-up may have left packages the lock no longer names (e.g. a newer mujoco's
+    # extra parts): remove them, so the environment is the lock and nothing else.
+    stale=$(.venv/bin/python scripts/unlocked_packages.py "$lock")
+    if [ -n "$stale" ]; then
+        echo "[setup] removing packages the lock does not name: $stale"
+        .venv/bin/python -m pip uninstall --quiet -y $stale
+    fi
     echo "$want" > "$stamp"
 fi
 # Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.
