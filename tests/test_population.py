@@ -60,7 +60,7 @@ def test_round_trip_frozen_and_torch(tmp_path):
     manifest = json.loads((path / "manifest.json").read_text())
     assert manifest == {
         "format": "ipd-zoo-population",
-        "version": 1,
+        "version": 2,
         "task": TASK,
         "obs_dim": OBS,
         "act_dim": ACT,
@@ -72,7 +72,7 @@ def test_round_trip_frozen_and_torch(tmp_path):
     record = json.loads((path / "members" / "member_001" / "member.json").read_text())
     assert record["architecture"]["activations"] == ["tanh", "tanh"]
     assert record["architecture"]["obs_clip"] == 4.0
-    assert len(record["sha256"]) == 64
+    assert record["version"] == 2 and len(record["sha256"]) == 64 and len(record["weights_sha256"]) == 64
 
     again = Population(path, create=False)
     assert again.task == TASK and len(again) == 2
@@ -218,17 +218,23 @@ def test_crash_during_freeze_keeps_old_members(pop, monkeypatch, target):
     assert len(final.peers()) == 2
 
 
-def test_leftovers_are_ignored_and_cleaned(pop):
+def test_leftovers_are_ignored_by_readers_and_cleaned_by_the_writer(pop):
     pop.freeze(make_mlp(0))
+    pop.close()  # no writer now: the leftovers below are a dead writer's
     (pop.path / "members" / ".tmp-member_001-dead").mkdir()
     (pop.path / "members" / ".tmp-member_001-dead" / "weights.npz").write_bytes(b"partial")
     (pop.path / ".tmp-manifest.json-dead").write_text("{")
     (pop.path / "members" / "member_007").mkdir()  # renamed into place but never committed
     reopened = Population(pop.path, create=False)
     assert [m.name for m in reopened] == ["member_000"]
-    assert not (pop.path / ".tmp-manifest.json-dead").exists()
+    assert not reopened.writing
+    assert (pop.path / ".tmp-manifest.json-dead").exists()  # a reader deletes nothing
+    assert (pop.path / "members" / ".tmp-member_001-dead").exists()
+    assert reopened.freeze(make_mlp(1)).name == "member_001"  # the first change takes the lock...
+    assert reopened.writing
+    assert not (pop.path / ".tmp-manifest.json-dead").exists()  # ...and cleans up
     assert not (pop.path / "members" / ".tmp-member_001-dead").exists()
-    assert reopened.freeze(make_mlp(1)).name == "member_001"
+    assert (pop.path / "members" / "member_007").exists()  # not a temporary: left alone
 
 
 # ---------------------------------------------------------------------- corruption
@@ -291,8 +297,8 @@ def test_weights_swapped_between_members_is_detected(pop):
         "garbage{",
         "[]",
         json.dumps({"format": "something-else", "version": 1, "members": []}),
-        json.dumps({"format": "ipd-zoo-population", "version": 2, "members": []}),
-        json.dumps({"format": "ipd-zoo-population", "version": 1, "task": None, "obs_dim": 5, "act_dim": 2,
+        json.dumps({"format": "ipd-zoo-population", "version": 3, "members": []}),
+        json.dumps({"format": "ipd-zoo-population", "version": 2, "task": None, "obs_dim": 5, "act_dim": 2,
                     "members": [{"name": "../x", "index": 0, "promoted": True}]}),
     ],
 )

@@ -1,5 +1,20 @@
-"""The on-disk population store (:class:`Population`) and its crash-safe writes."""
+"""The on-disk population store (:class:`Population`), its one-writer lock and its crash-safe writes."""
 
-from .population import Member, Population, PopulationError
+from .errors import (
+    MissingPopulationError,
+    OldFormatError,
+    PopulationError,
+    PopulationLockedError,
+    PopulationWriteError,
+)
+from .population import Member, Population
 
-__all__ = ["Member", "Population", "PopulationError"]
+__all__ = [
+    "Member",
+    "MissingPopulationError",
+    "OldFormatError",
+    "Population",
+    "PopulationError",
+    "PopulationLockedError",
+    "PopulationWriteError",
+]
