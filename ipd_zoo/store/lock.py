@@ -28,6 +28,8 @@ __all__ = ["DirectoryLock", "LockedError", "SharedDirectoryLock", "LOCK_FILE", "
 LOCK_FILE = ".lock"
 #: How long to wait for a lock held by the worker of a dead driver (Ray takes seconds to end it).
 ORPHAN_WAIT_S = 60.0
+#: How long a refusal waits for a new holder to write its record (to name it).
+_RECORD_WAIT_S = 1.0
 #: A holder record is a line of JSON; more than this is not one.
 _HOLDER_MAX_BYTES = 4096
 
@@ -76,13 +78,17 @@ class DirectoryLock:
         """
         self.directory.mkdir(parents=True, exist_ok=True)
         fd = _open_lock_file(self.path)
-        deadline = time.monotonic() + orphan_wait_s
+        start = time.monotonic()
+        deadline = start + orphan_wait_s
         while True:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
                 holder = read_holder(self.path)
+                if not holder and time.monotonic() < start + _RECORD_WAIT_S:
+                    time.sleep(0.02)  # the holder has just taken it and is writing its record
+                    continue
                 if not _orphaned(holder) or time.monotonic() > deadline:
                     os.close(fd)
                     raise LockedError(
