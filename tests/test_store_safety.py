@@ -172,6 +172,25 @@ def test_objects_of_one_process_share_the_lock_until_the_last_lets_go(store):
     assert child.wait(timeout=60) == 0, child.communicate()
 
 
+def test_a_forked_child_does_not_inherit_the_writers_lock(store):
+    pop = Population(store, writer=True)
+    pid = os.fork()
+    if pid == 0:  # the child: the parent still writes, so the child's change must be refused
+        try:
+            pop.freeze(make_mlp(7))
+            code = 1
+        except PopulationLockedError:
+            code = 0
+        except BaseException:
+            code = 2
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert pop.freeze(make_mlp(8)).name == "member_002"  # the parent's lock is intact
+    pop.close()
+    assert [m.name for m in Population(store)] == ["member_000", "member_001", "member_002"]
+
+
 READER = """
     import sys
     from ipd_zoo.store import Population

@@ -262,6 +262,10 @@ class Population:
     @contextlib.contextmanager
     def _writing(self, create_dir: bool = False) -> Iterator[None]:
         """Hold the lock (taking it if needed), clean stale temporaries and re-read the store."""
+        if self._lock is not None and self._lock.pid != os.getpid():  # a forked child: not its lock
+            assert self._release is not None
+            self._release.detach()
+            self._lock = self._release = None
         if self._lock is None:
             self._take_lock(create_dir)
         assert self._lock is not None
