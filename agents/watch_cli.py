@@ -13,16 +13,19 @@ would have ended the episode. Errors are one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import sys
+import math
 from pathlib import Path
 from typing import NoReturn, Sequence
+
 from .arguments import positive_int
+from .extras import require
+from .reporting.command import OneLineParser, fail, guarded
+from .reporting.outputs import OutputError, check_output_folder
 
 __all__ = ["build_parser", "main"]
 
+PROG = "ipd-watch"
 PEER_CHOICES = ("others", "earlier", "none")
-
-
 
 
 def _size(text: str) -> int:
@@ -32,17 +35,10 @@ def _size(text: str) -> int:
     return value
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (the usage itself is in --help)."""
-
-    def error(self, message: str) -> NoReturn:
-        _fail(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``ipd-watch`` argument parser (every flag documented)."""
-    p = _Parser(
-        prog="ipd-watch",
+    p = OneLineParser(
+        prog=PROG,
         description="Render the members of a population store off-screen: one video per member "
         "and a motion strip of them all, with where the uniqueness constraint would have fired.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -71,8 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> NoReturn:
-    print(f"ipd-watch: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+    fail(PROG, message)
 
 
 def _select(store, wanted: Sequence[str] | None) -> list:
@@ -96,9 +91,18 @@ def _threshold(args: argparse.Namespace, store) -> float:
         if not args.threshold >= 0:
             _fail(f"--threshold must be >= 0, got {args.threshold}")
         return args.threshold
-    recorded = {m.metadata.get("threshold") for m in store.members()} - {None}
+    recorded = set()
+    for m in store.members():
+        value = m.metadata.get("threshold")
+        if value is None:
+            continue
+        # A hand-edited or foreign store may hold anything here: name the member, not a traceback.
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            _fail(f"{m.name} in {store.path} records threshold {value!r}, not a number >= 0; "
+                  "pass --threshold R0 to choose one")
+        recorded.add(float(value))
     if len(recorded) == 1:
-        return float(recorded.pop())
+        return recorded.pop()
     from agents.training import default_threshold
 
     return default_threshold(store.task)
@@ -116,12 +120,30 @@ def _constraint_settings(member) -> dict:
     return {key: recorded[key] for key in _SPEC_KEYS if key in recorded}
 
 
+def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None:
+    """Every member's policy must fit the task: name the first that does not, with both sizes."""
+    for m in population.members():
+        got = (m.policy.obs_dim, m.policy.act_dim)
+        if got != dims:
+            _fail(f"{what}{m.name} in {population.path} takes obs_dim={got[0]} and gives act_dim={got[1]}, "
+                  f"but {task} has obs_dim={dims[0]}, act_dim={dims[1]}")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    """Run ``ipd-watch``; exits with status 2 and a one-line message on bad input."""
+    """Run ``ipd-watch``; exits with status 2 and a one-line message on bad input, 130 on Ctrl-C.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``).
+    """
     args = build_parser().parse_args(argv)
+    require(PROG, "render", "matplotlib", *(("imageio_ffmpeg",) if args.format == "mp4" else ()))
+    with guarded(PROG):
+        _watch(args)
+
+
+def _watch(args: argparse.Namespace) -> None:
     from ipd_zoo import Population, PopulationError
 
-    from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, write_video
+    from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
 
     try:
         store = Population(args.store)
@@ -142,10 +164,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     threshold = _threshold(args, store)
     try:
         check_gl()
+        dims = task_dims(store.task)
     except RenderError as exc:
         _fail(str(exc))
+    _check_dims(store, store.task, dims, "")
+    if external is not None:
+        _check_dims(external, store.task, dims, "--peers: ")
 
     out = args.out if args.out is not None else store.path.parent / "watch"
+    try:
+        check_output_folder(out, "--out" if args.out is not None else "output folder")
+    except OutputError as exc:
+        _fail(str(exc))
+    print(f"filming {len(chosen)} member{'s' if len(chosen) != 1 else ''} of {store.task} into {out}", flush=True)
     episodes, labels = [], []
     for member in chosen:
         if external is not None:
@@ -173,7 +204,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         else:
             verdict = f"{against} would fire at step {episode.fired_step}"
         moved = f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""
-        print(f"{member.name}: return {episode.episode_return:.1f}, {episode.length} steps{moved}; {verdict}; {video}")
+        print(f"{member.name}: return {episode.episode_return:.1f}, {episode.length} steps{moved}; {verdict}; {video}",
+              flush=True)
         episodes.append(episode)
         labels.append(member.name)
     strip = motion_strip(episodes, out / "motion_strip.png", labels=labels, snapshots=args.snapshots,

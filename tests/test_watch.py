@@ -71,7 +71,8 @@ def test_watch_writes_a_video_and_a_strip(store):
     done = _watch(str(store.path), "--member", "0", "--member", "2", "--max-steps", "30")
     assert done.returncode == 0, done.stderr
     # member 0 has an identical twin among its peers: d = 0 < r0, the cumulative rule fires at tS.
-    assert "member_000: " in done.stdout and "would fire at step 20" in done.stdout.splitlines()[0]
+    first = next(line for line in done.stdout.splitlines() if line.startswith("member_000: "))
+    assert "would fire at step 20" in first
     video = out / "member_000.mp4"
     reader = imageio.get_reader(video, format="FFMPEG")
     frames = [frame for frame in reader]

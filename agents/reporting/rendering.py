@@ -36,6 +36,7 @@ __all__ = [
     "check_gl",
     "gl_backend",
     "record_episode",
+    "task_dims",
     "write_video",
     "motion_strip",
     "VIDEO_FORMATS",
@@ -88,7 +89,13 @@ def check_gl() -> str:
         return backend
     if backend not in _GL_LIBRARIES:
         if backend == "glfw":
-            return backend  # a window system: nothing we can check without a display
+            # A window system: it needs a display (without one MuJoCo dies with a FatalError).
+            if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise RenderError(
+                    "MUJOCO_GL=glfw needs a display, and DISPLAY is not set: unset MUJOCO_GL "
+                    "(off-screen rendering is picked by itself) or use MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+                )
+            return backend
         raise RenderError(f"MUJOCO_GL={backend!r} is not an off-screen backend; use MUJOCO_GL=egl or MUJOCO_GL=osmesa")
     library, fix = _GL_LIBRARIES[backend]
     other = "osmesa" if backend == "egl" else "egl"
@@ -149,6 +156,27 @@ def _make_task(task: str, width: int, height: int) -> Any:
             raise RenderError(f"cannot make task {task!r}: {exc}") from None
     except gym.error.Error as exc:
         raise RenderError(f"cannot make task {task!r}: {exc}") from None
+
+
+def task_dims(task: str) -> tuple[int, int]:
+    """``(obs_dim, act_dim)`` of a Gymnasium task, as a policy for it takes and gives them.
+
+    :param task: a Gymnasium id.
+    :returns: the flat observation size and the action size (``n`` of a ``Discrete`` action).
+    :raises RenderError: the task cannot be made.
+    """
+    import gymnasium as gym
+
+    try:
+        env = gym.make(task)
+    except gym.error.Error as exc:
+        raise RenderError(f"cannot make task {task!r}: {exc}") from None
+    try:
+        act = env.action_space
+        act_dim = int(act.n) if isinstance(act, gym.spaces.Discrete) else int(np.prod(act.shape))
+        return int(np.prod(env.observation_space.shape)), act_dim
+    finally:
+        env.close()
 
 
 def _x_position(env: Any) -> float | None:
@@ -282,14 +310,20 @@ def record_episode(
     _check_recording(width, height, every, max_steps, peers, threshold)
     check_gl()
     env = _make_task(task, width, height)
-    try:
-        from gymnasium import spaces
+    import gymnasium as gym
+    import mujoco
 
-        discrete = isinstance(env.action_space, spaces.Discrete)
+    try:
+        discrete = isinstance(env.action_space, gym.spaces.Discrete)
         watch = _ConstraintWatch(peers, threshold, discrete, **(constraint or {})) if peers else None
         camera = _Camera(env, follow=follow, shadows=shadows)
         return _film(env, camera, policy, watch, task=task, seed=seed, max_steps=max_steps, every=every,
                      height=height, discrete=discrete)
+    except gym.error.DependencyNotInstalled as exc:  # e.g. the classic-control tasks draw with pygame
+        raise RenderError(f"rendering {task} needs a package that is not installed: {exc}") from None
+    except mujoco.FatalError as exc:  # MuJoCo could not make its GL context
+        raise RenderError(f"MuJoCo cannot render {task} with MUJOCO_GL={gl_backend()} ({exc}); "
+                          "try MUJOCO_GL=egl or MUJOCO_GL=osmesa") from None
     finally:
         env.close()
 
