@@ -4,6 +4,7 @@ off-screen from a small store of untrained policies, and one-line errors for bad
 from __future__ import annotations
 
 import ctypes.util
+import errno
 import io
 import os
 import subprocess
@@ -180,3 +181,85 @@ def test_strip_snapshots_follow_the_distance(tmp_path):
     out = rendering.motion_strip([runner, stander], tmp_path / "s.png", snapshots=6, crop=16, max_width=400)
     image = imageio.imread(out)
     assert image.shape[1] >= 400 and image[..., :3].std() > 0
+
+
+# ---------------------------------------------------------------------------------------- outputs, GL, odd stores
+from cli_helpers import assert_one_line_error, interrupt_when, leftovers  # noqa: E402
+
+
+def test_out_that_is_a_file_fails_before_filming(store, tmp_path):
+    target = tmp_path / "taken"
+    target.write_text("keep me")
+    done = _watch(str(store.path), "--out", str(target))
+    assert_one_line_error(done, f"--out {target} is a file, not a folder")
+    assert target.read_text() == "keep me" and "filming" not in done.stdout
+
+
+def test_out_where_nothing_can_be_written(store):
+    done = _watch(str(store.path), "--out", "/sys/ipd-watch-out")  # sysfs refuses new files, even to root
+    assert_one_line_error(done, "--out /sys/ipd-watch-out", "cannot write in /sys")
+    assert "filming" not in done.stdout
+
+
+def test_glfw_without_a_display_is_one_line(store):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "watch.py"), str(store.path)],
+                          capture_output=True, text=True, timeout=300, env={**env, "MUJOCO_GL": "glfw"})
+    assert_one_line_error(done, "MUJOCO_GL=glfw needs a display", "MUJOCO_GL=egl")
+    assert not (store.path.parent / "watch").exists()
+
+
+def test_recorded_threshold_that_is_not_a_number(tmp_path):
+    pop = Population(tmp_path / "population", task=TASK, create=True)
+    pop.freeze(_still(), metadata={"threshold": "abc"})
+    done = _watch(str(pop.path))
+    assert_one_line_error(done, "member_000", "threshold 'abc'", "--threshold")
+    assert not (tmp_path / "watch").exists()
+
+
+def test_members_that_do_not_fit_the_task(tmp_path, make_mlp):
+    pop = Population(tmp_path / "population", task=TASK, create=True)
+    pop.freeze(make_mlp(0, 17, 6, hidden=(8,)))  # Walker2d-sized weights in a Hopper store
+    done = _watch(str(pop.path))
+    assert_one_line_error(done, "member_000", "obs_dim=17", "act_dim=6", "Hopper-v5 has obs_dim=11, act_dim=3")
+    assert not (tmp_path / "watch").exists()
+
+
+@needs_gl
+def test_task_drawn_with_a_missing_package(tmp_path):
+    pytest.importorskip("matplotlib")
+    try:
+        import pygame  # noqa: F401
+        pytest.skip("pygame is installed: nothing missing to name")
+    except ImportError:
+        pass
+    pop = Population(tmp_path / "population", task="Pendulum-v1", create=True)
+    pop.freeze(FrozenMLP((np.zeros((3, 1)),), (np.zeros(1),), ("tanh",)))
+    done = _watch(str(pop.path), "--max-steps", "3")
+    assert_one_line_error(done, "member_000", "Pendulum-v1", "pygame", "pip install")
+    assert not (tmp_path / "watch" / "member_000.mp4").exists()
+
+
+@pytest.mark.slow  # ~10 s: renders until interrupted
+@needs_gl
+def test_ctrl_c_is_one_line_and_leaves_no_half_file(store):
+    argv = [sys.executable, str(ROOT / "scripts" / "watch.py"), str(store.path), "--max-steps", "1000"]
+    done = interrupt_when(argv, "filming 3 members")
+    assert_one_line_error(done, "ipd-watch: interrupted", status=130)
+    assert not leftovers(store.path.parent / "watch")
+
+
+@needs_gl
+def test_a_full_disk_is_one_line(store, monkeypatch, capsys):
+    from agents.watch_cli import main
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+
+    monkeypatch.setattr(os, "replace", full)  # every atomic write ends in os.replace
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(store.path), "--member", "0", "--max-steps", "3", "--format", "gif"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1, err
+    assert "member_000.gif: no space left on the device" in err[0]
+    assert not leftovers(store.path.parent / "watch") and not (store.path.parent / "watch" / "member_000.gif").exists()
