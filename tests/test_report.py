@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import ctypes.util
+import errno
 import io
 import json
 import math
@@ -316,3 +317,38 @@ def test_load_grid_skips_unfinished_populations(tmp_path):
     (run / "run_config.json").write_text("{}")
     with pytest.raises(GridError, match="no finished populations"):
         load_grid(tmp_path / "grid")
+
+
+# ---------------------------------------------------------------------------------------- outputs
+from cli_helpers import assert_one_line_error, leftovers  # noqa: E402
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_out_that_is_a_file_fails_before_the_report(grid, tmp_path):
+    target = tmp_path / "report.md"
+    target.write_text("keep me")
+    done = _report(str(grid), "--out", str(target))
+    assert_one_line_error(done, f"--out {target} is a file, not a folder")
+    assert target.read_text() == "keep me" and list(tmp_path.iterdir()) == [target]
+
+
+def test_out_where_nothing_can_be_written(tmp_path):
+    (tmp_path / "runs").mkdir()
+    done = _report(str(tmp_path / "runs"), "--out", "/sys/ipd-report-out", "--no-render")
+    assert_one_line_error(done, "--out /sys/ipd-report-out", "cannot write in /sys")
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_a_full_disk_is_one_line(grid, tmp_path, monkeypatch, capsys):
+    from agents.reporting.report import main
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+
+    monkeypatch.setattr(os, "replace", full)  # every atomic write ends in os.replace
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(grid), "--out", str(tmp_path / "report"), "--no-render"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1, err
+    assert "table1.csv: no space left on the device" in err[0]
+    assert not leftovers(tmp_path) and not (tmp_path / "report" / "table1.csv").exists()

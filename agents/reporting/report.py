@@ -21,7 +21,6 @@ Bad input is one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
@@ -32,11 +31,13 @@ from ipd_zoo.core.distances import uniqueness_matrix
 from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..arguments import positive_int
+from ..extras import require
 from ..methods import METHODS
-from . import figures
+from .command import OneLineParser, fail, guarded
 from .evaluation import evaluate_policy, evaluation_seed
 from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
 from .measures import rolling_mean
+from .outputs import OutputError, check_output_folder
 from .table1 import (
     WINDOW,
     TableRow,
@@ -93,6 +94,7 @@ def _task_metric(pops: Sequence[PopulationRuns]) -> str:
 
 # ---------------------------------------------------------------------------------------- figures
 def _fig3(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
+    from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     points = {t: {} for t in grid.tasks}
     for r in rows:
         points[r.task][r.method] = (r.member_relative_uniqueness, r.member_returns)
@@ -102,6 +104,7 @@ def _fig3(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
 
 
 def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
+    from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     returns = {t: {} for t in grid.tasks}
     for r in rows:
         returns[r.task][r.method] = r.member_returns
@@ -109,6 +112,7 @@ def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
 
 
 def _curves(grid: Grid, task: str, out: Path) -> Path:
+    from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     panels = {}
     for method, pop in grid.populations[task].items():
         curves = []
@@ -127,6 +131,7 @@ def _curves(grid: Grid, task: str, out: Path) -> Path:
 
 
 def _heatmap(grid: Grid, task: str, out: Path) -> Path:
+    from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     pops = list(grid.populations[task].values())
     policies, states, labels, groups = [], [], [], []
     for pop in pops:
@@ -168,6 +173,7 @@ _SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
 
 def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tuple[Path, list[Path]]:
     """One episode per member (its first evaluation episode), a motion strip of them, videos if asked."""
+    from . import figures
     from .rendering import motion_strip, record_episode, write_video
 
     members = pop.store_members()
@@ -272,24 +278,17 @@ def write_report(
 
 
 # ---------------------------------------------------------------------------------------- command line
+PROG = "ipd-report"
+
+
 def _fail(message: str) -> NoReturn:
-    print(f"ipd-report: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (the usage itself is in --help)."""
-
-    def error(self, message: str) -> NoReturn:
-        _fail(message)
-
-
+    fail(PROG, message)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ipd-report`` argument parser (every flag documented)."""
-    p = _Parser(
-        prog="ipd-report",
+    p = OneLineParser(
+        prog=PROG,
         description="Write the report of a grid of population runs (RUN_DIR/<task>/<method>/): Table 1, "
         "the paper's figures, motion strips and what the numbers show.",
     )
@@ -314,13 +313,21 @@ def main(argv: Sequence[str] | None = None) -> None:
         _fail("--videos needs rendering: drop --no-render")
     render = None if args.no_render else RenderSettings(
         snapshots=args.snapshots, max_steps=args.max_steps, videos=args.videos, video_format=args.video_format)
+    require(PROG, "report", "matplotlib")
+    if args.videos and args.video_format == "mp4":
+        require(PROG, "render", "imageio_ffmpeg")
     out = args.out if args.out is not None else args.run_dir / "report"
+    try:  # before the grid is read and drawn: a wrong --out fails at once
+        check_output_folder(out, "--out" if args.out is not None else "report folder")
+    except OutputError as exc:
+        _fail(str(exc))
     from .rendering import RenderError
 
-    try:
-        write_report(args.run_dir, out, render=render)
-    except (GridError, RenderError) as exc:
-        _fail(str(exc))
+    with guarded(PROG):
+        try:
+            write_report(args.run_dir, out, render=render)
+        except (GridError, RenderError) as exc:
+            _fail(str(exc))
 
 
 if __name__ == "__main__":
