@@ -1,0 +1,162 @@
+"""Command line of ``ipd-plot`` (also ``scripts/plot_population.py``): return against uniqueness and learning curves.
+
+    ipd-plot runs/hopper-ppo runs/hopper-ipd
+
+Each run directory is one method (one marker shape and line style); each member has its own
+colour, the same in both panels, and is labelled on the scatter. Left: every member at
+(uniqueness to the rest of its population, deterministic evaluation return), with the
+constraint's threshold r0 as a vertical line for the methods that use one. Right: each
+member's training return per PPO iteration. The figure goes to ``population.png`` in the
+first run's directory unless ``--out`` says otherwise (checked before drawing, written
+atomically). Needs matplotlib (the ``report`` extra). Bad input is one line on stderr and
+exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, NoReturn, Sequence
+
+from ipd_zoo.store.atomic import atomic_write_bytes
+
+from ..extras import require
+from .command import OneLineParser, fail, guarded
+from .outputs import OutputError, check_output_file
+
+__all__ = ["build_parser", "main"]
+
+PROG = "ipd-plot"
+
+MARKERS = "osD^vP*X"
+LINESTYLES = ("-", "--", ":", "-.")
+
+
+def _fail(message: str) -> NoReturn:
+    fail(PROG, message)
+
+
+def _read_run(run: Path) -> tuple[dict[str, Any], list[dict[str, str]]]:
+    """The run's summary and metrics rows, or a one-line error naming what is missing."""
+    if not run.is_dir():
+        _fail(f"{run} is not a directory (expected a run directory with summary.json)")
+    summary_path = run / "summary.json"
+    if not summary_path.is_file():
+        hint = ""
+        if (run.parent / "summary.json").is_file():
+            hint = f"; did you mean {run.parent}?"
+        _fail(f"{run} has no summary.json: not a finished run directory{hint}")
+    try:
+        summary = json.loads(summary_path.read_text())
+        missing = [key for key in ("env", "method", "members") if key not in summary]
+    except (json.JSONDecodeError, TypeError) as exc:
+        _fail(f"{summary_path} is not readable JSON ({exc})")
+    if missing:
+        _fail(f"{summary_path} is not a run summary: it lacks {', '.join(missing)}")
+    rows: list[dict[str, str]] = []
+    if (run / "metrics.csv").is_file():
+        with open(run / "metrics.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    return summary, rows
+
+
+def _float(text: str | None) -> float:
+    try:
+        return float(text) if text not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ipd-plot`` argument parser (every flag documented)."""
+    parser = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="run directories (each with summary.json and metrics.csv)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="PNG to write (default: population.png in the first run's directory)")
+    parser.add_argument("--uniqueness", choices=("min", "mean"), default="min",
+                        help="x axis: uniqueness to the nearest other member (min) or the mean over them")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Run ``ipd-plot``; exits with status 2 and a one-line message on bad input.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``).
+    """
+    args = build_parser().parse_args(argv)
+    require(PROG, "report", "matplotlib")
+    runs = [(run, *_read_run(run)) for run in args.runs]
+    envs = sorted({summary["env"] for _, summary, _ in runs})
+    if len(envs) > 1:
+        _fail(f"the runs are of different tasks ({', '.join(envs)}): plot one task at a time")
+    out = args.out if args.out is not None else args.runs[0] / "population.png"
+    try:
+        check_output_file(out, "--out" if args.out is not None else "figure")
+    except OutputError as exc:
+        _fail(str(exc))
+    with guarded(PROG):
+        _plot(runs, envs[0], args.uniqueness, out)
+    print(f"written {out}")
+
+
+def _plot(runs: list, env: str, uniqueness: str, out: Path) -> None:
+    """Draw the two panels and write them to ``out`` as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (scatter, curves) = plt.subplots(1, 2, figsize=(13, 4.8))
+    member_colors = plt.get_cmap("tab10")
+    thresholds_drawn: set[float] = set()
+    for n, (run, summary, rows) in enumerate(runs):
+        marker, style = MARKERS[n % len(MARKERS)], LINESTYLES[n % len(LINESTYLES)]
+        method = str(summary["method"]).upper()
+        run_label = f"{method} ({run.name})"
+        # The legend shows the run's marker in grey: colours belong to members.
+        scatter.scatter([], [], color="lightgrey", marker=marker, s=55, edgecolors="black", linewidths=0.5,
+                        label=run_label)
+        for m in summary["members"]:
+            x, y = m.get(f"uniqueness_{uniqueness}"), m.get("eval_return_mean")
+            if x is None or y is None:
+                continue
+            color = member_colors(int(m["index"]) % 10)
+            scatter.scatter([x], [y], color=color, marker=marker, s=55, edgecolors="black", linewidths=0.5)
+            scatter.annotate(f"m{m['index']}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8,
+                             color=color)
+        threshold = summary.get("threshold")
+        if summary["method"] != "ppo" and isinstance(threshold, (int, float)) and threshold not in thresholds_drawn:
+            thresholds_drawn.add(threshold)
+            scatter.axvline(threshold, color="grey", ls=style, lw=1, label=f"r0 = {threshold:g} ({method})")
+        for member in sorted({r["member"] for r in rows}, key=int):
+            mine = [r for r in rows if r["member"] == member and math.isfinite(_float(r["episode_return_mean"]))]
+            curves.plot(
+                [int(r["global_step"]) for r in mine],
+                [_float(r["episode_return_mean"]) for r in mine],
+                color=member_colors(int(member) % 10),
+                ls=style,
+                lw=1.2,
+                label=f"m{member} {method}",
+            )
+    scatter.set_xlabel(f"uniqueness ({uniqueness} D^rho to the other members)")
+    scatter.set_ylabel("evaluation return (deterministic episodes)")
+    scatter.set_title(f"{env}: performance vs uniqueness")
+    scatter.legend(fontsize=8)
+    curves.set_xlabel("environment steps (per member)")
+    curves.set_ylabel("training episode return")
+    curves.set_title("learning curves (colour: member, line style: run)")
+    if curves.get_lines():
+        curves.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out, buffer.getvalue())
+
+
+if __name__ == "__main__":
+    main()
