@@ -120,3 +120,64 @@ def test_compare_metrics_names_the_first_difference(tiny_run, tmp_path):
     )
     assert done.returncode == 1
     assert "row 1 (member 0, iteration 1), column value_loss" in done.stdout and "'123'" in done.stdout
+
+
+# ---------------------------------------------------------------------------------------- outputs and Ctrl-C
+from cli_helpers import assert_one_line_error, interrupt_when, leftovers  # noqa: E402
+
+
+def _fails(name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.fixture
+def still_store(tmp_path):
+    """Two members that stand still on Hopper (long episodes: evaluation takes a while)."""
+    import numpy as np
+
+    from ipd_zoo import FrozenMLP, Population
+
+    pop = Population(tmp_path / "run" / "population", task="Hopper-v5", create=True)
+    for scale in (0.0, 0.1):
+        pop.freeze(FrozenMLP((np.full((11, 3), scale),), (np.zeros(3),), ("tanh",)))
+    return pop
+
+
+def test_evaluate_json_that_is_a_folder_fails_before_evaluating(still_store, tmp_path):
+    done = _fails("evaluate_population.py", str(still_store.path), "--json", str(tmp_path))
+    assert_one_line_error(done, f"--json {tmp_path} is a folder")
+    assert "deterministic episodes" not in done.stdout  # nothing was evaluated
+
+
+def test_evaluate_json_where_nothing_can_be_written(still_store):
+    done = _fails("evaluate_population.py", str(still_store.path), "--json", "/sys/figures.json")
+    assert_one_line_error(done, "--json /sys/figures.json", "cannot write in /sys")
+
+
+@pytest.mark.slow  # evaluates until interrupted
+def test_evaluate_ctrl_c_is_one_line_and_writes_no_json(still_store, tmp_path):
+    out = tmp_path / "figures.json"
+    argv = [sys.executable, str(ROOT / "scripts" / "evaluate_population.py"), str(still_store.path),
+            "--episodes", "500", "--json", str(out)]
+    done = interrupt_when(argv, "deterministic episodes each")
+    assert_one_line_error(done, "ipd-evaluate: interrupted", status=130)
+    assert not out.exists() and not leftovers(tmp_path)
+
+
+def test_plot_out_that_is_a_folder(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"env": "Hopper-v5", "method": "ipd", "members": []}))
+    done = _fails("plot_population.py", str(run), "--out", str(tmp_path))
+    assert_one_line_error(done, f"--out {tmp_path} is a folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_summarise_a_missing_directory(tmp_path):
+    missing = tmp_path / "no-such-run"
+    done = _fails("summarise_runs.py", str(missing))
+    assert_one_line_error(done, f"{missing} is not a directory")
+    assert done.stdout == ""  # no half table
+    (tmp_path / "unfinished").mkdir()
+    assert_one_line_error(_fails("summarise_runs.py", str(tmp_path / "unfinished")), "has no summary.json")
