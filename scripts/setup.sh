@@ -17,13 +17,29 @@ if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
     if [ -n "${TORCH_INDEX_URL:-}" ]; then torch_index=(--index-url "$TORCH_INDEX_URL"); fi
     .venv/bin/python -m pip install --quiet "${torch_index[@]}" "torch==2.13.0"
 fi
-# Reinstall the project only when its requirements changed.
+# IPD_ZOO_EXTRAS picks the extras (comma-separated, e.g. "train,report,render,test"; "none" for the
+# environment side alone); unset, every extra, as the test suite needs (about 2.4 GB).
+all_extras="train,report,test,bench,rllib,torchrl,tianshou,sb3,render,grid"
+extras=${IPD_ZOO_EXTRAS:-$all_extras}
+case "$extras" in
+    all) extras=$all_extras ;;
+    none) extras="" ;;
+esac
+target="."
+if [ -n "$extras" ]; then target=".[$extras]"; fi
+# Reinstall the project only when its requirements (or the extras asked for) changed.
 stamp=.venv/.ipd-zoo-installed
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+want=$( { sha256sum pyproject.toml | cut -d' ' -f1; echo "$extras"; } | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-    echo "[setup] installing ipd-zoo and its dependencies"
-    .venv/bin/python -m pip install --quiet -e ".[train,report,test,bench,rllib,torchrl,tianshou,sb3,render,grid]"
+    echo "[setup] installing ipd-zoo with extras: ${extras:-none} (set IPD_ZOO_EXTRAS to choose)"
+    if [ "$extras" = "$all_extras" ]; then
+        echo "[setup] every extra is about 2.4 GB: this may take a few minutes, and pip is quiet meanwhile"
+    else
+        echo "[setup] this may take a minute or more, and pip is quiet meanwhile"
+    fi
+    .venv/bin/python -m pip install --quiet -e "$target"
     echo "$want" > "$stamp"
+    echo "[setup] ipd-zoo installed"
 fi
 # Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.
 gl_libs=$(ldconfig -p 2>/dev/null || true)
