@@ -5,7 +5,8 @@
 # Resumable: run it again after an interruption. Extra arguments go to train_population.py.
 #
 # Why these numbers (README, "The main job"): three members of 500k steps fit the job's 10
-# minutes on a 2-core machine; at r0 = 0.5 the constraint ends some of the last member's
+# minutes on a 2-core machine (measured: 525 s on a fresh clone, set-up included, RESULTS 5h);
+# at r0 = 0.5 the constraint ends some of the last member's
 # early training episodes and lets it learn past them (at 0.8 it ended most episodes and
 # held the members back). THRESHOLD=... and OUT=... change them.
 set -euo pipefail
