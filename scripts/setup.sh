@@ -21,20 +21,36 @@ if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
     if [ -n "${TORCH_INDEX_URL:-}" ]; then torch_index=(--index-url "$TORCH_INDEX_URL"); fi
     .venv/bin/python -m pip install --quiet "${torch_index[@]}" -c "$lock" torch
 fi
-# Reinstall the project only when its requirements or the lock changed.
+# IPD_ZOO_EXTRAS picks the extras (comma-separated, e.g. "train,report,render,test"; "none" for the
+# environment side alone); unset, every extra, as the test suite needs (about 2.4 GB).
+all_extras=$IPD_ZOO_ALL_EXTRAS
+extras=${IPD_ZOO_EXTRAS:-$all_extras}
+case "$extras" in
+    all) extras=$all_extras ;;
+    none) extras="" ;;
+esac
+target="."
+if [ -n "$extras" ]; then target=".[$extras]"; fi
+# Reinstall the project only when its requirements, the lock or the extras asked for changed.
 stamp=.venv/.ipd-zoo-installed
-want=$(cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1)
+want=$( { cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1; echo "$extras"; } | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-    echo "[setup] installing ipd-zoo and its dependencies"
-    .venv/bin/python -m pip install --quiet -c "$lock" -e ".[$IPD_ZOO_ALL_EXTRAS]"
+    echo "[setup] installing ipd-zoo with extras: ${extras:-none} (set IPD_ZOO_EXTRAS to choose), versions from $lock"
+    if [ "$extras" = "$all_extras" ]; then
+        echo "[setup] every extra is about 2.4 GB: this may take a few minutes, and pip is quiet meanwhile"
+    else
+        echo "[setup] this may take a minute or more, and pip is quiet meanwhile"
+    fi
+    .venv/bin/python -m pip install --quiet -c "$lock" -e "$target"
     # An older set-up may have left packages the lock no longer names (e.g. a newer mujoco's
-    # extra parts): remove them, so the environment is the lock and nothing else.
+    # extra parts): remove them, so the environment holds locked versions only.
     stale=$(.venv/bin/python scripts/unlocked_packages.py "$lock")
     if [ -n "$stale" ]; then
         echo "[setup] removing packages the lock does not name: $stale"
         .venv/bin/python -m pip uninstall --quiet -y $stale
     fi
     echo "$want" > "$stamp"
+    echo "[setup] ipd-zoo installed"
 fi
 # Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.
 gl_libs=$(ldconfig -p 2>/dev/null || true)
