@@ -8,13 +8,18 @@ so each is documented once.
 from __future__ import annotations
 
 import argparse
+import shlex
+import signal
 import sys
+from contextlib import contextmanager
 from dataclasses import Field, fields
-from typing import Any, Sequence
+from pathlib import Path
+from typing import Any, Iterator, Sequence
 
-from ipd_zoo.store.population import PopulationError
+from ipd_zoo.store.population import MissingPopulationError, PopulationError
 
 from .reporting.summary import summary_table
+from .reproduction.locks import LockedError
 from .training.config import PopulationConfig
 from .arguments import argparse_type, field_default, json_object
 from .training.run import PopulationRun
@@ -22,7 +27,12 @@ from .training.run import PopulationRun
 __all__ = ["build_parser", "main"]
 
 PROG = "train_population"
-INTERRUPTED = "interrupted — rerun the same command to resume"
+#: Exit status after Ctrl-C (128 + SIGINT) and after SIGTERM (128 + SIGTERM).
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the run is, so it stops as on Ctrl-C (keeping its last iteration)."""
 
 
 def _add_flag(parser: argparse.ArgumentParser, f: Field) -> None:
@@ -49,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
             "Train a population of policies on one task, one member after another. With --method ipd "
             "each member trains against all earlier ones and its episodes end when it acts too much "
             "like them (Interior Policy Differentiation). Resumable: rerun the same command after a "
-            "crash or Ctrl-C."
+            "crash, Ctrl-C or SIGTERM (which keep the last finished iteration), also after moving --out, "
+            "or with a larger --members to add members to a finished population. One run per --out "
+            "at a time."
         ),
     )
     for f in fields(PopulationConfig):
@@ -64,22 +76,68 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+def _start_error(exc: BaseException, config: PopulationConfig) -> str:
+    """The one-line error of a refused start, in the command line's terms."""
+    if isinstance(exc, MissingPopulationError) and config.peers_from:
+        return (f"--peers-from {config.peers_from}: no population store there (no manifest.json); "
+                "point it at a run's population/ folder, or run without --peers-from")
+    if isinstance(exc, MissingPopulationError):
+        return f"{_one_line(exc).split('; pass create=True')[0]}; check --out {config.out}"
+    return _one_line(exc)
+
+
+def _resume_command(argv: Sequence[str] | None) -> str:
+    """The command that resumes this run, as the user would type it."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    script = sys.argv[0] if sys.argv and Path(sys.argv[0]).name == "train_population.py" else None
+    prog = ["python", script] if script else ["ipd-train-population"]
+    return shlex.join([*prog, *args])
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """While training, SIGTERM raises :class:`Terminated` (the default would kill the run outright)."""
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise Terminated
+
+    try:
+        previous = signal.signal(signal.SIGTERM, terminate)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command; returns the exit status (2 for bad settings, 130 when interrupted).
+    """Run the command; returns the exit status (2 bad settings or a busy --out, 1 a failed write
+    such as a full disk, 130 on Ctrl-C, 143 on SIGTERM).
 
     :param argv: the arguments (default: ``sys.argv[1:]``).
     """
     config = PopulationConfig(**vars(build_parser().parse_args(argv)))
-    try:
+    run: PopulationRun | None = None
+    with _sigterm_interrupts():
         try:
-            run = PopulationRun(config)  # checks every setting before writing anything
-        except (ValueError, TypeError, OSError, PopulationError) as exc:
-            print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
-            return 2
-        summary = run.run()
-    except KeyboardInterrupt:
-        print(f"\n{INTERRUPTED}", file=sys.stderr)
-        return 130
+            try:
+                run = PopulationRun(config)  # checks every setting, then locks --out, before writing anything
+            except (ValueError, TypeError, OSError, PopulationError, LockedError) as exc:
+                print(f"{PROG}: error: {_start_error(exc, config)}", file=sys.stderr)
+                return 2
+            summary = run.run()
+        except KeyboardInterrupt as exc:
+            kept = run.kept() if run is not None else "nothing: training had not started"
+            print(f"\n{PROG}: {'terminated' if isinstance(exc, Terminated) else 'interrupted'}; kept {kept}",
+                  file=sys.stderr)
+            print(f"resume with: {_resume_command(argv)}", file=sys.stderr)
+            return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+        except OSError as exc:  # a full disk, for one: every file is written atomically, the last checkpoint holds
+            print(f"{PROG}: error: {_one_line(exc)}; the last checkpoint is kept: fix this and rerun the same "
+                  "command to resume", file=sys.stderr)
+            return 1
     print()
     print(summary_table(summary))
     print(f"\nwritten: {config.out}/summary.json, {config.out}/metrics.csv, {config.out}/population/")

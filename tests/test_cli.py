@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.cli import INTERRUPTED, build_parser, main
+from agents.cli import build_parser, main
 from agents.training import PopulationConfig, PopulationRun
 from helpers import small_population_config
 from ipd_zoo import FrozenMLP, Population
@@ -79,14 +79,16 @@ def test_other_settings_in_the_same_out_are_refused(tmp_path, capsys):
     _refused(capsys, ["--out", str(tmp_path / "run"), "--seed", "3"], "holds a run with other settings")
 
 
-def test_ctrl_c_is_one_line_and_exit_130(tmp_path, capsys, monkeypatch):
+def test_ctrl_c_before_training_says_nothing_was_kept_and_how_to_resume(tmp_path, capsys, monkeypatch):
     def interrupted(self):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(PopulationRun, "run", interrupted)
-    assert main(["--out", str(tmp_path / "run"), *TINY]) == 130
-    err = capsys.readouterr().err
-    assert err.strip() == INTERRUPTED == "interrupted — rerun the same command to resume"
+    monkeypatch.setattr(PopulationRun, "__init__", interrupted)
+    argv = ["--out", str(tmp_path / "run"), *TINY]
+    assert main(argv) == 130
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[0] == "train_population: interrupted; kept nothing: training had not started"
+    assert lines[1].startswith("resume with: ") and f"--out {tmp_path / 'run'}" in lines[1] and len(lines) == 2
 
 
 @pytest.mark.slow
@@ -108,7 +110,9 @@ def test_sigint_of_the_real_command_then_resume(tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip().splitlines()[-1] == INTERRUPTED and "Traceback" not in err
+    kept, resume = err.strip().splitlines()[-2:]
+    assert kept.startswith("train_population: interrupted; kept 0 finished members") and "Traceback" not in err
+    assert "member_000 at iteration " in kept and resume.startswith("resume with: python ")
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "member_000: resuming at iteration" in done.stdout

@@ -10,12 +10,14 @@ from typing import Sequence
 from ..arguments import json_object
 from ..methods import METHODS
 from ..training.config import parse_threshold
-from .grid import BASELINE, PAPER_BUDGETS, PRESETS, GridError, parse_list, resolve_grid
+from .grid import BASELINE, PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
 from .runner import INTERRUPTED, GridRun, RayOptions, SetupError
 
 __all__ = ["build_parser", "main"]
 
 PROG = "ipd-reproduce"
+#: Members per population in the paper.
+PAPER_MEMBERS = 10
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,9 +32,16 @@ def build_parser() -> argparse.ArgumentParser:
             "rerun the same command after a crash, Ctrl-C or a lost worker."
         ),
     )
-    parser.add_argument("--tasks", default="Hopper-v5,Walker2d-v5,HalfCheetah-v5", help="comma-separated task ids")
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
-    parser.add_argument("--members", type=int, default=10, help="policies per population (default: 10)")
+    tasks = parser.add_mutually_exclusive_group()
+    tasks.add_argument("--tasks", default=None,
+                       help="comma-separated task ids, e.g. Hopper-v5 (required, or --all)")
+    tasks.add_argument("--all", action="store_true",
+                       help=f"the paper's full protocol: --tasks {','.join(PAPER_TASKS)} (with the default "
+                            "--members and --timesteps, many core-hours: the size is printed first)")
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help=f"comma-separated, of {', '.join(METHODS)} (default: {','.join(METHODS)})")
+    parser.add_argument("--members", type=int, default=PAPER_MEMBERS,
+                        help=f"policies per population (default: {PAPER_MEMBERS})")
     parser.add_argument("--timesteps", default="paper",
                         help=f"steps per member: 'paper' ({budgets}) or a number for every task (default: paper)")
     parser.add_argument("--out", default="runs/repro",
@@ -99,12 +108,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = build_parser().parse_args(argv)
     try:
+        if args.tasks is None and not args.all:
+            full = resolve_grid(PAPER_TASKS, tuple(METHODS), PAPER_MEMBERS)
+            raise GridError(f"name the tasks to train with --tasks (e.g. --tasks Hopper-v5), or pass --all for the "
+                            f"paper's full protocol ({', '.join(PAPER_TASKS)} x {len(full.methods)} methods x "
+                            f"{PAPER_MEMBERS} members: about {full.core_hours():.0f} core-hours)")
+        tasks = ",".join(PAPER_TASKS) if args.all else args.tasks
         if args.num_cpus is not None and (args.num_cpus < 1 or args.address):
             raise GridError("--num-cpus must be positive, and is for the embedded Ray (not with --address)")
         if args.max_retries < 0 or args.checkpoint_every < 1:
             raise GridError("--max-retries must be >= 0 and --checkpoint-every positive")
         grid = resolve_grid(
-            parse_list(args.tasks, "tasks"), parse_list(args.methods, "methods"), args.members,
+            parse_list(tasks, "tasks"), parse_list(args.methods, "methods"), args.members,
             timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
             threshold=args.threshold, seed_peers=args.seed_peers,
@@ -114,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         refresh = args.refresh if args.refresh is not None else (5.0 if interactive else 60.0)
         run = GridRun(grid, out, RayOptions(args.address, args.num_cpus, args.max_retries),
                       checkpoint_every=args.checkpoint_every, refresh_s=refresh)
-        for line in grid.describe():
+        for line in grid.describe(cores=args.num_cpus):
             print(line, flush=True)
         run.prepare()
     except (ValueError, OSError) as exc:  # GridError, SetupError and the populations' own checks

@@ -8,6 +8,7 @@ same ``OUT`` must resolve to the same grid.
 
 from __future__ import annotations
 
+import difflib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,9 @@ __all__ = [
     "Grid",
     "Preset",
     "GridError",
+    "PAPER_TASKS",
     "check_grid_file",
+    "check_tasks",
     "family",
     "parse_list",
     "resolve_grid",
@@ -38,6 +41,11 @@ BASELINE = "ppo"
 
 #: The paper's environment steps per member, by task family.
 PAPER_BUDGETS = {"Hopper": 1_000_000, "Walker2d": 1_600_000, "HalfCheetah": 3_000_000}
+#: The paper's tasks: ``--all``.
+PAPER_TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
+#: Training steps per second of one IPD population with the paper preset on one core (README,
+#: "Cost of the full protocol"), for the estimate printed at start; other tasks count as Hopper.
+STEPS_PER_S = {"Hopper": 3060, "Walker2d": 2620, "HalfCheetah": 4420}
 
 GRID_FILE = "grid.json"
 
@@ -191,8 +199,11 @@ class Grid:
             )
         )
 
-    def describe(self) -> list[str]:
-        """The resolved settings as lines to print at start."""
+    def describe(self, cores: int | None = None) -> list[str]:
+        """The resolved settings and the grid's size as lines to print at start.
+
+        :param cores: populations trained at once, for the time estimate (``None``: this machine's cores).
+        """
         lines = [
             f"preset {self.preset}: {PRESETS[self.preset].description}",
             f"tasks {', '.join(self.tasks)}; methods {', '.join(self.methods)}; "
@@ -212,7 +223,48 @@ class Grid:
                 f"{task}: {self.budgets[task]:,} steps per member, hidden {','.join(map(str, s['hidden']))}, "
                 f"r0 {default_threshold(task) if s['threshold'] is None else s['threshold']}, ppo {ppo}"
             )
+        lines.append(self.size_line(cores))
         return lines
+
+    def total_steps(self) -> int:
+        """Environment steps of every member of every population."""
+        return sum(self.budgets[task] * self.members for task, _ in self.cells())
+
+    def core_hours(self) -> float:
+        """A rough training time on one core, from :data:`STEPS_PER_S` (evaluation excluded)."""
+        seconds = sum(self.budgets[t] * self.members / STEPS_PER_S.get(family(t), STEPS_PER_S["Hopper"])
+                      for t, _ in self.cells())
+        return seconds / 3600
+
+    def size_line(self, cores: int | None = None) -> str:
+        """The grid's size and a rough time, to read before it starts.
+
+        :param cores: populations trained at once (``None``: this machine's cores).
+        """
+        import os
+
+        cores = cores or os.cpu_count() or 1
+        cells = self.cells()
+        slowest = max(self.budgets[t] * self.members / STEPS_PER_S.get(family(t), STEPS_PER_S["Hopper"])
+                      for t, _ in cells) / 3600
+        wall = max(self.core_hours() / min(cores, len(cells)), slowest)
+        return (f"size: {len(cells)} populations x {self.members} members, {self.total_steps():,} environment "
+                f"steps in all; roughly {self.core_hours():.1f} core-hours, {wall:.1f} h on {cores} cores "
+                "(at the rates measured in the README; a loaded machine is slower)")
+
+
+def check_tasks(tasks: Sequence[str]) -> None:
+    """Raise :class:`GridError` for a task Gymnasium does not know, with the closest id it does.
+
+    :param tasks: Gymnasium ids.
+    """
+    import gymnasium as gym
+
+    for task in tasks:
+        if task not in gym.registry:
+            close = difflib.get_close_matches(task, list(gym.registry), n=1)
+            hint = f"; did you mean {close[0]}?" if close else ""
+            raise GridError(f"--tasks: unknown environment {task!r}{hint}")
 
 
 def _budget(task: str, timesteps: str | int) -> int:
@@ -271,7 +323,8 @@ def resolve_grid(
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
-    Unknown tasks are caught later, by each population's own check (it makes the env).
+    Unknown task ids are refused first (with the closest known id); whether a task can be made
+    is checked later, by each population's own check.
 
     :param tasks: Gymnasium ids.
     :param methods: names in :data:`agents.methods.METHODS`; ``ppo`` is added if missing.
@@ -291,6 +344,7 @@ def resolve_grid(
     tasks, methods = tuple(tasks), tuple(methods)
     if not tasks:
         raise GridError("--tasks is empty")
+    check_tasks(tasks)
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise GridError(f"unknown method {', '.join(unknown) or '(none)'}: choose from {', '.join(METHODS)}")

@@ -103,12 +103,12 @@ def train_one(config: PopulationConfig, driver_pid: int, after: Any = None) -> d
     :return: the population's headline figures.
     """
     directory = Path(config.out)
-    with DirectoryLock(directory, driver_pid=driver_pid, what="population"):
+    with DirectoryLock(directory, driver_pid=driver_pid, what="population") as lock:
         atomic_write_bytes(directory / WORKER_PID, f"{os.getpid()}\n".encode())
         log = _file_log(directory / TRAIN_LOG)
         log(f"started on {socket.gethostname()}")
         try:
-            summary = train_population(config, log=log)
+            summary = train_population(config, log=log, lock=lock)
         except Exception:  # the driver prints one line; the whole story goes to the log
             log("failed:\n" + traceback.format_exc().rstrip())
             raise

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,12 +13,19 @@ import numpy as np
 import torch
 
 from ipd_zoo.peers import FrozenMLP
-from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..ppo import PPO
 from ..reporting.evaluation import Evaluation
+from .run_dir import RunDirectoryError, write_file
 
-__all__ = ["MemberState", "save_checkpoint", "load_checkpoint", "save_evaluation", "load_visited_states"]
+__all__ = [
+    "MemberState",
+    "checkpoint_bytes",
+    "save_checkpoint",
+    "load_checkpoint",
+    "save_evaluation",
+    "load_visited_states",
+]
 
 
 @dataclass
@@ -44,10 +52,12 @@ class MemberState:
         return self.early_episodes / self.episodes if self.episodes else None
 
 
-def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
-    """Write PPO's state and the member's bookkeeping atomically.
+def checkpoint_bytes(ppo: PPO, state: MemberState) -> bytes:
+    """PPO's state and the member's bookkeeping as a checkpoint file's content (nothing written).
 
-    :param path: the checkpoint file.
+    Taken between iterations, it is a consistent snapshot: the run keeps the latest one to write
+    when interrupted mid-iteration, when the live state is half updated.
+
     :param ppo: the learner.
     :param state: best iteration and wall-clock so far.
     """
@@ -55,7 +65,18 @@ def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
     # Shallow on purpose: dataclasses.asdict would turn the frozen best policy (a dataclass) into a dict.
     fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
     torch.save({"ppo": ppo.state_dict(), **fields}, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def save_checkpoint(path: Path, ppo: PPO, state: MemberState) -> None:
+    """Write PPO's state and the member's bookkeeping atomically.
+
+    :param path: the checkpoint file.
+    :param ppo: the learner.
+    :param state: best iteration and wall-clock so far.
+    :raises RunWriteError: the write failed (a full disk); the previous checkpoint is kept.
+    """
+    write_file(path, checkpoint_bytes(ppo, state))
 
 
 def load_checkpoint(path: Path, ppo: PPO) -> MemberState:
@@ -90,18 +111,33 @@ def save_evaluation(path: Path, evaluation: Evaluation) -> None:
 
     :param path: the file.
     :param evaluation: from :func:`~agents.reporting.evaluation.evaluate_policy`.
+    :raises RunWriteError: the write failed; the previous file is kept.
     """
     buf = io.BytesIO()
     np.savez(buf, returns=evaluation.returns, lengths=evaluation.lengths, states=evaluation.states)
-    atomic_write_bytes(path, buf.getvalue())
+    write_file(path, buf.getvalue())
 
 
 def load_visited_states(path: Path) -> np.ndarray | None:
     """The states saved by :func:`save_evaluation`, or ``None`` if there is no such file.
 
+    Read without pickle (the file is plain arrays: an object array in it is refused).
+
     :param path: the file.
+    :raises RunDirectoryError: the file is truncated, not an ``.npz`` of arrays, or has no 2-D
+        numeric ``states``; the message names it.
     """
     if not path.exists():
         return None
-    with np.load(path) as saved:
-        return saved["states"]
+    try:
+        saved = np.load(path, allow_pickle=False)
+        if not isinstance(saved, np.lib.npyio.NpzFile):  # a bare .npy
+            raise ValueError("not an .npz archive")
+        with saved:
+            states = np.asarray(saved["states"])
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunDirectoryError(f"{path} is unreadable ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    if states.ndim != 2 or not np.issubdtype(states.dtype, np.number):
+        raise RunDirectoryError(f"{path} is malformed: 'states' has shape {states.shape} and dtype {states.dtype}, "
+                                "expected a 2-D array of numbers")
+    return states

@@ -227,7 +227,10 @@ class PopulationConfig:
                     raise ValueError(f"--out {self.out!r}: {path} is a file, not a directory")
                 break
         if self.peers_from and not (Path(self.peers_from) / "manifest.json").exists():
-            raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json)")
+            inner = Path(self.peers_from) / "population"
+            hint = (f"did you mean {inner} (the run's store)?" if (inner / "manifest.json").exists()
+                    else "point it at a run's population/ folder, or run without --peers-from")
+            raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json); {hint}")
 
     def _check_ppo(self) -> None:
         unknown = set(self.ppo) - set(PPOConfig.__dataclass_fields__)

@@ -7,7 +7,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from .run_dir import RunWriteError, write_file
 
 __all__ = ["METRIC_FIELDS", "MetricsLog"]
 
@@ -40,7 +40,7 @@ class MetricsLog:
     def __init__(self, path: Path):
         self.path = path
         if not path.exists():
-            atomic_write_bytes(path, (",".join(METRIC_FIELDS) + "\n").encode())
+            write_file(path, (",".join(METRIC_FIELDS) + "\n").encode())
 
     def trim(self, member: int, last_iteration: int) -> None:
         """Drop rows of ``member`` after ``last_iteration``, of later members, and any half-written line.
@@ -53,14 +53,20 @@ class MetricsLog:
         writer = csv.DictWriter(buf, METRIC_FIELDS)
         writer.writeheader()
         writer.writerows(rows)
-        atomic_write_bytes(self.path, buf.getvalue().encode())
+        write_file(self.path, buf.getvalue().encode())
 
     def append(self, row: dict[str, Any]) -> None:
-        """Write one iteration's row (floats with 6 significant digits; unknown keys ignored)."""
-        with open(self.path, "a", newline="") as fh:
-            csv.DictWriter(fh, METRIC_FIELDS, extrasaction="ignore").writerow(
-                {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
-            )
+        """Write one iteration's row (floats with 6 significant digits; unknown keys ignored).
+
+        :raises RunWriteError: the write failed; a half-written line is dropped by :meth:`trim` on resume.
+        """
+        try:
+            with open(self.path, "a", newline="") as fh:
+                csv.DictWriter(fh, METRIC_FIELDS, extrasaction="ignore").writerow(
+                    {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+                )
+        except OSError as exc:
+            raise RunWriteError(self.path, exc) from exc
 
     def _complete_rows(self) -> list[dict[str, str]]:
         with open(self.path, newline="") as fh:

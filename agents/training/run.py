@@ -7,7 +7,13 @@ The run directory's layout is in :mod:`agents.training.run_dir`.
 Resume: kill the run at any moment and start it again with the same settings. Finished
 members are kept, the member in progress continues from its last checkpoint, and
 ``metrics.csv`` is trimmed back to that checkpoint. Its episodes restart, so a resumed run is
-not bit-identical to an uninterrupted one.
+not bit-identical to an uninterrupted one. A Ctrl-C (``KeyboardInterrupt``) first writes the
+member's state as of its last finished iteration, so only the iteration in progress is lost;
+:meth:`PopulationRun.kept` says what the directory then holds.
+
+One writer per run directory: the run holds a :class:`~agents.reproduction.locks.DirectoryLock`
+on it from before its first write until :meth:`PopulationRun.run` returns (or
+:meth:`PopulationRun.close`); a second run on the same directory gets :class:`LockedError`.
 """
 
 from __future__ import annotations
@@ -16,23 +22,28 @@ import dataclasses
 import json
 import math
 import time
-from typing import Any, Callable
+import weakref
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
 
 from ipd_zoo.core.distances import uniqueness
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
-from ipd_zoo.store.population import Population
+from ipd_zoo.store.population import Member, Population
 
 from ..ppo import PPO
 from ..reporting.evaluation import evaluate_policy, evaluation_seed
 from ..reporting.summary import summarise
-from .checkpoints import MemberState, load_checkpoint, load_visited_states, save_checkpoint, save_evaluation
+from .checkpoints import (MemberState, checkpoint_bytes, load_checkpoint, load_visited_states, save_evaluation)
 from .config import PopulationConfig
 from .metrics_log import MetricsLog
 from .progress import progress_bar
-from .run_dir import RunDirectory, write_json
+from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
 from .selection import BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, default_threshold, store_checksum
+
+if TYPE_CHECKING:
+    from ..reproduction.locks import DirectoryLock
 
 __all__ = ["PopulationRun", "train_population", "member_seed"]
 
@@ -50,22 +61,49 @@ class PopulationRun:
 
     :param config: the settings.
     :param log: where progress lines go.
+    :param lock: the directory's lock, already held by the caller (``ipd-reproduce``'s task);
+        ``None``: the run takes it itself.
+    :raises ~agents.reproduction.locks.LockedError: another process writes the directory.
     """
 
-    def __init__(self, config: PopulationConfig, log: Callable[[str], None] = print):
+    def __init__(self, config: PopulationConfig, log: Callable[[str], None] = print,
+                 lock: DirectoryLock | None = None):
         self.cfg = config.validate()
         self.log = log
         self.method = config.method_spec
         self.dir = RunDirectory(config.out)
         self.seed_peers = self._seed_peers()
         self._check_vote_rule()
-        self.dir.check_settings(config)
-        # Checked: from here on the run directory is written.
-        self.dir.create(config)
-        self.store = Population(self.dir.store, task=config.env, create=True)
-        self.threshold = self._resolve_threshold()
-        self.metrics = MetricsLog(self.dir.metrics)
+        #: what an interruption leaves of the member in training: (name, iteration kept, of total)
+        self.in_progress: tuple[str, int, int] | None = None
+        # Checked what can be checked without the directory; now one writer only.
+        from ..reproduction.locks import DirectoryLock  # here: agents.reproduction imports this module
+
+        self._owns_lock = lock is None
+        self._lock = lock or DirectoryLock(self.dir.path, what="run directory")
+        if self._owns_lock:
+            self._lock.acquire()
+            weakref.finalize(self, self._lock.release)  # a run dropped unfinished frees its directory
+        try:
+            self.dir.check_settings(config)
+            self._check_members()
+            # Checked: from here on the run directory is written.
+            for tmp in self.dir.remove_temporaries():
+                self.log(f"removed {tmp.relative_to(self.dir.path)}, left by an interrupted write")
+            self._note_growth()
+            self.dir.create(config)
+            self.store = Population(self.dir.store, task=config.env, create=True)
+            self.threshold = self._resolve_threshold()
+            self.metrics = MetricsLog(self.dir.metrics)
+        except BaseException:
+            self.close()
+            raise
         self._note_rounding()
+
+    def close(self) -> None:
+        """Release the directory's lock if this run took it (:meth:`run` does when it ends)."""
+        if self._owns_lock:
+            self._lock.release()
 
     # ------------------------------------------------------------------ checks and set-up
     def _seed_peers(self) -> list[FrozenMLP]:
@@ -91,6 +129,29 @@ class PopulationRun:
                     f"--vote-rule {k} needs at least {k} peers, but member {index} has {peers} "
                     "(the earlier members plus those from --peers-from)"
                 )
+
+    def _trained_members(self) -> int:
+        """Members already in the directory's store (0 without one). Reads only."""
+        if not (self.dir.store / "manifest.json").exists():
+            return 0
+        return len(Population(self.dir.store, create=False))
+
+    def _check_members(self) -> None:
+        """``--members`` may grow a population, never drop trained members."""
+        trained = self._trained_members()
+        if self.cfg.members < trained:
+            raise ValueError(
+                f"{self.dir.path} holds {trained} trained members; --members {self.cfg.members} would leave "
+                f"some out: use --members {trained} or more, or another --out"
+            )
+
+    def _note_growth(self) -> None:
+        if not self.dir.settings.exists():
+            return
+        before = json.loads(self.dir.settings.read_text()).get("members")
+        if isinstance(before, int) and self.cfg.members > before:
+            self.log(f"growing the population from {before} to {self.cfg.members} members: members "
+                     f"{before}..{self.cfg.members - 1} train against the earlier ones")
 
     def _resolve_threshold(self) -> float:
         cfg = self.cfg
@@ -156,16 +217,34 @@ class PopulationRun:
         )
 
     def run(self) -> dict[str, Any]:
-        """Train the members not yet in the store, then write and return the summary."""
-        for index in range(self.cfg.members):
-            name = f"member_{index:03d}"
-            if name in self.store:
-                self.log(f"{name}: already in the store, skipped")
-                continue
-            self.train_member(index, name)
-        summary = self.summarise()
-        write_json(self.dir.summary, summary)
-        return summary
+        """Train the members not yet in the store, then write and return the summary.
+
+        The directory's lock is released when this returns or raises.
+        """
+        try:
+            for index in range(self.cfg.members):
+                name = f"member_{index:03d}"
+                if name in self.store:
+                    self.log(f"{name}: already in the store, skipped")
+                    continue
+                self.train_member(index, name)
+            summary = self.summarise()
+            write_json(self.dir.summary, summary)
+            return summary
+        finally:
+            self.close()
+
+    def kept(self) -> str:
+        """What the directory holds after an interruption, as a sentence for the user."""
+        done = len(self.store)
+        parts = [f"{done} finished member{'s' if done != 1 else ''} in {self.dir.store}"]
+        if self.in_progress is not None:
+            name, iteration, total = self.in_progress
+            if iteration:
+                parts.append(f"{name} at iteration {iteration}/{total} in {self.dir.checkpoint(name)}")
+            else:
+                parts.append(f"{name} had not finished an iteration and starts afresh")
+        return "; ".join(parts)
 
     def train_member(self, index: int, name: str) -> None:
         """Train member ``index`` (from its checkpoint if there is one), evaluate it, freeze it."""
@@ -174,6 +253,7 @@ class PopulationRun:
         try:
             ppo = self.make_learner(envs, self.member_seed(index))
             state = load_checkpoint(self.dir.checkpoint(name), ppo)
+            self.in_progress = (name, ppo.iteration, ppo.num_iterations)
             if ppo.iteration:
                 self.log(f"{name}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
             self.metrics.trim(index, ppo.iteration)
@@ -181,6 +261,7 @@ class PopulationRun:
         finally:
             envs.close()
         self._freeze(ppo, index, name, state, peers)
+        self.in_progress = None
 
     def _train(self, ppo: PPO, index: int, name: str, state: MemberState) -> None:
         """The iterations left, each logged, scored and (every few) checkpointed."""
@@ -190,6 +271,9 @@ class PopulationRun:
         best = self._selection(state)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
+        path = self.dir.checkpoint(name)
+        # The state after the last finished iteration: written on Ctrl-C, when the live one is half updated.
+        snapshot: tuple[int, bytes] | None = None
         try:
             while ppo.iteration < ppo.num_iterations:
                 t0 = time.perf_counter()
@@ -205,11 +289,20 @@ class PopulationRun:
                 bar.update(batch)
                 bar.set_postfix(sps=f"{m['sps']:.0f}", ret=f"{m['episode_return_mean']:.0f}",
                                 early=f"{m['early_ratio']:.2f}", refresh=False)
+                snapshot = (ppo.iteration, checkpoint_bytes(ppo, state))
                 if ppo.iteration % cfg.checkpoint_every == 0 or ppo.iteration == ppo.num_iterations:
-                    save_checkpoint(self.dir.checkpoint(name), ppo, state)
+                    self._write_checkpoint(name, path, *snapshot)
+        except KeyboardInterrupt:
+            if snapshot is not None and snapshot[0] > self.in_progress[1]:
+                self._write_checkpoint(name, path, *snapshot)
+            raise
         finally:
             bar.close()
             writer.close()
+
+    def _write_checkpoint(self, name: str, path: Path, iteration: int, data: bytes) -> None:
+        write_file(path, data)
+        self.in_progress = (name, iteration, self.cfg.iterations)
 
     def _selection(self, state: MemberState) -> BestIteration:
         cfg = self.cfg
@@ -265,20 +358,36 @@ class PopulationRun:
             method=cfg.method,
             threshold=self.threshold,
             config=cfg.to_dict(),
-            visited_states=lambda member: load_visited_states(self.dir.evaluation(member.name)),
+            visited_states=self._visited_states,
             eval_episodes=cfg.eval_episodes,
             default_seed=self.member_seed,
         )
+
+
+    def _visited_states(self, member: Member) -> Any:
+        """The member's saved evaluation states; an unreadable file is derived data: evaluated again."""
+        path = self.dir.evaluation(member.name)
+        try:
+            return load_visited_states(path)
+        except RunDirectoryError as exc:
+            self.log(f"{exc}: evaluating {member.name} again")
+        seed = evaluation_seed(member.metadata.get("seed", self.member_seed(member.index)))
+        evaluation = evaluate_policy(member.policy, self.cfg.env, self.cfg.eval_episodes, seed=seed)
+        save_evaluation(path, evaluation)
+        return evaluation.states
 
 
 def _as_dict(window: Any) -> dict[str, Any] | None:
     return None if window is None else dataclasses.asdict(window)
 
 
-def train_population(config: PopulationConfig, log: Callable[[str], None] = print) -> dict[str, Any]:
+def train_population(config: PopulationConfig, log: Callable[[str], None] = print,
+                     lock: DirectoryLock | None = None) -> dict[str, Any]:
     """Train (or resume) a population run; returns the summary written to ``summary.json``.
 
     :param config: the settings.
     :param log: where progress lines go.
+    :param lock: the run directory's lock if the caller holds it (else the run takes it).
+    :raises ~agents.reproduction.locks.LockedError: another process writes ``config.out``.
     """
-    return PopulationRun(config, log).run()
+    return PopulationRun(config, log, lock=lock).run()

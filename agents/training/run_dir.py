@@ -7,12 +7,17 @@
 ``checkpoints/``             resumable training state of the member in progress
 ``eval/member_NNN.npz``      the member's deterministic evaluation returns and visited states
 ``summary.json``             evaluation return and uniqueness figures of every member
-``run_config.json``          the settings; a resumed run must use the same ones
+``run_config.json``          the settings; a resumed run must use the same ones (except
+                             :data:`RESUMABLE_CHANGES`: ``out``, so a moved directory resumes,
+                             and ``members``, so a population can grow)
 ``auto_threshold.json``      r0 measured for ``--threshold auto``, reused on resume
+``.lock``                    the writer's ``flock`` (:class:`~agents.reproduction.locks.DirectoryLock`)
 ===========================  ==================================================================
 
 Nothing is created until every setting has been checked (:meth:`RunDirectory.check_settings`
-only reads), so a refused start leaves the directory as it was.
+only reads), so a refused start leaves the directory as it was. Every file is written
+atomically; a write that fails (a full disk) raises :class:`RunWriteError` naming the file,
+whose previous content is kept.
 """
 
 from __future__ import annotations
@@ -21,15 +26,35 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.store.atomic import TMP_PREFIX, atomic_write_bytes
 from ipd_zoo.store.jsonio import dumps
 
 from .config import PopulationConfig
 
-__all__ = ["RunDirectory", "RESUMABLE_CHANGES"]
+__all__ = ["RunDirectory", "RunDirectoryError", "RunWriteError", "RESUMABLE_CHANGES", "write_file", "write_json"]
 
-#: Settings that may change between a run and its resumption without changing its results.
-RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization")
+#: Settings that may change between a run and its resumption without changing the members'
+#: results: ``out`` (the directory may be moved) and ``members`` (a population may grow; member
+#: ``i`` trains the same whatever the total).
+RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "out", "members")
+#: Folders whose interrupted writes (``.tmp-*``) the run's writer removes at start.
+_TMP_FOLDERS = (".", "checkpoints", "eval")
+
+
+class RunDirectoryError(ValueError):
+    """A file of the run directory is unreadable or malformed; the message names it."""
+
+
+class RunWriteError(OSError):
+    """Writing a file of the run directory failed (a full disk, say); its previous content is kept.
+
+    :param path: the file.
+    :param cause: the error the write raised.
+    """
+
+    def __init__(self, path: Path, cause: OSError):
+        super().__init__(f"cannot write {path}: {cause.strerror or cause}")
+        self.path, self.cause = Path(path), cause
 
 
 class RunDirectory:
@@ -55,6 +80,19 @@ class RunDirectory:
     def tensorboard(self, name: str) -> Path:
         return self.path / "tensorboard" / name
 
+    def remove_temporaries(self) -> list[Path]:
+        """Delete the ``.tmp-*`` files interrupted writes left behind; call only holding the lock.
+
+        :returns: the files removed.
+        """
+        removed = []
+        for folder in _TMP_FOLDERS:
+            for tmp in sorted((self.path / folder).glob(f"{TMP_PREFIX}*")):
+                if tmp.is_file():
+                    tmp.unlink(missing_ok=True)
+                    removed.append(tmp)
+        return removed
+
     def check_settings(self, config: PopulationConfig) -> None:
         """Raise ``ValueError`` if the directory holds a run with other settings. Reads only.
 
@@ -65,7 +103,7 @@ class RunDirectory:
         try:
             theirs = PopulationConfig.from_saved(json.loads(self.settings.read_text()))
         except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{self.settings} is corrupt ({exc}); remove it or use another --out") from None
+            raise RunDirectoryError(f"{self.settings} is corrupt ({exc}); remove it or use another --out") from None
         mine = _saved_form(config)
         differ = sorted(
             k for k in set(mine) | set(theirs) if k not in RESUMABLE_CHANGES and mine.get(k) != theirs.get(k)
@@ -85,13 +123,25 @@ class RunDirectory:
         write_json(self.settings, config.to_dict())
 
 
+def write_file(path: Path, data: bytes) -> None:
+    """Write ``data`` atomically; a failed write raises :class:`RunWriteError` and keeps the old file.
+
+    :param path: the file.
+    :param data: its new content.
+    """
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise RunWriteError(path, exc) from exc
+
+
 def write_json(path: Path, value: Any) -> None:
-    """Write ``value`` as strict JSON, atomically.
+    """Write ``value`` as strict JSON, atomically (:func:`write_file`).
 
     :param path: the file.
     :param value: anything :func:`ipd_zoo.store.jsonio.to_jsonable` accepts.
     """
-    atomic_write_bytes(path, dumps(value, path.name))
+    write_file(path, dumps(value, path.name))
 
 
 def _saved_form(config: PopulationConfig) -> dict[str, Any]:
