@@ -80,7 +80,7 @@ def test_other_settings_in_the_same_out_are_refused(tmp_path, capsys):
 
 
 def test_ctrl_c_before_training_says_nothing_was_kept_and_how_to_resume(tmp_path, capsys, monkeypatch):
-    def interrupted(self):
+    def interrupted(self, *args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(PopulationRun, "__init__", interrupted)

@@ -120,7 +120,7 @@ def test_a_population_task_locks_records_its_pid_and_logs_its_failure(tmp_path):
     with DirectoryLock(run):  # someone else is writing it
         with pytest.raises(LockedError, match="population"):
             train_one(cfg, driver_pid=os.getpid())
-    run.joinpath("run_config.json").write_text(json.dumps(cfg.to_dict() | {"members": 5}))  # another run's
+    run.joinpath("run_config.json").write_text(json.dumps(cfg.to_dict() | {"seed": 5}))  # another run's
     with pytest.raises(ValueError, match="other settings"):
         train_one(cfg, driver_pid=os.getpid())
     assert _read_pid(run / ".worker_pid") == os.getpid()
@@ -207,6 +207,40 @@ def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, argv, message):
     code, err = _main(capsys, *argv)
     assert code == 2 and message in err and err.count("\n") == 0 and err.startswith("ipd-reproduce: error:")
     assert not (tmp_path / "grid" / "grid.json").exists()
+
+
+def test_no_tasks_is_refused_with_the_size_of_the_full_protocol(capsys, tmp_path):
+    code, err = _main(capsys, "--out", str(tmp_path / "grid"))
+    assert code == 2 and err.count("\n") == 0 and err.startswith("ipd-reproduce: error: name the tasks")
+    assert "--tasks" in err and "--all" in err and "x 4 methods x 10 members: about 18 core-hours" in err
+    assert not (tmp_path / "grid").exists()
+    with pytest.raises(SystemExit) as info:  # --all is the three paper tasks: not with --tasks
+        cli.main(["--all", "--tasks", "Hopper-v5"])
+    assert info.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+
+
+def test_help_shows_the_defaults_of_tasks_and_methods(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: ppo,ipd,wsr,tnb)" in text and "(default: 10)" in text
+    assert "(required, or --all)" in text and "Hopper-v5,Walker2d-v5,HalfCheetah-v5" in text
+
+
+def test_the_plan_and_its_size_are_printed_before_anything_starts(capsys, tmp_path):
+    with DirectoryLock(tmp_path):  # so the grid stops right after announcing itself
+        code = cli.main(["--out", str(tmp_path), "--tasks", "Hopper-v5", "--methods", "ppo", "--members", "2",
+                         *SMALL_FLAGS])
+    assert code == 2
+    out = capsys.readouterr().out
+    assert "tasks Hopper-v5; methods ppo; 2 members each" in out
+    assert "size: 1 populations x 2 members, 8,192 environment steps in all" in out
+
+
+def test_a_misspelt_task_is_named_with_the_closest_one_before_the_preset(capsys, tmp_path):
+    code, err = _main(capsys, "--out", str(tmp_path / "grid"), "--tasks", "Hoper-v5")
+    assert code == 2 and err == "ipd-reproduce: error: --tasks: unknown environment 'Hoper-v5'; did you mean Hopper-v5?"
+    assert not (tmp_path / "grid").exists()
 
 
 def test_a_different_grid_in_the_same_out_is_refused(capsys, tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -82,9 +83,9 @@ class PopulationRuns:
         """
         path = self.path / "eval" / f"{name}.npz"
         try:
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 return np.asarray(data["states"], dtype=np.float64)
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated: BadZipFile
             raise GridError(f"cannot read the evaluation states of {name} from {path} ({exc})") from None
 
     def policies(self) -> list[Any]:

@@ -1,0 +1,289 @@
+"""The run directory through the training command: one writer, interruptions, full disks,
+damaged evaluation files, moved and grown runs. Each test ends by showing the directory is
+still usable (the same command, or the next one, succeeds)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents.cli import main
+from agents.ppo import PPO
+from agents.reproduction.locks import DirectoryLock
+from agents.training.checkpoints import load_visited_states
+from agents.training.run_dir import RunDirectoryError
+from ipd_zoo import Population
+
+ROOT = Path(__file__).resolve().parents[1]
+#: 1 member of 4 iterations of 2 x 128 steps, checkpointed only at the end (the default every 10).
+FLAGS = ["--members", "1", "--timesteps", "1024", "--num-envs", "2", "--num-steps", "128", "--eval-episodes", "1",
+         "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']
+
+
+def _rows(path: Path) -> list[tuple[str, str]]:
+    lines = path.read_text().splitlines()[1:]
+    return [tuple(line.split(",")[:2]) for line in lines]
+
+
+def _interrupt_at(monkeypatch, call: int, method: str = "train_iteration") -> None:
+    """Ctrl-C during the ``call``-th call of ``PPO.<method>`` (after the earlier ones finished)."""
+    original, calls = getattr(PPO, method), {"n": 0}
+
+    def interrupted(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == call:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(PPO, method, interrupted)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """A finished 1-member run; tests copy it."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["--out", str(out), *FLAGS]) == 0
+    return out
+
+
+def _copy(finished: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    config = json.loads((out / "run_config.json").read_text())
+    (out / "run_config.json").write_text(json.dumps({**config, "out": str(out)}))
+    return out
+
+
+def _snapshot(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.name != ".lock"}
+
+
+# ---------------------------------------------------------------------- one writer
+def test_a_second_writer_is_refused_and_temporaries_are_cleaned_by_the_holder(finished, tmp_path, capsys):
+    out = _copy(finished, tmp_path)
+    stale = [out / ".tmp-metrics.csv-0123456789ab", out / "checkpoints" / ".tmp-member_000.pt-abc",
+             out / "eval" / ".tmp-member_000.npz-abc"]
+    for tmp in stale:
+        tmp.write_bytes(b"half")
+    before = _snapshot(out)
+    capsys.readouterr()
+    with DirectoryLock(out, what="run directory"):  # another train_population holds it
+        assert main(["--out", str(out), *FLAGS]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert err.startswith(f"train_population: error: run directory {out} is being written by another process "
+                          f"(pid {os.getpid()} on ")
+    assert _snapshot(out) == before  # nothing of the holder's run touched, its temporaries included
+
+    assert main(["--out", str(out), *FLAGS]) == 0
+    assert "member_000: already in the store, skipped" in capsys.readouterr().out
+    assert not any(tmp.exists() for tmp in stale)
+    assert _rows(out / "metrics.csv") == [("0", str(i)) for i in range(1, 5)]
+
+
+@pytest.mark.slow
+def test_a_real_second_process_on_the_same_out_exits_2_at_once(finished, tmp_path):
+    out = _copy(finished, tmp_path)
+    with DirectoryLock(out, what="run directory"):
+        done = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_population.py"), "--out", str(out),
+                               *FLAGS], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert f"run directory {out} is being written by another process" in done.stderr
+
+
+# ---------------------------------------------------------------------- Ctrl-C, SIGTERM, moved directories
+def test_ctrl_c_keeps_the_last_finished_iteration_and_says_how_to_resume(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "run"
+    _interrupt_at(monkeypatch, 3)  # during iteration 3 of 4; no regular checkpoint before iteration 4
+    argv = ["--out", str(out), *FLAGS]
+    assert main(argv) == 130
+    kept, resume = capsys.readouterr().err.strip().splitlines()
+    assert kept == (f"train_population: interrupted; kept 0 finished members in {out / 'population'}; "
+                    f"member_000 at iteration 2/4 in {out / 'checkpoints' / 'member_000.pt'}")
+    assert resume == "resume with: ipd-train-population " + shlex.join(argv)
+    monkeypatch.undo()
+    assert main(argv) == 0
+    assert "member_000: resuming at iteration 2/4" in capsys.readouterr().out
+    assert _rows(out / "metrics.csv") == [("0", str(i)) for i in range(1, 5)]
+
+
+def _checkpoint(out: Path) -> dict:
+    return torch.load(out / "checkpoints" / "member_000.pt", weights_only=False)
+
+
+@pytest.mark.slow
+def test_ctrl_c_mid_update_saves_the_state_of_the_finished_iteration(tmp_path, capsys, monkeypatch):
+    """Interrupted half-way through iteration 3's update (its rollout already drawn from the RNGs),
+    the checkpoint is the state after iteration 2, as a regular checkpoint there holds; and both
+    resume to the same metrics."""
+    mid, regular = tmp_path / "mid", tmp_path / "regular"
+    _interrupt_at(monkeypatch, 3, "update")
+    assert main(["--out", str(mid), *FLAGS]) == 130
+    monkeypatch.undo()
+    _interrupt_at(monkeypatch, 3)  # before iteration 3 starts, with a checkpoint every 2
+    assert main(["--out", str(regular), *FLAGS, "--checkpoint-every", "2"]) == 130
+    monkeypatch.undo()
+    a, b = _checkpoint(mid), _checkpoint(regular)
+    assert a["ppo"]["iteration"] == b["ppo"]["iteration"] == 2
+    assert a["ppo"]["rng"] == b["ppo"]["rng"] and torch.equal(a["ppo"]["torch_rng"], b["ppo"]["torch_rng"])
+    for key, value in a["ppo"]["agent"].items():
+        assert torch.equal(value, b["ppo"]["agent"][key]), key
+    assert main(["--out", str(mid), *FLAGS]) == 0
+    assert main(["--out", str(regular), *FLAGS, "--checkpoint-every", "2"]) == 0
+
+    def metrics(out: Path) -> list[list[str]]:  # without the timing column
+        header, *rows = [line.split(",") for line in (out / "metrics.csv").read_text().splitlines()]
+        return [[v for k, v in zip(header, row) if k != "sps"] for row in rows]
+
+    assert metrics(mid) == metrics(regular) and len(metrics(mid)) == 4
+
+
+def test_a_moved_run_resumes_at_its_new_place(tmp_path, capsys, monkeypatch):
+    old, new = tmp_path / "old", tmp_path / "elsewhere" / "new"
+    _interrupt_at(monkeypatch, 3)
+    assert main(["--out", str(old), *FLAGS]) == 130
+    monkeypatch.undo()
+    new.parent.mkdir()
+    shutil.move(old, new)
+    capsys.readouterr()
+    assert main(["--out", str(new), *FLAGS]) == 0
+    assert "member_000: resuming at iteration 2/4" in capsys.readouterr().out
+    assert json.loads((new / "run_config.json").read_text())["out"] == str(new)
+    assert json.loads((new / "summary.json").read_text())["config"]["out"] == str(new)
+
+
+@pytest.mark.slow
+def test_sigterm_of_the_real_command_keeps_a_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, str(ROOT / "scripts" / "train_population.py"), "--out", str(out), "--members", "1",
+            "--timesteps", "40960", "--num-envs", "2", "--num-steps", "128", "--eval-episodes", "1",
+            "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']  # 160 iterations
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while len(_rows_or_none(out / "metrics.csv")) < 2 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be stopped"
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "Traceback" not in err, err
+    kept = err.strip().splitlines()[-2]
+    assert kept.startswith("train_population: terminated; kept 0 finished members") and "member_000 at iteration" in kept
+    assert _checkpoint(out)["ppo"]["iteration"] >= 2  # before the first regular checkpoint (iteration 10)
+
+
+def _rows_or_none(path: Path) -> list:
+    try:
+        return _rows(path)
+    except OSError:
+        return []
+
+
+# ---------------------------------------------------------------------- full disk
+def test_a_full_disk_at_a_checkpoint_is_one_line_and_the_run_resumes(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "run"
+    argv = ["--out", str(out), *FLAGS, "--checkpoint-every", "1"]
+    real, writes = os.replace, {"n": 0}
+
+    def full_disk(src, dst, *args, **kwargs):  # the second checkpoint cannot be written
+        if str(dst).endswith(".pt"):
+            writes["n"] += 1
+            if writes["n"] == 2:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", full_disk)
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert err.startswith(f"train_population: error: cannot write {out / 'checkpoints' / 'member_000.pt'}: "
+                          "No space left on device; the last checkpoint is kept")
+    assert _checkpoint(out)["ppo"]["iteration"] == 1  # the previous checkpoint, intact
+    assert not list((out / "checkpoints").glob(".tmp-*"))
+    monkeypatch.undo()
+    assert main(argv) == 0
+    assert "member_000: resuming at iteration 1/4" in capsys.readouterr().out
+    assert _rows(out / "metrics.csv") == [("0", str(i)) for i in range(1, 5)]
+
+
+# ---------------------------------------------------------------------- damaged evaluation files
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _pickled(path: Path) -> None:
+    np.savez(path, states=np.array([{"not": "states"}], dtype=object))  # loads only with pickle
+
+
+@pytest.mark.parametrize("damage, cause", [(_truncate, "BadZipFile"), (_pickled, "ValueError")])
+def test_a_damaged_evaluation_file_is_named_and_evaluated_again(finished, tmp_path, capsys, damage, cause):
+    out = _copy(finished, tmp_path)
+    path = out / "eval" / "member_000.npz"
+    states = load_visited_states(path)
+    summary = json.loads((out / "summary.json").read_text())
+    damage(path)
+    with pytest.raises(RunDirectoryError, match=f"{path} is unreadable \\({cause}"):
+        load_visited_states(path)
+    capsys.readouterr()
+    assert main(["--out", str(out), *FLAGS]) == 0
+    assert f"{path} is unreadable ({cause}" in capsys.readouterr().out
+    np.testing.assert_array_equal(load_visited_states(path), states)  # the same deterministic evaluation
+    again = json.loads((out / "summary.json").read_text())
+    assert again["members"] == summary["members"] and again["uniqueness_matrix"] == summary["uniqueness_matrix"]
+
+
+# ---------------------------------------------------------------------- growing a population
+def test_more_members_grow_a_finished_population_and_fewer_are_refused(finished, tmp_path, capsys):
+    out = _copy(finished, tmp_path)
+    first = Population(out / "population", create=False)["member_000"].metadata
+    grown = [*FLAGS[:1], "2", *FLAGS[2:]]
+    capsys.readouterr()
+    assert main(["--out", str(out), *grown]) == 0
+    printed = capsys.readouterr().out
+    assert "growing the population from 1 to 2 members: members 1..1 train against the earlier ones" in printed
+    assert "member_000: already in the store, skipped" in printed
+    store = Population(out / "population", create=False)
+    assert [m.name for m in store.members()] == ["member_000", "member_001"]
+    assert store["member_000"].metadata == first and store["member_001"].metadata["num_peers"] == 1
+    assert json.loads((out / "run_config.json").read_text())["members"] == 2
+    assert len(json.loads((out / "summary.json").read_text())["members"]) == 2
+
+    before = _snapshot(out)
+    assert main(["--out", str(out), *FLAGS]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"train_population: error: {out} holds 2 trained members; --members 1 would leave some out: "
+                   "use --members 2 or more, or another --out")
+    assert _snapshot(out) == before
+
+
+# ---------------------------------------------------------------------- messages
+def test_peers_from_a_run_directory_points_at_its_store(finished, tmp_path, capsys):
+    out = tmp_path / "next"
+    assert main(["--out", str(out), "--peers-from", str(finished), *FLAGS]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"train_population: error: --peers-from {str(finished)!r} is not a population store "
+                   f"(no manifest.json); did you mean {finished / 'population'} (the run's store)?")
+    assert "create=True" not in err and not out.exists()
+    assert main(["--out", str(out), "--peers-from", str(finished / "population"), *FLAGS]) == 0
+
+
+def test_the_report_names_a_truncated_evaluation_file(finished, tmp_path):
+    from agents.reporting.grid_runs import GridError, PopulationRuns
+
+    out = _copy(finished, tmp_path)
+    path = out / "eval" / "member_000.npz"
+    _truncate(path)
+    runs = PopulationRuns("Hopper-v5", "ipd", out, summary={}, config={})
+    with pytest.raises(GridError, match=f"cannot read the evaluation states of member_000 from {path} "):
+        runs.states("member_000")
