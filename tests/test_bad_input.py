@@ -195,7 +195,7 @@ def test_peers_that_do_not_fit_the_task(make_mlp, task_dims):
         parallel_env("Hopper-v5", [make_mlp(0, obs_dim, act_dim), one_row], threshold=0.5)
     with pytest.raises(ValueError, match="peer_0 returned NaN or infinite actions"):
         parallel_env("Hopper-v5", [not_finite], threshold=0.5)
-    with pytest.raises(ValueError, match="a peer failed on observations of shape \\(2, 11\\)"):
+    with pytest.raises(ValueError, match=r"peer_0 failed on observations of shape \(2, 11\): KeyError: 'boom'"):
         parallel_env("Hopper-v5", [crashes], threshold=0.5)
     with pytest.raises(TypeError, match="a peer must be callable"):
         parallel_env("Hopper-v5", ["not a policy"], threshold=0.5)

@@ -10,12 +10,33 @@ import numpy as np
 
 from ..core.constraint import ConstraintSpec
 
-__all__ = ["check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "resolve_spec"]
+__all__ = ["as_array", "check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "resolve_spec"]
+
+
+def as_array(value: Any, what: str) -> np.ndarray:
+    """``value`` as a numpy array, converted once (lists, numpy arrays, CPU torch tensors...).
+
+    :param value: any array-like.
+    :param what: the name in the message (``"learner's action"``).
+    :raises TypeError: naming ``what`` when numpy cannot read it (a GPU tensor, a tensor that
+        requires grad, a ragged list), with numpy's or torch's own advice.
+    """
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError, RuntimeError) as exc:  # torch raises RuntimeError for tensors needing grad
+        raise TypeError(f"{what} cannot be read as a numpy array: {exc}") from None
 
 
 def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """``action`` as an array of ``shape``, numeric and finite; else a ``ValueError``/``TypeError`` naming ``what``."""
-    array = np.asarray(action)
+    """``action`` as an array of ``shape``, numeric and finite; else a ``ValueError``/``TypeError`` naming ``what``.
+
+    The array returned is what the caller must use from then on (step the task with it): it
+    is the one that was checked, converted once.
+    """
+    try:  # inline, not as_array: this runs every step, and a try costs (next to) nothing until it raises
+        array = np.asarray(action)
+    except (TypeError, ValueError, RuntimeError):
+        array = as_array(action, what)  # raises, naming what
     if array.shape != shape:
         raise ValueError(f"{what} has shape {array.shape}, expected {shape}")
     kind = array.dtype.kind
@@ -29,8 +50,8 @@ def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarr
 
 
 def check_discrete_action(action: Any, n: int, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """Integer action(s) of ``shape`` inside ``Discrete(n)``."""
-    array = np.asarray(action)
+    """Integer action(s) of ``shape`` inside ``Discrete(n)``, as the checked array."""
+    array = as_array(action, what)
     if array.shape != shape or not np.issubdtype(array.dtype, np.integer):
         raise ValueError(f"{what} must be {'an integer' if not shape else f'integers of shape {shape}'}, got {action!r}")
     if ((array < 0) | (array >= n)).any():

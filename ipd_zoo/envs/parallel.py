@@ -226,10 +226,16 @@ class SocialInfluenceEnv(ParallelEnv):
             mu = one_hot(executed, self.act_dim) if self.discrete else executed
         elif explicit is None and mu is not source.pending:
             mu = self._check_mu(mu, "learner_policy's action")
-        result = self._pipeline.step(row, mu, supplied)
-        source.pending = None  # forgotten only once every check has passed
-
-        next_obs, reward, task_terminated, truncated, task_info = self.task.step(action)
+        pipeline = self._pipeline
+        measured = pipeline.measure(row, mu, supplied)  # may refuse the step; changes nothing
+        # The checked array steps the task (not what the caller passed: a torch tensor or a
+        # list would reach the task unconverted), and the constraint counts the step only
+        # once the task has taken it, so a refused step leaves no trace.
+        next_obs, reward, task_terminated, truncated, task_info = self.task.step(
+            executed[()] if self.discrete else executed
+        )
+        result = pipeline.decide(measured)
+        source.pending = None  # forgotten only once the step has happened
         self._obs_row = np.array(next_obs, copy=True, ndmin=2)
         self._t += 1
         task_terminated = bool(task_terminated)
@@ -310,7 +316,14 @@ class SocialInfluenceEnv(ParallelEnv):
 
 
 def _check_max_cycles(max_cycles: Any) -> None:
-    if max_cycles is not None and (isinstance(max_cycles, bool) or int(max_cycles) != max_cycles or max_cycles < 1):
+    """``None`` or a whole number >= 1 (``10.0`` is accepted; NaN, inf, strings and bools are not)."""
+    if max_cycles is None:
+        return
+    try:
+        whole = not isinstance(max_cycles, bool) and int(max_cycles) == max_cycles and max_cycles >= 1
+    except (TypeError, ValueError, OverflowError):  # "10", NaN, inf: int() cannot take them
+        whole = False
+    if not whole:
         raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
 
 

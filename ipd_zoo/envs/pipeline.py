@@ -161,10 +161,24 @@ class StepPipeline:
         """Measure ``mu`` ``(K, A)`` (the learner's deterministic actions on ``obs``) and decide.
 
         Call it before the task moves: ``obs`` is ``s_t``, the observation ``mu`` answers.
+        Views that step the task in between call :meth:`measure` and :meth:`decide` instead.
+        """
+        return self.decide(self.measure(obs, mu, supplied))
+
+    def measure(
+        self, obs: np.ndarray, mu: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The peers' actions ``(M, K, A)`` on ``obs`` and their distances ``(K, M)`` to ``mu``.
+
+        Changes no state, so a view can measure, step the task, and only then :meth:`decide`:
+        a step refused here (a peer that fails or gives non-finite actions, a distance that
+        overflows) or by the task leaves the episode's statistics as they were.
+
+        :returns: ``None`` when there are no peers.
+        :raises ValueError: naming the peer whose action or distance is not finite.
         """
         if not self.num_peers:
-            self.constraint.step(None)
-            return self._no_peers
+            return None
         forward = self._forward
         actions = forward(obs) if forward is not None else self.peer_actions(obs, supplied)  # (M, K, A)
         diff = actions - mu  # a fresh array: the reductions below may work in it
@@ -175,6 +189,18 @@ class StepPipeline:
             np.sqrt(distances, out=distances)
         else:
             distances = np.add.reduce(np.abs(diff, out=diff), axis=2).T
+        # A NaN or infinite peer action, or one so large that its distance overflows, would
+        # make U_t NaN or inf for the rest of the episode, silently: refuse it instead.
+        if np.count_nonzero(np.isfinite(distances)) != distances.size:
+            _raise_not_finite(actions, distances)
+        return actions, distances
+
+    def decide(self, measured: tuple[np.ndarray, np.ndarray] | None) -> StepResult:
+        """Account for what :meth:`measure` returned and decide termination (the state changes here)."""
+        if measured is None:
+            self.constraint.step(None)
+            return self._no_peers
+        actions, distances = measured
         decided = self.constraint.step(distances)
         terminated = decided.terminated if self._enforce else self._never
         return StepResult(
@@ -197,6 +223,20 @@ class StepPipeline:
             raise ValueError(f"a peer failed on observations of shape {probe.shape}: {exc}") from exc
         if out.shape != (len(self._group), 2, self.act_dim):
             raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
+
+
+def _raise_not_finite(actions: np.ndarray, distances: np.ndarray) -> None:
+    """Raise a ``ValueError`` naming the first peer whose action or distance is not finite."""
+    bad = ~np.isfinite(distances)  # (K, M)
+    j = int(np.flatnonzero(bad.any(axis=0))[0])
+    k = int(np.flatnonzero(bad[:, j])[0])
+    action = actions[j, k]
+    if not np.isfinite(action).all():
+        raise ValueError(f"peer_{j} returned NaN or infinite actions: {action}")
+    raise ValueError(
+        f"peer_{j}'s distance to the learner overflowed to {distances[k, j]} (its action {action} is too "
+        "large to compare): a peer must return actions on the task's scale"
+    )
 
 
 class LearnerActionSource:
@@ -222,26 +262,47 @@ class LearnerActionSource:
         self.set_policy(learner_policy)
 
     def set_policy(self, learner_policy: Callable[[np.ndarray], Any] | str | None) -> None:
-        if learner_policy is not None and learner_policy != EXECUTED and not callable(learner_policy):
+        """Set (or with ``None`` clear) the policy; ``"executed"`` compares the executed action on purpose.
+
+        :raises TypeError: for anything else, naming what was given (an array is not a policy).
+        """
+        # isinstance first: comparing an array with a string is elementwise (an ambiguous truth value)
+        if isinstance(learner_policy, str):
+            if learner_policy != EXECUTED:
+                raise ValueError(
+                    f"learner_policy={learner_policy!r} is not a policy; the only string it takes is {EXECUTED!r}"
+                )
+        elif learner_policy is not None and not callable(learner_policy):
+            hint = (
+                "; to compare a fixed action pass it as step(..., deterministic_action=...)"
+                if isinstance(learner_policy, (np.ndarray, list, tuple)) or hasattr(learner_policy, "__array__")
+                else ""
+            )
             raise TypeError(
                 f"learner_policy must be a callable obs -> deterministic action, 'executed' or None, "
-                f"got {type(learner_policy).__name__}"
+                f"got {type(learner_policy).__name__}{hint}"
             )
         self.policy = learner_policy
+        #: the function to call on ``s_t``, or ``None`` (decided here, not per step)
+        self._call = learner_policy if callable(learner_policy) else None
 
-    def resolve(self, executed: np.ndarray, obs: np.ndarray, explicit: np.ndarray | None) -> np.ndarray | None:
+    def resolve(self, executed: np.ndarray, obs: np.ndarray, explicit: np.ndarray | None) -> Any:
         """The action to compare, or ``None`` when it must be the executed one.
 
         ``explicit`` and the pending action are already checked; what the policy returns is
-        returned raw for the view to check.
+        returned raw for the view to check (``None`` or a tuple that is more than an action is refused).
         """
         if explicit is not None:
             return explicit
         if self.pending is not None:
             return self.pending
+        call = self._call
+        if call is not None:
+            out = call(obs)
+            if out is None or type(out) is tuple:  # rare: checked here, where the message can say why
+                out = _only_the_action(out)
+            return out
         policy = self.policy
-        if policy is not None and policy != EXECUTED:
-            return np.asarray(policy(obs))
         if policy is None and self.num_peers and not self._warned:
             self._warned = True
             warnings.warn(
@@ -253,6 +314,20 @@ class LearnerActionSource:
                 stacklevel=4,
             )
         return None
+
+
+def _only_the_action(out: tuple | None) -> tuple:
+    """What a ``learner_policy`` returned when it is ``None`` or a tuple: a tuple of plain numbers
+    is an action; anything else is refused, saying why (SB3's ``predict`` returns
+    ``(action, state)``, which numpy would only report as a ragged array)."""
+    if out is None:
+        raise TypeError("learner_policy returned None; it must return the deterministic action for obs")
+    if all(isinstance(x, (int, float, np.number)) and not isinstance(x, bool) for x in out):
+        return out
+    raise TypeError(
+        f"learner_policy returned a tuple of {len(out)}; pass a function returning only the action, "
+        "e.g. lambda obs: model.predict(obs, deterministic=True)[0]"
+    )
 
 
 def resolve_peers(peers: Any, task_id: str | None) -> list[Any]:

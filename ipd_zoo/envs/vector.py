@@ -21,7 +21,7 @@ from gymnasium.vector import AutoresetMode
 
 from ..core.constraint import ConstraintSpec, VoteRule
 from ..peers import ExternalPeer
-from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
+from .checks import as_array, check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .infos import vector_infos
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .split_vector import SplitVectorEnv
@@ -168,7 +168,7 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
 
     def set_deterministic_actions(self, actions: Any) -> None:
         """The learner's deterministic actions ``(K, A)`` for the next ``step`` (then forgotten)."""
-        self._learner_action.pending = self._check_mu(np.asarray(actions), "deterministic actions")
+        self._learner_action.pending = self._check_mu(actions, "deterministic actions")
 
     def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
         """``policy(obs) -> deterministic actions``, ``(K, obs_dim) -> (K, A)``, called on ``s_t``."""
@@ -178,18 +178,18 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         """Step all copies. ``deterministic_actions`` (see the class doc) is what is compared."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        actions = np.asarray(actions)
+        actions = as_array(actions, "actions")  # converted once: the checked array is what steps
         executed = self._check_actions(actions)
-        explicit = None if deterministic_actions is None else self._check_mu(np.asarray(deterministic_actions), "deterministic_actions")
+        explicit = None if deterministic_actions is None else self._check_mu(deterministic_actions, "deterministic_actions")
         mu = self._learner_action.resolve(executed, self._obs, explicit)
         if mu is None:
             mu = executed
         elif explicit is None and mu is not self._learner_action.pending:
             mu = self._check_mu(mu, "learner_policy's actions")
-        result = self._pipeline.step(self._obs, mu)
-        self._learner_action.pending = None
-
+        measured = self._pipeline.measure(self._obs, mu)  # may refuse the step; changes nothing
         obs, rewards, task_terminated, truncated, infos = self.envs.step(actions)
+        result = self._pipeline.decide(measured)  # counted only once the copies have stepped
+        self._learner_action.pending = None
         fired = result.terminated
         terminated = task_terminated | fired
         # count_nonzero is the cheapest "any" on a small bool array; most steps end nothing, and

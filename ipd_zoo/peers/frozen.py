@@ -282,6 +282,10 @@ def mlp_layers_from_torch(module: Any) -> tuple[list, list, list] | None:
 
 
 # ---------------------------------------------------------------------- other peer kinds
+class PeerOutputError(TypeError):
+    """A peer's output could not be read as actions (the message says why; the group names the peer)."""
+
+
 class CallablePeer:
     """Wraps a user callable ``(B, obs_dim) -> (B, act_dim)`` (also used for torch modules)."""
 
@@ -290,7 +294,14 @@ class CallablePeer:
         self.name = name or getattr(fn, "__name__", type(fn).__name__)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return np.asarray(self.fn(obs), dtype=np.float64)
+        out = self.fn(obs)
+        try:
+            return np.asarray(out, dtype=np.float64)
+        except (TypeError, ValueError) as exc:  # strings, None, an (action, state) tuple...
+            raise PeerOutputError(
+                f"returned actions that are not an array of numbers ({type(out).__name__}: {exc}); "
+                "a peer must return a (B, act_dim) array of floats"
+            ) from None
 
     def __repr__(self) -> str:
         return f"CallablePeer({self.name})"
@@ -529,7 +540,12 @@ class PeerGroup:
         for idx, stack in self._stacks:
             out[idx] = stack(obs)
         for j in self._singles:
-            actions = np.asarray(self.peers[j](obs), dtype=np.float64)
+            try:
+                actions = np.asarray(self.peers[j](obs), dtype=np.float64)
+            except PeerOutputError as exc:
+                raise ValueError(f"peer_{j} {exc}") from None
+            except Exception as exc:  # the user's own code failed: say which peer, keep the cause chained
+                raise ValueError(f"peer_{j} failed on observations of shape {obs.shape}: {type(exc).__name__}: {exc}") from exc
             if actions.shape != (batch, self.act_dim):
                 raise ValueError(
                     f"peer_{j} returned actions of shape {actions.shape} for {batch} observations, "
