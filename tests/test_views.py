@@ -194,16 +194,45 @@ def test_no_warning_without_peers_and_a_warning_for_a_useless_threshold(tiny):
         parallel_env(tiny(), [lambda obs: obs])
 
 
-def test_reset_and_step_infos_have_the_same_keys(peers_for):
+def _types(info: dict) -> dict:
+    """Each value's type, and for arrays their dtype and shape too (what a spec is built from)."""
+    return {
+        key: (type(value), value.dtype, value.shape) if isinstance(value, np.ndarray) else type(value)
+        for key, value in info.items()
+        if not isinstance(value, dict)
+    } | {key: _types(value) for key, value in info.items() if isinstance(value, dict)}
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, list], ids=["float32", "float64", "list"])
+def test_reset_and_step_infos_have_the_same_keys_and_types(peers_for, dtype):
+    """Hopper's ``reward_ctrl`` follows the action's dtype; every view gives it (and every other
+    key) the same type at reset and at each step, whatever the caller's action is."""
+    peers = peers_for(HOPPER, 2)
+    action = [0.1, -0.2, 0.3] if dtype is list else np.array([0.1, -0.2, 0.3], dtype=dtype)
     for kwargs in (dict(), dict(peers_as_agents=False)):
-        par = parallel_env(HOPPER, peers_for(HOPPER, 2), threshold=0.5, learner_policy="executed", **kwargs)
+        par = parallel_env(HOPPER, peers, threshold=0.5, learner_policy="executed", **kwargs)
         _, reset_infos = par.reset(seed=0)
-        _, _, _, _, step_infos = par.step({LEARNER: np.zeros(3)})
+        _, _, _, _, step_infos = par.step({LEARNER: action})
         assert set(reset_infos) == set(step_infos) == set(par.possible_agents)
         for agent in par.possible_agents:
-            assert set(reset_infos[agent]) == set(step_infos[agent]), agent
-            for key, value in step_infos[agent].items():  # same kind of value (dtype width may follow the action's)
-                assert np.asarray(reset_infos[agent][key]).dtype.kind == np.asarray(value).dtype.kind, (agent, key)
+            assert _types(reset_infos[agent]) == _types(step_infos[agent]), agent
+        assert type(step_infos[LEARNER]["reward_ctrl"]) is np.float64
+        par.close()
+    aec = env(HOPPER, peers, threshold=0.5, learner_policy="executed")
+    aec.reset(seed=0)
+    reset_types = {agent: _types(aec.infos[agent]) for agent in aec.agents}
+    for agent in aec.agent_iter(3):  # peer_0, peer_1, then the learner moves the task
+        aec.step(action if agent == LEARNER else None)
+    assert {agent: _types(aec.infos[agent]) for agent in aec.agents} == reset_types
+    single = learner_env(HOPPER, peers, threshold=0.5, learner_policy="executed")
+    _, reset_info = single.reset(seed=0)
+    assert _types(single.step(action)[4]) == _types(reset_info)
+    vec = SocialInfluenceVectorEnv(make_vector_task(HOPPER, 2), peers, threshold=0.5, learner_policy="executed")
+    _, vec_reset = vec.reset(seed=0)
+    _, _, _, _, vec_step = vec.step(np.array([action] * 2, dtype=None if dtype is list else dtype))
+    shared = set(vec_reset) & set(vec_step)
+    assert shared >= {"x_position", "z_distance_from_origin"}
+    assert {key: _types(vec_reset)[key] for key in shared} == {key: _types(vec_step)[key] for key in shared}
 
 
 def test_peer_action_in_infos_is_the_frozen_peers_own(peers_for):

@@ -11,9 +11,11 @@ Per-agent views (ParallelEnv, AEC):
   into ``infos["learner"]["peers"]`` as arrays: ``distance`` ``(M,)``, ``uniqueness`` ``(M,)``,
   ``vote`` ``(M,)`` and ``action`` ``(M, A)``.
 
-Reset infos carry the same keys as step infos (placeholders: ``inf`` distances and
-uniqueness, as nothing has been measured yet; no votes; the task's step-only keys as zeros), so libraries that build specs
-from the first info (TorchRL) see one shape.
+Reset infos carry the same keys as step infos, of the same types (placeholders: ``inf``
+distances and uniqueness, as nothing has been measured yet; no votes; the task's step-only
+keys as zeros), so libraries that build specs from the first info (TorchRL) see one shape.
+Task values whose type follows the action's dtype (Hopper's ``reward_ctrl``) are float64
+numpy scalars at reset and at every step, whatever dtype the action had.
 """
 
 from __future__ import annotations
@@ -37,8 +39,15 @@ __all__ = [
 ]
 
 
-def learner_info(task_info: Mapping[str, Any], result: StepResult, k: int, task_terminated: bool) -> dict[str, Any]:
+def learner_info(
+    task_info: Mapping[str, Any], result: StepResult, k: int, task_terminated: bool, widen: Sequence[str] = ()
+) -> dict[str, Any]:
+    """The learner's step info: the task's, with the keys ``widen`` names as float64 (see
+    :func:`~ipd_zoo.envs.tasks.probe_step_info`), plus the constraint's figures of episode ``k``."""
     info = dict(task_info)
+    for key in widen:  # only the few keys whose type follows the action's dtype
+        if key in info:
+            info[key] = _float64(info[key])
     # ``.item`` gives the Python float / bool directly (one call instead of index + convert)
     info["uniqueness"] = result.uniqueness.item(k)
     info["constraint_terminated"] = result.terminated.item(k)
@@ -70,9 +79,12 @@ def peers_summary(result: StepResult, k: int) -> dict[str, np.ndarray]:
     }
 
 
-def reset_learner_info(task_info: Mapping[str, Any], step_keys: Mapping[str, Any]) -> dict[str, Any]:
-    """The learner's reset info with every step key: the task's step-only keys as zeros."""
-    info = {key: _zero_like(value) for key, value in step_keys.items()}
+def reset_learner_info(
+    task_info: Mapping[str, Any], step_keys: Mapping[str, Any], widen: Sequence[str] = ()
+) -> dict[str, Any]:
+    """The learner's reset info with every step key: the task's step-only keys as zeros, of
+    the type the step gives them (``widen`` as in :func:`learner_info`)."""
+    info = {key: _float64(0.0) if key in widen else _zero_like(value) for key, value in step_keys.items()}
     info.update(task_info)
     info["uniqueness"] = math.inf  # nothing measured yet (and with no peers, never)
     info["constraint_terminated"] = False
@@ -123,6 +135,9 @@ def vector_infos(infos: dict[str, Any], result: StepResult, task_terminated: np.
     infos["peer_vote"] = result.votes.copy()
     infos["peer_action"] = result.peer_actions.transpose(1, 0, 2).copy()
     return infos
+
+
+_float64 = np.float64
 
 
 def _zero_like(value: Any) -> Any:

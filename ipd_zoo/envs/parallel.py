@@ -137,7 +137,7 @@ class SocialInfluenceEnv(ParallelEnv):
         self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=False)
 
         self._declare_agents(obs_space, act_space)
-        self._step_keys = probe_step_info(self.task)
+        self._step_keys, self._widen = probe_step_info(self.task)
         self._act_shape = (self.act_dim,)
         self.agents: list[str] = []
         #: ``s_t`` as a ``(1, obs_dim)`` row, our own copy (the peers take batches)
@@ -187,7 +187,7 @@ class SocialInfluenceEnv(ParallelEnv):
         self._t = 0
         self.agents = self.possible_agents[:]
         observations = dict.fromkeys(self.agents, obs)
-        learner = packing.reset_learner_info(task_info, self._step_keys)
+        learner = packing.reset_learner_info(task_info, self._step_keys, self._widen)
         supplied = {j: np.full((1, self.act_dim), np.nan) for j in self._external_names.values()}
         peer_actions = self._pipeline.peer_actions(self._obs_row, supplied)[:, 0]
         if self.peers_as_agents:
@@ -250,7 +250,7 @@ class SocialInfluenceEnv(ParallelEnv):
         rewards[LEARNER] = reward
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        learner = packing.learner_info(task_info, result, 0, task_terminated)
+        learner = packing.learner_info(task_info, result, 0, task_terminated, self._widen)
         if self.peers_as_agents:
             infos = packing.peer_infos(self.peer_agents, result, 0) if self.num_peers else {}
         else:

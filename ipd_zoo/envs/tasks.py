@@ -27,19 +27,35 @@ def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> 
     raise TypeError(f"task must be a Gymnasium id or a zero-argument factory, got {type(task).__name__}")
 
 
-def probe_step_info(task: gym.Env) -> dict[str, Any]:
-    """The keys (and example values) of ``task.step``'s info, from one step of a throw-away reset.
+def probe_step_info(task: gym.Env) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The keys (and example values) of ``task.step``'s info, and the keys whose type follows
+    the action's dtype, from throw-away steps.
 
-    Views fill the step-only keys at reset so reset and step infos have the same keys. The
-    probe reseeds nothing the caller relies on: every view resets the task before use.
+    Views fill the step-only keys at reset so reset and step infos have the same keys. Some
+    values are computed from the action (Hopper's ``reward_ctrl`` is float32 for a float32
+    action, float64 for a float64 one): probing with both dtypes finds them, and the views
+    give those keys as float64 at reset and at every step. The probe reseeds nothing the
+    caller relies on: every view resets the task before use.
+
+    :returns: ``(example info, keys to give as float64)``.
     """
     space = task.action_space
-    if isinstance(space, gym.spaces.Box):
-        low = np.where(np.isfinite(space.low), space.low, -1.0)
-        high = np.where(np.isfinite(space.high), space.high, 1.0)
-        action = ((low + high) / 2).astype(space.dtype)
-    else:
-        action = space.sample()
+    if not isinstance(space, gym.spaces.Box):
+        info = _probe(task, space.sample())
+        return info, ()
+    low = np.where(np.isfinite(space.low), space.low, -1.0)
+    high = np.where(np.isfinite(space.high), space.high, 1.0)
+    middle = (low + high) / 2
+    infos = [_probe(task, middle.astype(dtype)) for dtype in (space.dtype, np.float32, np.float64)]
+    narrow = tuple(
+        key
+        for key in infos[0]
+        if any(isinstance(info.get(key), np.floating) and type(info.get(key)) is not np.float64 for info in infos)
+    )
+    return infos[0], narrow
+
+
+def _probe(task: gym.Env, action: Any) -> dict[str, Any]:
     try:
         task.reset()
         _, _, _, _, info = task.step(action)
