@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 from ipd_zoo import LEARNER, env, parallel_env
 
@@ -126,3 +126,34 @@ def test_whole_episode_determinism(task, threshold, max_steps, peers_for):
             assert tr[-1][3][LEARNER] and not tr[-1][5][LEARNER]["task_terminated"]
     env1.close()
     env2.close()
+
+
+# ---------------------------------------------------------------------- rendering
+def _gl_works() -> bool:
+    from agents.reporting import rendering  # picks an off-screen MUJOCO_GL backend if none is set
+
+    try:
+        rendering.check_gl()
+    except rendering.RenderError:
+        return False
+    return True
+
+
+@pytest.mark.slow  # ~10 s: five envs, twenty frames
+@pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
+def test_pettingzoo_render_test_passes_headless(peers_for, monkeypatch):
+    """PettingZoo's render_test asks for render_mode="human" first: with no display the env
+    accepts it and opens no window (render() is None), then every advertised mode renders."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    peers = peers_for("Hopper-v5", 1)
+
+    def make(render_mode=None):
+        return env("Hopper-v5", peers, threshold=0.5, learner_policy="executed", render_mode=render_mode)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="render_mode='human' but there is no display")
+        render_test(make)
+    probe = make()
+    assert "human" in probe.metadata["render_modes"]  # so render_test above exercised it
+    probe.close()

@@ -273,14 +273,21 @@ def test_max_cycles_follows_pettingzoo(peers_for):
         parallel_env(HOPPER, peers, max_cycles=0, **kwargs)
 
 
-def test_render_takes_any_arguments_and_human_needs_a_display(monkeypatch):
+def test_render_takes_any_arguments_and_human_falls_back_without_a_display(monkeypatch):
     par = parallel_env(HOPPER)
     assert par.render("rgb_array") is None  # no render mode was asked for: nothing to draw
-    assert "human" not in par.metadata["render_modes"] or "DISPLAY" in __import__("os").environ
+    assert "human" in par.metadata["render_modes"]  # accepted everywhere (headless: no window)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    with pytest.raises(ValueError, match="render_mode='human' needs a display"):
-        parallel_env(HOPPER, render_mode="human")
+    with pytest.warns(UserWarning, match="render_mode='human' but there is no display .*no window will open"):
+        human = parallel_env(HOPPER, render_mode="human")
+    assert human.render_mode == "human" and human.task.render_mode is None  # MuJoCo opens no window
+    human.reset(seed=0)
+    human.step({LEARNER: np.zeros(3)})
+    assert human.render() is None
+    with pytest.warns(UserWarning, match="no display"):
+        single = learner_env(HOPPER, render_mode="human")
+    assert single.render_mode == "human" and single.render() is None
 
 
 def test_returned_observations_are_not_the_envs_state(tiny, obs_peer):

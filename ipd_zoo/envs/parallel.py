@@ -11,6 +11,7 @@ shared with every other view.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any, Callable, Mapping, Sequence
 
 import gymnasium
@@ -57,8 +58,8 @@ class SocialInfluenceEnv(ParallelEnv):
     ``learner_policy``       ``fn(obs) -> deterministic action`` the env calls on ``s_t``, or
                              ``"executed"`` to compare the executed action on purpose
     ``max_cycles``           episode limit in learner steps (a truncation), on top of the task's own
-    ``render_mode``          passed to the task (``"rgb_array"``, ``"depth_array"``; ``"human"``
-                             needs a display)
+    ``render_mode``          passed to the task (``"rgb_array"``, ``"depth_array"``, ``"human"``);
+                             ``"human"`` with no display warns and opens no window
     ``**task_kwargs``        passed to ``gymnasium.make``
     =======================  ====================================================================
 
@@ -112,15 +113,16 @@ class SocialInfluenceEnv(ParallelEnv):
             enforce=enforce,
         )
         _check_max_cycles(max_cycles)
-        _check_render_mode(render_mode)
+        task_render_mode = _task_render_mode(render_mode)
         peers = resolve_peers(peers, task if isinstance(task, str) else None)
         if not peers_as_agents and any(isinstance(p, ExternalPeer) for p in peers):
             raise ValueError("peers_as_agents=False needs every peer held by the env (no ExternalPeer)")
         spec.check_peers(len(peers))  # before building anything heavy
         self.spec = spec
-        self.task = make_task(task, render_mode=render_mode, **task_kwargs)
+        self.task = make_task(task, render_mode=task_render_mode, **task_kwargs)
         self.task_id = task if isinstance(task, str) else getattr(self.task.spec, "id", None)
-        self.render_mode = self.task.render_mode
+        # "human" without a display is kept as asked (no window, render() gives None)
+        self.render_mode = render_mode if render_mode == "human" else self.task.render_mode
         self.metadata = _metadata(self.task)
 
         obs_space, act_space = self.task.observation_space, self.task.action_space
@@ -275,6 +277,8 @@ class SocialInfluenceEnv(ParallelEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("render() was called without a render_mode; pass render_mode='rgb_array'")
             return None
+        if self.task.render_mode is None:  # "human" with no display: no window to draw in
+            return None
         return self.task.render()
 
     def close(self) -> None:
@@ -332,21 +336,25 @@ def _has_display() -> bool:
     return os.name != "posix" or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _check_render_mode(render_mode: str | None) -> None:
+def _task_render_mode(render_mode: str | None) -> str | None:
+    """The render mode to build the task with: ``render_mode``, except ``"human"`` with no
+    display, which gets ``None`` and a warning (MuJoCo would abort the process opening a
+    window); the env then renders nothing and ``render()`` returns ``None``, as "human" does."""
     if render_mode == "human" and not _has_display():
-        raise ValueError(
-            "render_mode='human' needs a display (DISPLAY is not set); use render_mode='rgb_array' "
-            "and save the frames, or run under a display server"
+        warnings.warn(
+            "render_mode='human' but there is no display (DISPLAY is not set): no window will open and "
+            "render() returns None; use render_mode='rgb_array' to get frames",
+            UserWarning,
+            stacklevel=4,
         )
+        return None
+    return render_mode
 
 
 def _metadata(task: Any) -> dict[str, Any]:
     meta = dict(SocialInfluenceEnv.metadata)
     task_meta = getattr(task, "metadata", {}) or {}
-    modes = list(task_meta.get("render_modes", ["rgb_array"]))
-    if not _has_display():
-        modes = [m for m in modes if m != "human"]  # advertise only what can work here
-    meta["render_modes"] = modes
+    meta["render_modes"] = list(task_meta.get("render_modes", ["rgb_array"]))  # "human" works headless too (no window)
     meta["render_fps"] = task_meta.get("render_fps", 30)
     return meta
 
