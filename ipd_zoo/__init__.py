@@ -32,6 +32,7 @@ from .envs import (
     env,
     learner_env,
     make_vector_task,
+    paired_action_space,
     parallel_env,
     register_learner_env,
 )
@@ -64,6 +65,7 @@ __all__ = [
     "env",
     "learner_env",
     "make_vector_task",
+    "paired_action_space",
     "parallel_env",
     "register_learner_env",
     "population_distance",

@@ -13,7 +13,7 @@
 
 from .aec import SocialInfluenceAECEnv, env
 from .learner import LearnerEnv, learner_env
-from .parallel import LEARNER, SocialInfluenceEnv, parallel_env
+from .parallel import LEARNER, SocialInfluenceEnv, paired_action_space, parallel_env
 from .pipeline import EXECUTED, StepPipeline, StepResult
 from .registration import register_all, register_learner_env
 from .split_vector import SplitVectorEnv
@@ -36,6 +36,7 @@ __all__ = [
     "learner_env",
     "make_task",
     "make_vector_task",
+    "paired_action_space",
     "parallel_env",
     "register_learner_env",
 ]

@@ -26,10 +26,13 @@ from .checks import check_box_action, check_discrete_action, check_probabilities
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .tasks import make_task, probe_step_info
 
-__all__ = ["SocialInfluenceEnv", "parallel_env", "LEARNER"]
+__all__ = ["SocialInfluenceEnv", "parallel_env", "paired_action_space", "LEARNER"]
 
 LEARNER = "learner"
 _LEARNER_ACTION = f"{LEARNER}'s action"  # the checks' label, built once rather than per step
+_PAIRED_ALONE = (
+    "paired_action=True: the deterministic action is the second half of the learner's action; do not also use {what}"
+)
 
 
 class SocialInfluenceEnv(ParallelEnv):
@@ -57,6 +60,11 @@ class SocialInfluenceEnv(ParallelEnv):
                              ``infos["learner"]["peers"]`` (for libraries that train every agent)
     ``learner_policy``       ``fn(obs) -> deterministic action`` the env calls on ``s_t``, or
                              ``"executed"`` to compare the executed action on purpose
+    ``paired_action``        ``True``: the learner's action carries its deterministic action with
+                             it, ``[executed, deterministic]``, in a Box twice the task's width
+                             (see :func:`paired_action_space`); the first half steps the task, the
+                             second is compared with the peers. For libraries whose envs run in
+                             other processes, where no ``learner_policy`` can follow the weights
     ``max_cycles``           episode limit in learner steps (a truncation), on top of the task's own
     ``render_mode``          passed to the task (``"rgb_array"``, ``"depth_array"``, ``"human"``);
                              ``"human"`` with no display warns and opens no window
@@ -98,6 +106,7 @@ class SocialInfluenceEnv(ParallelEnv):
         enforce: bool | None = None,
         peers_as_agents: bool = True,
         learner_policy: Callable[[np.ndarray], Any] | str | None = None,
+        paired_action: bool = False,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         **task_kwargs: Any,
@@ -138,20 +147,27 @@ class SocialInfluenceEnv(ParallelEnv):
         self.max_cycles = None if max_cycles is None else int(max_cycles)
         self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=False)
 
-        self._declare_agents(obs_space, act_space)
+        if paired_action and self.discrete:
+            raise ValueError("paired_action=True needs a Box action space (a Discrete task's deterministic action is its probabilities)")
+        if paired_action and learner_policy is not None:
+            raise ValueError(_PAIRED_ALONE.format(what="learner_policy"))
+        self._declare_agents(obs_space, paired_action_space(act_space) if paired_action else act_space)
         self._step_keys, self._widen = probe_step_info(self.task)
         self._act_shape = (self.act_dim,)
+        #: the learner's action shape in paired mode, ``(2 A,)``; ``None`` otherwise
+        self._paired = (2 * self.act_dim,) if paired_action else None
         self.agents: list[str] = []
         #: ``s_t`` as a ``(1, obs_dim)`` row, our own copy (the peers take batches)
         self._obs_row: np.ndarray | None = None
         self._t = 0
 
-    def _declare_agents(self, obs_space: spaces.Space, act_space: spaces.Space) -> None:
+    def _declare_agents(self, obs_space: spaces.Space, learner_space: spaces.Space) -> None:
         """Agent names and their spaces, one cached object each (PettingZoo checks identity)."""
         self.peer_agents = [f"peer_{j}" for j in range(self.num_peers)]
         self.possible_agents = [LEARNER] + (self.peer_agents if self.peers_as_agents else [])
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
-        self._act_spaces = {a: act_space for a in self.possible_agents}
+        self._act_spaces = {a: self.task.action_space for a in self.possible_agents}
+        self._act_spaces[LEARNER] = learner_space  # the task's, or in paired mode twice as wide
         self._known = set(self._obs_spaces) | set(self.peer_agents)
         self._external_names = {self.peer_agents[j]: j for j in np.flatnonzero(self._pipeline.external)}
         self.state_space = obs_space
@@ -173,11 +189,15 @@ class SocialInfluenceEnv(ParallelEnv):
     # ------------------------------------------------------------------ the learner's action
     def set_deterministic_action(self, action: Any) -> None:
         """Give the learner's deterministic action for the next ``step`` (then forgotten)."""
+        if self._paired is not None:
+            raise ValueError(_PAIRED_ALONE.format(what="set_deterministic_action"))
         self._learner_action.pending = self._check_mu(action, "deterministic action")
 
     def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
         """``policy(obs) -> deterministic action``, called by the env on ``s_t`` at every step
         (``"executed"``: compare the executed action on purpose; ``None``: no policy)."""
+        if self._paired is not None and policy is not None:
+            raise ValueError(_PAIRED_ALONE.format(what="a learner_policy"))
         self._learner_action.set_policy(policy)
 
     # ------------------------------------------------------------------ episode
@@ -213,13 +233,18 @@ class SocialInfluenceEnv(ParallelEnv):
             explicit = (
                 None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
             )
-        else:  # the Box checks inline: this runs every step
+        elif self._paired is None:  # the Box checks inline: this runs every step
             executed = check_box_action(action, self._act_shape, _LEARNER_ACTION)
             explicit = (
                 None
                 if deterministic_action is None
                 else check_box_action(deterministic_action, self._act_shape, "deterministic action")
             )
+        else:  # paired_action: [executed, deterministic], checked as one array, then split
+            if deterministic_action is not None:
+                raise ValueError(_PAIRED_ALONE.format(what="deterministic_action="))
+            both = check_box_action(action, self._paired, _LEARNER_ACTION)
+            executed, explicit = both[: self.act_dim], both[self.act_dim :]
         supplied = self._supplied_peer_actions(actions) if len(actions) > 1 or self._external_names else None
         row = self._obs_row
         source = self._learner_action
@@ -357,6 +382,23 @@ def _metadata(task: Any) -> dict[str, Any]:
     meta["render_modes"] = list(task_meta.get("render_modes", ["rgb_array"]))  # "human" works headless too (no window)
     meta["render_fps"] = task_meta.get("render_fps", 30)
     return meta
+
+
+def paired_action_space(task_space: spaces.Box) -> spaces.Box:
+    """The learner's action space in ``paired_action`` mode: ``[executed, deterministic]``.
+
+    A Box of shape ``(2 A,)`` whose two halves each have the task's bounds and dtype. The
+    first half is the action executed in the task, the second the learner's deterministic
+    action on the same observation (e.g. its policy's mean), which the peers are compared with.
+
+    :param task_space: the task's 1-D Box action space.
+    """
+    return spaces.Box(
+        low=np.concatenate([task_space.low, task_space.low]),
+        high=np.concatenate([task_space.high, task_space.high]),
+        dtype=task_space.dtype,
+    )
+
 
 
 def parallel_env(task: Any, peers: Sequence[Any] | str | os.PathLike = (), **kwargs: Any) -> SocialInfluenceEnv:
