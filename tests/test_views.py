@@ -383,3 +383,24 @@ def test_discrete_tasks_on_every_view():
     vec.set_deterministic_actions(np.array([[0.75, 0.25], [0.5, 0.5]]))
     _, _, _, _, info = vec.step(np.array([0, 1]))
     np.testing.assert_allclose(info["peer_distance"][:, 0], [0.0, 0.5])
+
+
+def test_gymnasium_make_without_importing_ipd_zoo_first():
+    """Issue 19 item 4. Gymnasium >= 1.0 loads no plugin entry points at import, so an id
+    can only be made without importing ipd-zoo through the ``ipd_zoo:`` module prefix;
+    this runs in a fresh interpreter that imports gymnasium alone."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gymnasium as gym, numpy as np\n"
+        "assert 'ipd_zoo' not in sys.modules\n"
+        "assert not hasattr(gym.envs.registration, 'load_plugin_envs')  # no plugin system to hook into\n"
+        "peer = lambda obs: np.zeros((len(obs), 3))\n"
+        "made = gym.make('ipd_zoo:ipd_zoo/Hopper-v5', peers=[peer], threshold=0.5, learner_policy='executed')\n"
+        "made.reset(seed=0)\n"
+        "print(made.step(np.zeros(3))[4]['peers']['distance'][0])\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "0.0"

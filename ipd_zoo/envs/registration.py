@@ -6,6 +6,11 @@
 ipd-zoo is imported gets one (``gymnasium.make("ipd_zoo:ipd_zoo/Hopper-v5", ...)`` imports it
 for you); call :func:`register_learner_env` for a task registered later.
 The task's own time limit applies inside, so these ids add none.
+
+Without importing ipd-zoo, only the ``"ipd_zoo:"`` prefix works: Gymnasium 1.0 removed the
+``gymnasium.envs`` plugin entry points that let an installed package register its ids at
+``import gymnasium``, and ipd-zoo needs Gymnasium >= 1.1, so a ``[project.entry-points]``
+table would never be read.
 """
 
 from __future__ import annotations
