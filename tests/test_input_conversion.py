@@ -93,15 +93,14 @@ def test_a_step_the_task_refuses_leaves_the_statistics_as_they_were(tiny, const_
     on its second step) leaves the running uniqueness, the pending deterministic action and the
     step counter as they were, so the next good step is the one that would have happened."""
     make = tiny()
-    calls = {"n": 0}
+    refuse = {"now": False}
 
     def fragile():
         task = make()
         step = task.step
 
         def step_or_fail(action):
-            calls["n"] += 1
-            if calls["n"] == 3:  # 1: the construction's probe, 2: the first step, 3: refused
+            if refuse["now"]:
                 raise RuntimeError("the task refused this step")
             return step(action)
 
@@ -112,8 +111,10 @@ def test_a_step_the_task_refuses_leaves_the_statistics_as_they_were(tiny, const_
     par.reset(seed=0)
     par.step({LEARNER: np.zeros(2)}, deterministic_action=[3.0, 4.0])  # d = 5
     par.set_deterministic_action([0.0, 1.0])  # d = 1, pending
+    refuse["now"] = True
     with pytest.raises(RuntimeError, match="the task refused this step"):
         par.step({LEARNER: np.zeros(2)})
+    refuse["now"] = False
     assert par._t == 1
     _, _, _, _, infos = par.step({LEARNER: np.zeros(2)})
     assert infos["peer_0"]["distance"] == 1.0  # the pending action survived the refused step
