@@ -20,7 +20,7 @@ _EXPORTS = {
     "get_method": "methods",
     "PPO": "ppo",
     "ActorCritic": "ppo",
-    "PPOConfig": "ppo",
+    "PPOConfig": "ppo_config",
     "bisector": "gradient_steps",
     "PopulationConfig": "training",
     "train_population": "training",

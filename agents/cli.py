@@ -14,15 +14,17 @@ import sys
 from contextlib import contextmanager
 from dataclasses import Field, fields
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 from ipd_zoo.store.population import MissingPopulationError, PopulationError
 
-from .reporting.summary import summary_table
+from .arguments import argparse_type, field_default, json_object
+from .extras import require
 from .reproduction.locks import LockedError
 from .training.config import PopulationConfig
-from .arguments import argparse_type, field_default, json_object
-from .training.run import PopulationRun
+
+if TYPE_CHECKING:
+    from .training.run import PopulationRun
 
 __all__ = ["build_parser", "main"]
 
@@ -119,6 +121,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: the arguments (default: ``sys.argv[1:]``).
     """
     config = PopulationConfig(**vars(build_parser().parse_args(argv)))
+    require(PROG, "train")  # after parsing, so --help answers without the extra
+    from .reporting.summary import summary_table
+    from .training.run import PopulationRun  # torch: only once the flags are parsed and the extra is there
+
     run: PopulationRun | None = None
     with _sigterm_interrupts():
         try:

@@ -19,8 +19,9 @@ from agents.extras import EXTRAS, missing, requirement_message
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-#: commands whose --help answers without torch today (the training CLIs import torch with their settings)
+#: every console script answers --help without its extra (the training ones: torch loads after parsing)
 LIGHT = ("ipd-watch", "ipd-report", "ipd-evaluate", "ipd-plot", "ipd-summarise")
+TRAINING = {"ipd-train-population": "train_population", "ipd-reproduce": "ipd-reproduce"}  # command -> its prog
 HIDDEN = sorted({m for modules in EXTRAS.values() for m in modules} | {"pygame"})
 
 RUN_HIDDEN = """
@@ -49,6 +50,24 @@ def test_help_needs_no_extra(command):
     done = _without_extras(command, "--help")
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"usage: {command}" in done.stdout
+
+
+@pytest.mark.parametrize("command", TRAINING)
+def test_training_help_needs_no_extra(command):
+    done = _without_extras(command, "--help")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"usage: {TRAINING[command]}" in done.stdout and "--seed" in done.stdout
+
+
+@pytest.mark.parametrize("command", TRAINING)
+def test_training_without_torch_is_one_line_naming_the_extra(command, tmp_path):
+    args = ["--out", str(tmp_path / "run")] + (["--tasks", "Hopper-v5"] if command == "ipd-reproduce" else [])
+    done = _without_extras(command, *args)
+    prog = TRAINING[command]
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines() == [
+        f"{prog}: error: {prog} needs torch, tqdm, tensorboard, threadpoolctl: pip install 'ipd-zoo[train]'"]
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(
@@ -104,8 +123,8 @@ def test_a_bare_install_answers_help_and_names_extras(bare_venv, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="agents/training imports torch with the run's settings (another area)")
-@pytest.mark.parametrize("command", ["ipd-train-population", "ipd-reproduce"])
+@pytest.mark.parametrize("command", list(TRAINING))
 def test_a_bare_install_answers_help_for_training(bare_venv, command):
     done = _installed(bare_venv, command, "--help")
     assert done.returncode == 0, done.stderr[-2000:]
+    assert f"usage: {TRAINING[command]}" in done.stdout

@@ -1,30 +1,49 @@
 """The paper's experiment as a grid of population runs on Ray (``ipd-reproduce``).
 
-* :mod:`.grid` - tasks x methods, budgets and presets, ``grid.json``;
+* :mod:`.grid` - tasks x methods (x sweep cells), budgets and presets, ``grid.json``;
 * :mod:`.runner` - one Ray task per population, resumable and retried;
 * :mod:`.locks` - one writer per population directory (``flock``);
 * :mod:`.progress` - status lines read from each population's ``metrics.csv``;
 * :mod:`.cli` - the command line.
 
-Ray is imported only when a grid runs (the ``grid`` extra).
+The names below are imported on first use (the runner brings in torch, Ray only when a grid
+runs: the ``grid`` extra), so ``ipd-reproduce --help`` and its checks need neither.
 """
 
-from .grid import BASELINE, PAPER_BUDGETS, PRESETS, Grid, GridError, Preset, resolve_grid
-from .locks import DirectoryLock, LockedError
-from .runner import GridRun, RayOptions, SetupError, population_finished
+from __future__ import annotations
 
-__all__ = [
-    "BASELINE",
-    "PAPER_BUDGETS",
-    "PRESETS",
-    "DirectoryLock",
-    "Grid",
-    "GridError",
-    "GridRun",
-    "LockedError",
-    "Preset",
-    "RayOptions",
-    "SetupError",
-    "population_finished",
-    "resolve_grid",
-]
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: Public names and the submodule each lives in.
+_EXPORTS = {
+    "BASELINE": "grid",
+    "PAPER_BUDGETS": "grid",
+    "PRESETS": "grid",
+    "DirectoryLock": "locks",
+    "Grid": "grid",
+    "GridError": "grid",
+    "GridRun": "runner",
+    "LockedError": "locks",
+    "Preset": "grid",
+    "RayOptions": "runner",
+    "SetupError": "runner",
+    "population_finished": "runner",
+    "resolve_grid": "grid",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value  # once found, an ordinary attribute
+    return value
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
+    from .grid import BASELINE, PAPER_BUDGETS, PRESETS, Grid, GridError, Preset, resolve_grid  # noqa: F401
+    from .locks import DirectoryLock, LockedError  # noqa: F401
+    from .runner import GridRun, RayOptions, SetupError, population_finished  # noqa: F401

@@ -8,10 +8,10 @@ from pathlib import Path
 from typing import Sequence
 
 from ..arguments import json_object
+from ..extras import require
 from ..methods import METHODS
 from ..training.config import parse_threshold
 from .grid import BASELINE, PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
-from .runner import INTERRUPTED, GridRun, RayOptions, SetupError
 
 __all__ = ["build_parser", "main"]
 
@@ -107,6 +107,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: the arguments (default: ``sys.argv[1:]``).
     """
     args = build_parser().parse_args(argv)
+    require(PROG, "train")  # after parsing, so --help answers without the extras; Ray is checked when it starts
+    from .runner import INTERRUPTED, GridRun, RayOptions, SetupError  # torch
+
     try:
         if args.tasks is None and not args.all:
             full = resolve_grid(PAPER_TASKS, tuple(METHODS), PAPER_MEMBERS)

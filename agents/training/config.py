@@ -17,7 +17,7 @@ import gymnasium as gym
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
 from ..methods import METHODS, Method, ShapingSettings, get_method
-from ..ppo import PPOConfig
+from ..ppo_config import PPOConfig
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
 
 __all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "parse_hidden", "parse_threshold", "parse_vote_rule"]

@@ -39,6 +39,7 @@ from .config import PopulationConfig
 from .metrics_log import MetricsLog
 from .progress import progress_bar
 from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
+from .seeds import member_seed
 from .selection import BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, default_threshold, store_checksum
 
@@ -49,11 +50,6 @@ __all__ = ["PopulationRun", "train_population", "member_seed"]
 
 #: Metrics also written to TensorBoard.
 TENSORBOARD_KEYS = ("episode_return_mean", "early_ratio", "uniqueness_mean", "sps", "entropy", "approx_kl")
-
-
-def member_seed(run_seed: int, index: int) -> int:
-    """The training seed of member ``index``: ``run_seed * 1000 + index``."""
-    return run_seed * 1000 + index
 
 
 class PopulationRun:
