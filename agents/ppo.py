@@ -157,6 +157,7 @@ class Rollout:
     episode_returns: list = field(default_factory=list)
     episode_lengths: list = field(default_factory=list)
     early_ends: int = 0  #: episodes the constraint ended
+    would_be_ends: int = 0  #: episodes in which the constraint's rule fired (enforced or only measured)
     uniqueness_sum: float = 0.0
     uniqueness_count: int = 0
 
@@ -178,6 +179,7 @@ class Rollout:
             "episode_length_mean": float(np.mean(self.episode_lengths)) if n else math.nan,
             "episodes": n,
             "early_ratio": self.early_ends / n if n else math.nan,
+            "would_be_early_ratio": self.would_be_ends / n if n else math.nan,
             "uniqueness_mean": self.uniqueness_sum / self.uniqueness_count if self.uniqueness_count else math.nan,
         }
 
@@ -236,6 +238,7 @@ class PPO:
         self.global_step = 0
         self._episode_return = np.zeros(config.num_envs)
         self._episode_length = np.zeros(config.num_envs, dtype=np.int64)
+        self._episode_violated = np.zeros(config.num_envs, dtype=bool)  # the constraint's rule fired this episode
         self._no_uniqueness = np.full(config.num_envs, np.nan)
         self._next_obs: np.ndarray | None = None
 
@@ -257,6 +260,7 @@ class PPO:
         self._next_obs = self._observe(obs)
         self._episode_return[:] = 0.0
         self._episode_length[:] = 0
+        self._episode_violated[:] = False
 
     # ------------------------------------------------------------------ one iteration
     def train_iteration(self) -> dict[str, float]:
@@ -340,14 +344,21 @@ class PPO:
     def _track_episodes(self, batch: Rollout, reward: np.ndarray, done: np.ndarray, infos: dict) -> None:
         self._episode_return += reward
         self._episode_length += 1
+        violated = infos.get("constraint_violated")
+        if violated is not None:
+            self._episode_violated |= violated
         if done.any():
             batch.episode_returns.extend(self._episode_return[done].tolist())
             batch.episode_lengths.extend(self._episode_length[done].tolist())
             ended_by_constraint = infos.get("constraint_terminated")
             if ended_by_constraint is not None:
                 batch.early_ends += int((ended_by_constraint & done).sum())
+            # Would the constraint have ended it? An enforced rule ends the episode where it fires,
+            # so for IPD this equals early_ends; for WSR and TNB it is what enforcing would do.
+            batch.would_be_ends += int((self._episode_violated & done).sum())
             self._episode_return[done] = 0.0
             self._episode_length[done] = 0
+            self._episode_violated[done] = False
 
     # ------------------------------------------------------------------ the update
     def update(self, batch: Rollout, clip: float) -> dict[str, float]:

@@ -23,6 +23,7 @@ __all__ = [
     "checkpoint_bytes",
     "save_checkpoint",
     "load_checkpoint",
+    "checkpoint_value_heads",
     "save_evaluation",
     "load_visited_states",
 ]
@@ -38,6 +39,8 @@ class MemberState:
     """training episodes finished so far"""
     early_episodes: float = 0.0
     """of which the constraint ended"""
+    would_be_episodes: float = 0.0
+    """of which the constraint's rule fired (would have ended them, had it been enforced)"""
     wall_time_s: float = 0.0
 
     def count(self, metrics: dict[str, Any]) -> None:
@@ -46,10 +49,17 @@ class MemberState:
         if n:
             self.episodes += n
             self.early_episodes += n * float(metrics["early_ratio"])
+            self.would_be_episodes += n * float(metrics["would_be_early_ratio"])
 
     @property
     def early_ratio_training(self) -> float | None:
         return self.early_episodes / self.episodes if self.episodes else None
+
+    @property
+    def would_be_early_ratio_training(self) -> float | None:
+        """The share of training episodes the constraint would have ended (a member resumed
+        from an older checkpoint counts none before it)."""
+        return self.would_be_episodes / self.episodes if self.episodes else None
 
 
 def checkpoint_bytes(ppo: PPO, state: MemberState) -> bytes:
@@ -95,6 +105,20 @@ def load_checkpoint(path: Path, ppo: PPO) -> MemberState:
     state = MemberState(**{k: v for k, v in saved.items() if k in fields})
     _repair_best_policy(state)
     return state
+
+
+def checkpoint_value_heads(path: Path) -> int | None:
+    """The value heads of the learner saved at ``path`` (``None``: no checkpoint there).
+
+    :param path: the checkpoint file.
+    """
+    if not path.exists():
+        return None
+    agent = torch.load(path, weights_only=False)["ppo"]["agent"]
+    # The critic's last linear layer has one output per value head.
+    weights = [k for k in agent if k.startswith("critic.") and k.endswith(".weight")]
+    last = max(weights, key=lambda k: int(k.split(".")[1]))
+    return int(agent[last].shape[0])
 
 
 def _repair_best_policy(state: MemberState) -> None:

@@ -120,6 +120,9 @@ class PopulationConfig:
     vectorization: str = _setting("sync", "env copies in one process, or shared over two processes (same results)",
                                   choices=("sync", "split"))
     seed: int = _setting(0, "run seed (member i uses seed*1000 + i)")
+    threshold_seed: int | None = _setting(
+        None, "seed of the evaluation episodes that measure --threshold auto (ipd-reproduce gives every "
+        "population of a task the grid's seed, so they share one r0)", parse=int, show="--seed")
     out: str = _setting("runs/population", "run directory (population store, metrics, logs, checkpoints)")
     peers_from: str | None = _setting(None, "population store whose members seed the peer set (same task)",
                                       show="none")
@@ -250,7 +253,8 @@ class PopulationConfig:
         if "novelty_offset" not in data:  # runs from before the setting used r0
             data["novelty_offset"] = None
         for f in fields(cls):
-            if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes"):
+            if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
+                                                                      "threshold_seed"):
                 data[f.name] = _default(f)
         return data
 

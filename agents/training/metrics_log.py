@@ -19,6 +19,7 @@ METRIC_FIELDS = [
     "episode_length_mean",
     "episodes",
     "early_ratio",
+    "would_be_early_ratio",
     "uniqueness_mean",
     "sps",
     "policy_loss",

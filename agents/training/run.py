@@ -34,14 +34,15 @@ from ipd_zoo.store.population import Member, Population
 from ..ppo import PPO
 from ..reporting.evaluation import evaluate_policy, evaluation_seed
 from ..reporting.summary import summarise
-from .checkpoints import (MemberState, checkpoint_bytes, load_checkpoint, load_visited_states, save_evaluation)
+from .checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
+                          save_evaluation)
 from .config import PopulationConfig
 from .metrics_log import MetricsLog
 from .progress import progress_bar
 from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
 from .seeds import member_seed
 from .selection import BestIteration
-from .thresholds import AUTO_QUANTILE, auto_threshold, default_threshold, store_checksum
+from .thresholds import AUTO_QUANTILE, auto_threshold, cache_matches, default_threshold, store_checksum
 
 if TYPE_CHECKING:
     from ..reproduction.locks import DirectoryLock
@@ -49,7 +50,8 @@ if TYPE_CHECKING:
 __all__ = ["PopulationRun", "train_population", "member_seed"]
 
 #: Metrics also written to TensorBoard.
-TENSORBOARD_KEYS = ("episode_return_mean", "early_ratio", "uniqueness_mean", "sps", "entropy", "approx_kl")
+TENSORBOARD_KEYS = ("episode_return_mean", "early_ratio", "would_be_early_ratio", "uniqueness_mean", "sps", "entropy",
+                    "approx_kl")
 
 
 class PopulationRun:
@@ -155,19 +157,20 @@ class PopulationRun:
             return default_threshold(cfg.env)
         if cfg.threshold != "auto":
             return float(cfg.threshold)
-        checksum = store_checksum(cfg.peers_from)
         if self.dir.auto_threshold.exists():
             cached = json.loads(self.dir.auto_threshold.read_text())
-            if cached.get("store_checksum", checksum) != checksum:
+            if not cache_matches(cached, cfg.peers_from):
                 raise ValueError(
                     f"--peers-from {cfg.peers_from!r} changed since this run measured its threshold "
                     f"(r0 = {cached['threshold']:.4f}); use another --out"
                 )
             return float(cached["threshold"])
-        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=cfg.seed)
+        checksum = store_checksum(cfg.peers_from)
+        seed = cfg.seed if cfg.threshold_seed is None else cfg.threshold_seed
+        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed)
         write_json(
             self.dir.auto_threshold,
-            {"threshold": value, "peers_from": cfg.peers_from, "store_checksum": checksum, "quantile": AUTO_QUANTILE},
+            {"threshold": value, "peers_from": cfg.peers_from, "peers_checksum": checksum, "quantile": AUTO_QUANTILE},
         )
         self.log(
             f"threshold auto: r0 = {value:.4f} (the {AUTO_QUANTILE:.0%} quantile of the nearest-neighbour "
@@ -200,8 +203,17 @@ class PopulationRun:
         task = make_vector_task(cfg.env, cfg.num_envs, vectorization=cfg.vectorization, keep_task_info=False)
         return SocialInfluenceVectorEnv(task, peers, constraint=cfg.constraint_spec(self.threshold))
 
-    def make_learner(self, envs: SocialInfluenceVectorEnv, seed: int) -> PPO:
-        """PPO set up for the run's method."""
+    def make_learner(self, envs: SocialInfluenceVectorEnv, seed: int, plain: bool = False) -> PPO:
+        """PPO set up for the run's method, or plain PPO.
+
+        :param envs: the member's training envs.
+        :param seed: the member's seed.
+        :param plain: train as plain PPO (one value head, the plain gradient step) whatever the
+            method: for a member with no peers, which has nothing to be novel against (TNB's
+            novelty head would learn only noise and bend the task gradient towards it).
+        """
+        if plain:
+            return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed)
         return PPO(
             envs,
             self.cfg.ppo_config(),
@@ -211,6 +223,20 @@ class PopulationRun:
             num_values=self.method.num_values,
             gradient_step=self.method.gradient_step,
         )
+
+    def _trains_plain(self, name: str, peers: list[FrozenMLP]) -> bool:
+        """Whether the member trains as plain PPO: when it has no peers, unless it resumes a
+        checkpoint that an older version wrote with the method's own value heads (it then
+        finishes as it began)."""
+        if peers:
+            return False
+        if self.method.num_values > 1:
+            heads = checkpoint_value_heads(self.dir.checkpoint(name))
+            if heads is not None and heads != 1:
+                self.log(f"{name}: resuming a checkpoint with {heads} value heads: it finishes as it began "
+                         f"({self.method.name} without peers), not as plain PPO")
+                return False
+        return True
 
     def run(self) -> dict[str, Any]:
         """Train the members not yet in the store, then write and return the summary.
@@ -247,7 +273,7 @@ class PopulationRun:
         peers = self.peers_for(index)
         envs = self.make_envs(peers)
         try:
-            ppo = self.make_learner(envs, self.member_seed(index))
+            ppo = self.make_learner(envs, self.member_seed(index), plain=self._trains_plain(name, peers))
             state = load_checkpoint(self.dir.checkpoint(name), ppo)
             self.in_progress = (name, ppo.iteration, ppo.num_iterations)
             if ppo.iteration:
@@ -333,6 +359,7 @@ class PopulationRun:
             "selection_steps": window["steps"] if window else 0,
             "early_ratio": window["early_ratio"] if window else None,
             "early_ratio_training": state.early_ratio_training,
+            "would_be_early_ratio_training": state.would_be_early_ratio_training,
             "training_episodes": state.episodes,
             # Definition 2: distance to the nearest peer it trained against, on its own states.
             "uniqueness_to_peers": uniqueness(policy, peers, evaluation.states) if peers else None,

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
+from ipd_zoo.store.jsonio import dumps
 from ipd_zoo.store.population import Population
 
 from ..reporting.evaluation import evaluate_policy, population_uniqueness
@@ -17,6 +20,7 @@ __all__ = [
     "FALLBACK_THRESHOLD",
     "auto_threshold",
     "default_threshold",
+    "cache_matches",
     "nearest_neighbour_quantile",
     "store_checksum",
 ]
@@ -78,5 +82,46 @@ def nearest_neighbour_quantile(matrix: np.ndarray, quantile: float = AUTO_QUANTI
 
 
 def store_checksum(store_path: str | Path) -> str:
-    """The reference store's identity: the sha256 of its manifest (which lists every member's checksum)."""
-    return hashlib.sha256((Path(store_path) / "manifest.json").read_bytes()).hexdigest()
+    """The reference store's identity as far as a measured threshold goes: the sha256 of its
+    members' names, indices, promotion and weights digests, in index order.
+
+    It reads what each ``member.json`` records (``weights_sha256``; in format 1 the ``sha256``,
+    which was the weights' digest too), not the manifest's bytes, so migrating the store to a
+    new format (``python -m ipd_zoo.store.migrate``) keeps it, while adding, removing, promoting
+    or retraining a member changes it.
+
+    :param store_path: a population store (``--peers-from``).
+    """
+    store = Path(store_path)
+    manifest = json.loads((store / "manifest.json").read_bytes())
+    entries = []
+    for entry in sorted(manifest["members"], key=lambda e: e["index"]):
+        record = json.loads((store / "members" / entry["name"] / "member.json").read_bytes())
+        weights = record.get("weights_sha256") if record.get("version", 1) >= 2 else record.get("sha256")
+        entries.append([entry["name"], entry["index"], entry["promoted"], weights])
+    return hashlib.sha256(json.dumps(entries, separators=(",", ":")).encode()).hexdigest()
+
+
+def _manifest_checksums(store: Path) -> set[str]:
+    """The sha256 of the manifest as it is and as format 1 wrote it (the identity before
+    :func:`store_checksum`, which an ``auto_threshold.json`` from then records)."""
+    raw = (store / "manifest.json").read_bytes()
+    as_format_1 = dumps({**json.loads(raw), "version": 1})  # the migration changes only the version
+    return {hashlib.sha256(raw).hexdigest(), hashlib.sha256(as_format_1).hexdigest()}
+
+
+def cache_matches(cached: Mapping[str, Any], store_path: str | Path) -> bool:
+    """Whether a run's ``auto_threshold.json`` was measured on the store as it is now.
+
+    A cache records ``peers_checksum`` (:func:`store_checksum`); one written before records
+    ``store_checksum``, the manifest's sha256, which still matches after the store's migration
+    from format 1 (the manifest is compared as format 1 wrote it). A cache with neither is trusted.
+
+    :param cached: the parsed ``auto_threshold.json``.
+    :param store_path: the run's ``--peers-from`` store.
+    """
+    if "peers_checksum" in cached:
+        return cached["peers_checksum"] == store_checksum(store_path)
+    if "store_checksum" in cached:
+        return cached["store_checksum"] in _manifest_checksums(Path(store_path))
+    return True
