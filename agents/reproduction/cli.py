@@ -49,11 +49,20 @@ def build_parser() -> argparse.ArgumentParser:
                              "on a cluster an absolute path on a filesystem every node sees")
     parser.add_argument("--preset", default="paper", choices=tuple(PRESETS),
                         help="; ".join(f"{k}: {p.description}" for k, p in PRESETS.items()) + " (default: paper)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed of every population (default: 0)")
-    parser.add_argument("--threshold", default=None, type=_threshold,
+    parser.add_argument("--seed", type=int, default=0,
+                        help="grid seed: the PPO population of each task trains at run seed SEED (member i at "
+                             "SEED*1000 + i), every other population at a run seed of its own derived from SEED, "
+                             "its task, method and sweep cell (listed in grid.json) (default: 0)")
+    parser.add_argument("--threshold", default=(), type=_thresholds, metavar="R0[,R0...]",
                         help="r0 for every task, over the preset's; 'auto': the 25%% quantile of the task's PPO "
-                             "members' nearest-neighbour uniqueness (needs --seed-peers ppo) (default: the preset's, "
-                             "else the task's)")
+                             "members' nearest-neighbour uniqueness (needs --seed-peers ppo); several numbers, e.g. "
+                             "0.6,1.0: a sweep, one population per value and method with peers, in "
+                             "OUT/r0=0.6/<task>/<method> (default: the preset's, else the task's)")
+    parser.add_argument("--start-step", default=(), type=_start_steps, metavar="TS[,TS...]",
+                        help="the constraint's start step tS for every population; several, e.g. 20,100: a sweep "
+                             "(with a --threshold list, one population per combination, in "
+                             "OUT/r0=0.6,tS=20/<task>/<method>); PPO trains once per task either way "
+                             "(default: the constraint's default)")
     parser.add_argument("--seed-peers", default="none", choices=("none", BASELINE),
                         help=f"'{BASELINE}': every method with peers starts its peer pool with the task's plain-PPO "
                              f"members, as in the paper (those populations then train after the {BASELINE} one) "
@@ -85,6 +94,37 @@ def _threshold(text: str) -> float | str:
     if value != "auto" and not value >= 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
     return value
+
+
+def _items(text: str) -> list[str]:
+    items = [x.strip() for x in text.split(",")]
+    if not all(items):
+        raise argparse.ArgumentTypeError(f"expected comma-separated values without empties, got {text!r}")
+    return items
+
+
+def _distinct(values: list, text: str) -> tuple:
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"a value is repeated in {text!r}")
+    return tuple(values)
+
+
+def _thresholds(text: str) -> tuple[float | str, ...]:
+    """``0.6`` or ``auto``, or a list to sweep such as ``0.6,1.0``."""
+    return _distinct([_threshold(item) for item in _items(text)], text)
+
+
+def _start_steps(text: str) -> tuple[int, ...]:
+    """``100``, or a list to sweep such as ``20,100``."""
+    values = []
+    for item in _items(text):
+        try:
+            values.append(int(item))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected whole numbers >= 0, got {item!r}") from None
+        if values[-1] < 0:
+            raise argparse.ArgumentTypeError(f"expected whole numbers >= 0, got {item!r}")
+    return _distinct(values, text)
 
 
 def _ppo_json(text: str | None) -> dict:
@@ -125,14 +165,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parse_list(tasks, "tasks"), parse_list(args.methods, "methods"), args.members,
             timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
-            threshold=args.threshold, seed_peers=args.seed_peers,
+            thresholds=args.threshold, start_steps=args.start_step, seed_peers=args.seed_peers,
         )
         out = Path(args.out) if args.address else Path(args.out).resolve()
         interactive = sys.stdout.isatty()
         refresh = args.refresh if args.refresh is not None else (5.0 if interactive else 60.0)
         run = GridRun(grid, out, RayOptions(args.address, args.num_cpus, args.max_retries),
                       checkpoint_every=args.checkpoint_every, refresh_s=refresh)
-        for line in grid.describe(cores=args.num_cpus):
+        for line in run.grid.describe(cores=args.num_cpus) + ([run.seed_note] if run.seed_note else []):
             print(line, flush=True)
         run.prepare()
     except (ValueError, OSError) as exc:  # GridError, SetupError and the populations' own checks

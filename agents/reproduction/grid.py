@@ -1,28 +1,49 @@
-"""The experiment grid: which populations to train, with which budgets and settings.
+"""The experiment grid: which populations to train, with which budgets, settings and seeds.
 
-A grid is tasks x methods; each cell is one population run (:class:`PopulationConfig`) in
-``OUT/<task>/<method>``. Settings come from a preset (one table, :data:`PRESETS`), then the
-user's pass-through flags. The resolved grid is written to ``OUT/grid.json``; a rerun in the
-same ``OUT`` must resolve to the same grid.
+A grid is tasks x methods, and optionally a sweep: lists of thresholds r0 and start steps tS,
+whose every combination is a *sweep cell*. Each population is one run (:class:`PopulationConfig`):
+
+* without a sweep (at most one value of each), in ``OUT/<task>/<method>``, as always;
+* with a sweep, the methods with peers train once per cell in ``OUT/<cell>/<task>/<method>``
+  (``<cell>`` e.g. ``r0=0.6,tS=100``, naming the swept settings); plain PPO does not depend on
+  r0 or tS and trains once per task in ``OUT/<task>/ppo``, the baseline (and, with
+  ``--seed-peers ppo``, the seed peers) of every cell, which links to it as
+  ``OUT/<cell>/<task>/ppo``. So ``OUT/<cell>`` reads as a grid of its own (``ipd-report OUT/<cell>``).
+
+Seeds: the task's PPO population keeps the grid's seed ``k`` (its members train at ``k*1000+i``,
+as ``train_population --seed k``); every other population gets its own run seed,
+:func:`~agents.training.seeds.population_seed` of the grid seed, task, method and cell, so no
+member of one method shares a seed with a member of another (``grid.json`` lists them under
+``seeds``). A grid written before this rule (its ``grid.json`` has no ``seed_rule``) resumes
+with the rule it began with: every population at run seed ``k``.
+
+Settings come from a preset (one table, :data:`PRESETS`), then the user's pass-through flags.
+The resolved grid is written to ``OUT/grid.json``; a rerun in the same ``OUT`` must resolve to
+the same grid.
 """
 
 from __future__ import annotations
 
 import difflib
+import itertools
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..methods import METHODS
 from ..training.config import PopulationConfig
+from ..training.seeds import population_seed
 from ..training.thresholds import default_threshold
 
 __all__ = [
     "BASELINE",
+    "SEED_RULES",
     "PAPER_BUDGETS",
+    "Population",
+    "adopt_seed_rule",
     "PRESETS",
     "Grid",
     "Preset",
@@ -48,6 +69,30 @@ PAPER_TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 STEPS_PER_S = {"Hopper": 3060, "Walker2d": 2620, "HalfCheetah": 4420}
 
 GRID_FILE = "grid.json"
+#: ``per-population``: each population its own run seed (today's rule); ``shared``: every
+#: population at the grid's seed (grids written before the rule).
+SEED_RULES = ("per-population", "shared")
+
+
+class Population(NamedTuple):
+    """One population of a grid: its task, method and sweep cell (``""``: no sweep, or the PPO baseline)."""
+
+    task: str
+    method: str
+    cell: str = ""
+
+    @property
+    def label(self) -> str:
+        """``Hopper-v5 ipd`` or ``Hopper-v5 ipd r0=0.6,tS=100``, for status lines."""
+        return f"{self.task} {self.method}" + (f" {self.cell}" if self.cell else "")
+
+    def directory(self, out: Path | str) -> Path:
+        """``out/<task>/<method>`` or ``out/<cell>/<task>/<method>``."""
+        return Path(out, *([self.cell] if self.cell else []), self.task, self.method)
+
+
+def _number_text(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 class GridError(ValueError):
@@ -134,37 +179,100 @@ class Grid:
     """``ppo`` was not asked for and was added as the baseline"""
     seed_peers: str = "none"
     """``"ppo"``: every method with peers starts from the task's plain-PPO members (the paper's peer pool)"""
+    seed_rule: str = "per-population"
+    """how populations get their run seeds (:data:`SEED_RULES`)"""
+    thresholds: tuple[float | str, ...] = ()
+    """swept r0 values (two or more; empty: the per-task threshold)"""
+    start_steps: tuple[int, ...] = ()
+    """start steps tS of the constraint (two or more: swept; one: every population's; empty: the default)"""
+
+    # ------------------------------------------------------------------ the populations
+    @property
+    def swept(self) -> bool:
+        """More than one sweep cell: the methods with peers train once per cell."""
+        return len(self.thresholds) > 1 or len(self.start_steps) > 1
+
+    def sweep_cells(self) -> list[tuple[str, float | str | None, int | None]]:
+        """``(name, r0, tS)`` of every sweep cell (one unnamed cell without a sweep); ``None``: not swept."""
+        if not self.swept:
+            return [("", None, self.start_steps[0] if self.start_steps else None)]
+        cells = []
+        for r0, ts in itertools.product(self.thresholds or (None,), self.start_steps or (None,)):
+            parts = ([f"r0={_number_text(r0)}"] if len(self.thresholds) > 1 else []) + (
+                [f"tS={ts}"] if len(self.start_steps) > 1 else [])
+            cells.append((",".join(parts), r0, ts))
+        return cells
+
+    def populations(self) -> list[Population]:
+        """Every population to train, the longest first (so they start first); PPO once per task."""
+        out = []
+        for task in self.tasks:
+            for method in self.methods:
+                cells = [""] if method == BASELINE else [name for name, _, _ in self.sweep_cells()]
+                out += [Population(task, method, cell) for cell in cells]
+        return sorted(out, key=lambda p: -self.budgets[p.task])
 
     def cells(self) -> list[tuple[str, str]]:
-        """``(task, method)`` of every population, the longest first (so they start first)."""
-        cells = [(t, m) for t in self.tasks for m in self.methods]
-        return sorted(cells, key=lambda c: -self.budgets[c[0]])
+        """``(task, method)`` of every population, the longest first (a sweep's cells counted once)."""
+        return list(dict.fromkeys((p.task, p.method) for p in self.populations()))
 
-    def population_config(self, task: str, method: str, out: Path | str, **extra: Any) -> PopulationConfig:
-        """The settings of the population ``(task, method)``, written to ``out/<task>/<method>``.
+    def run_seed(self, task: str, method: str, cell: str = "") -> int:
+        """The run seed of a population: the grid's for PPO (and under the ``shared`` rule),
+        else :func:`~agents.training.seeds.population_seed`.
+
+        :param task: one of ``self.tasks``.
+        :param method: one of ``self.methods``.
+        :param cell: the sweep cell's name (``""``: none).
+        """
+        if method == BASELINE or self.seed_rule == "shared":
+            return self.seed
+        return population_seed(self.seed, task, method, cell)
+
+    def seeds(self) -> dict[str, int]:
+        """Every population's run seed, by its directory under the grid's folder."""
+        return {p.directory("").as_posix(): self.run_seed(*p) for p in self.populations()}
+
+    def population_config(self, task: str, method: str, out: Path | str, cell: str = "",
+                          **extra: Any) -> PopulationConfig:
+        """The settings of the population ``(task, method, cell)``, written to its directory
+        (:meth:`Population.directory`).
 
         :param task: one of ``self.tasks``.
         :param method: one of ``self.methods``.
         :param out: the grid's output folder.
+        :param cell: a sweep cell's name (:meth:`sweep_cells`; ``""``: no sweep).
         :param extra: settings that do not change results (``checkpoint_every``).
         """
         settings = self.per_task[task]
         seeded = self.seed_peers == BASELINE and method != BASELINE
-        threshold = settings["threshold"]
+        if method == BASELINE:  # PPO does not depend on r0 or tS: one population for every cell
+            if cell:
+                raise GridError(f"{task} {BASELINE}: trains once per task, not per sweep cell ({cell!r})")
+            r0, start_step = None, None
+        else:
+            by_name = {name: (r0, ts) for name, r0, ts in self.sweep_cells()}
+            if cell not in by_name:
+                raise GridError(f"{task} {method}: no sweep cell {cell!r} in this grid ({', '.join(by_name)})")
+            r0, start_step = by_name[cell]
+        threshold = settings["threshold"] if r0 is None else r0
         if threshold == "auto" and not seeded:  # the PPO population has no peers: nothing to measure with
             threshold = None
+        constraint = {} if start_step is None else {"start_step": start_step}
+        if threshold == "auto" and self.seed_rule != "shared":
+            constraint["threshold_seed"] = self.seed  # one r0 for every population of the task
         return PopulationConfig(
             peers_from=str(self.seed_store(task, out)) if seeded else None,
             env=task,
             method=method,
             members=self.members,
             timesteps=self.budgets[task],
-            seed=self.seed,
-            out=str(Path(out) / task / method),
+            seed=self.run_seed(task, method, cell),
+            out=str(Population(task, method, cell).directory(out)),
             progress=False,
             hidden=tuple(settings["hidden"]),
             threshold=threshold,
             ppo=dict(settings["ppo"]),
+            **constraint,
             **dict(self.common),
             **extra,
         )
@@ -178,9 +286,16 @@ class Grid:
         return self.seed_peers == BASELINE and method != BASELINE
 
     def to_dict(self) -> dict[str, Any]:
-        """The grid as ``grid.json`` holds it (JSON types only; ``seed_peers`` only when set, so
-        grids written before the setting read the same)."""
-        extra = {"seed_peers": self.seed_peers} if self.seed_peers != "none" else {}
+        """The grid as ``grid.json`` holds it (JSON types only; ``seed_peers``, the sweep and the
+        seed rule only when they differ from an older grid's, so grids written before them read the same)."""
+        extra: dict[str, Any] = {"seed_peers": self.seed_peers} if self.seed_peers != "none" else {}
+        if self.thresholds:
+            extra["thresholds"] = list(self.thresholds)
+        if self.start_steps:
+            extra["start_steps"] = list(self.start_steps)
+        if self.seed_rule != "shared":
+            extra["seed_rule"] = self.seed_rule
+            extra["seeds"] = self.seeds()
         return {**self._base_dict(), **extra}
 
     def _base_dict(self) -> dict[str, Any]:
@@ -204,11 +319,19 @@ class Grid:
 
         :param cores: populations trained at once, for the time estimate (``None``: this machine's cores).
         """
+        seeds = ("every population's own run seed from it (ppo keeps it)" if self.seed_rule != "shared"
+                 else "every population at it (a grid begun before per-population seeds)")
         lines = [
             f"preset {self.preset}: {PRESETS[self.preset].description}",
             f"tasks {', '.join(self.tasks)}; methods {', '.join(self.methods)}; "
-            f"{self.members} members each; seed {self.seed}",
+            f"{self.members} members each; seed {self.seed}: {seeds}",
         ]
+        if self.swept:
+            names = [name for name, _, _ in self.sweep_cells()]
+            lines.append(f"sweep: {len(names)} cells ({', '.join(names)}), one population per method with peers "
+                         f"in OUT/<cell>/<task>/<method>; {BASELINE} once per task")
+        elif self.start_steps:
+            lines.append(f"start step tS {self.start_steps[0]}")
         if self.baseline_added:
             lines.append(f"note: added {BASELINE}: the plain-PPO population is the baseline of success rate "
                          "and relative uniqueness")
@@ -228,12 +351,12 @@ class Grid:
 
     def total_steps(self) -> int:
         """Environment steps of every member of every population."""
-        return sum(self.budgets[task] * self.members for task, _ in self.cells())
+        return sum(self.budgets[p.task] * self.members for p in self.populations())
 
     def core_hours(self) -> float:
         """A rough training time on one core, from :data:`STEPS_PER_S` (evaluation excluded)."""
-        seconds = sum(self.budgets[t] * self.members / STEPS_PER_S.get(family(t), STEPS_PER_S["Hopper"])
-                      for t, _ in self.cells())
+        seconds = sum(self.budgets[p.task] * self.members / STEPS_PER_S.get(family(p.task), STEPS_PER_S["Hopper"])
+                      for p in self.populations())
         return seconds / 3600
 
     def size_line(self, cores: int | None = None) -> str:
@@ -244,9 +367,9 @@ class Grid:
         import os
 
         cores = cores or os.cpu_count() or 1
-        cells = self.cells()
-        slowest = max(self.budgets[t] * self.members / STEPS_PER_S.get(family(t), STEPS_PER_S["Hopper"])
-                      for t, _ in cells) / 3600
+        cells = self.populations()
+        slowest = max(self.budgets[p.task] * self.members / STEPS_PER_S.get(family(p.task), STEPS_PER_S["Hopper"])
+                      for p in cells) / 3600
         wall = max(self.core_hours() / min(cores, len(cells)), slowest)
         return (f"size: {len(cells)} populations x {self.members} members, {self.total_steps():,} environment "
                 f"steps in all; roughly {self.core_hours():.1f} core-hours, {wall:.1f} h on {cores} cores "
@@ -320,6 +443,8 @@ def resolve_grid(
     ppo: Mapping[str, Any] | None = None,
     threshold: float | str | None = None,
     seed_peers: str = "none",
+    thresholds: Sequence[float | str] = (),
+    start_steps: Sequence[int] = (),
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
@@ -340,8 +465,19 @@ def resolve_grid(
         PPO population: needs ``seed_peers="ppo"``); ``None``: the preset's or the task's default.
     :param seed_peers: ``"none"``, or ``"ppo"`` to start every other method's peer pool with the
         task's plain-PPO members (the paper's protocol).
+    :param thresholds: r0 values to sweep (one value is the same as ``threshold``).
+    :param start_steps: constraint start steps tS to sweep (one value: every population's).
     """
     tasks, methods = tuple(tasks), tuple(methods)
+    thresholds, start_steps = tuple(thresholds), tuple(start_steps)
+    if len(thresholds) == 1:
+        threshold, thresholds = thresholds[0], ()
+    for value in thresholds:
+        if value == "auto":
+            raise GridError("--threshold: 'auto' measures one r0 per task; sweep numbers, or give auto alone")
+    for value in start_steps:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise GridError(f"--start-step must be whole numbers >= 0, got {value!r}")
     if not tasks:
         raise GridError("--tasks is empty")
     check_tasks(tasks)
@@ -356,8 +492,9 @@ def resolve_grid(
         raise GridError(f"--seed-peers must be 'none' or '{BASELINE}', got {seed_peers!r}")
     if threshold == "auto" and seed_peers != BASELINE:
         raise GridError(f"--threshold auto measures r0 on the task's {BASELINE} population: add --seed-peers {BASELINE}")
-    if threshold is not None and threshold != "auto" and not (isinstance(threshold, (int, float)) and threshold >= 0):
-        raise GridError(f"--threshold must be a number >= 0 or 'auto', got {threshold!r}")
+    for value in (threshold, *thresholds):
+        if value is not None and value != "auto" and not (isinstance(value, (int, float)) and value >= 0):
+            raise GridError(f"--threshold must be a number >= 0 or 'auto', got {value!r}")
     added = BASELINE not in methods
     if added:
         methods = (BASELINE, *methods)
@@ -372,7 +509,7 @@ def resolve_grid(
             raise GridError(f"--{name.replace('_', '-')} must be positive, got {value}")
     batch = common["num_envs"] * common["num_steps"]
     chosen = PRESETS[preset]
-    return Grid(
+    grid = Grid(
         tasks=tasks,
         methods=methods,
         members=members,
@@ -383,7 +520,47 @@ def resolve_grid(
         per_task={t: _task_settings(chosen, preset, t, batch, dict(ppo or {}), threshold) for t in tasks},
         baseline_added=added,
         seed_peers=seed_peers,
+        thresholds=thresholds,
+        start_steps=start_steps,
     )
+    _check_seeds(grid)
+    return grid
+
+
+def _check_seeds(grid: Grid) -> None:
+    """No two populations of a task share a run seed, nor one with the PPO baseline's (a hash
+    collision: about one in 10^9 per pair)."""
+    if grid.seed_rule == "shared":
+        return
+    seen: dict[tuple[str, int], str] = {}
+    for population in grid.populations():
+        seed = grid.run_seed(*population)
+        where = population.directory("").as_posix()
+        other = seen.setdefault((population.task, seed), where)
+        if other != where:
+            raise GridError(f"--seed {grid.seed}: {where} and {other} would share run seed {seed}; "
+                            "choose another --seed")
+
+
+def adopt_seed_rule(out: Path | str, grid: Grid) -> tuple[Grid, str | None]:
+    """The grid with the seed rule of the grid already in ``out``, and a note when that is the old one.
+
+    A ``grid.json`` written before per-population seeds has no ``seed_rule``: its populations all
+    trained at the grid's seed, and resume so (their ``run_config.json`` records it).
+
+    :param out: the grid's output folder.
+    :param grid: the grid the flags ask for.
+    """
+    path = Path(out) / GRID_FILE
+    try:
+        theirs = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return grid, None  # none yet (or unreadable: check_grid_file says so)
+    if not isinstance(theirs, dict) or "seed_rule" in theirs or grid.seed_rule == "shared":
+        return grid, None
+    return replace(grid, seed_rule="shared"), (
+        f"note: {path} was written before per-population seeds: every population of this grid keeps run "
+        f"seed {grid.seed}, so members of different methods share seeds (a new --out gives each its own)")
 
 
 def check_grid_file(out: Path | str, grid: Grid) -> None:

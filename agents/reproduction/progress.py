@@ -76,6 +76,8 @@ class PopulationStatus:
     """steps trained by the whole population"""
     last_return: float = math.nan
     early_ratio: float = math.nan
+    cell: str = ""
+    """the sweep cell, e.g. ``r0=0.6,tS=100`` (``""``: no sweep)"""
 
     @property
     def total_steps(self) -> int:
@@ -83,7 +85,7 @@ class PopulationStatus:
 
     @property
     def label(self) -> str:
-        return f"{self.task} {self.method}"
+        return f"{self.task} {self.method}" + (f" {self.cell}" if self.cell else "")
 
     def refresh(self) -> None:
         """Read the population's last metrics row."""

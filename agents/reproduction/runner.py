@@ -27,7 +27,7 @@ from ipd_zoo.store.atomic import atomic_write_bytes
 from ..training.config import PopulationConfig
 from ..training.run import train_population
 from ..training.run_dir import RunDirectory
-from .grid import BASELINE, Grid, check_grid_file, write_grid_file
+from .grid import BASELINE, Grid, Population, adopt_seed_rule, check_grid_file, write_grid_file
 from .locks import DirectoryLock, LockedError
 from .progress import PopulationStatus, StatusBoard
 
@@ -184,8 +184,13 @@ class GridRun:
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
-        self.configs = {cell: self.grid.population_config(*cell, self.out, checkpoint_every=self.checkpoint_every)
-                        for cell in self.grid.cells()}
+        #: a line to print when ``out`` holds a grid begun under the old seed rule (it keeps that rule)
+        self.seed_note: str | None = None
+        self.grid, self.seed_note = adopt_seed_rule(self.out, self.grid)
+        self.configs: dict[Population, PopulationConfig] = {
+            p: self.grid.population_config(p.task, p.method, self.out, p.cell, checkpoint_every=self.checkpoint_every)
+            for p in self.grid.populations()
+        }
         self._driver_lock = DirectoryLock(self.out, driver_pid=os.getpid(), what="grid output")
 
     # ------------------------------------------------------------------ checks
@@ -199,13 +204,13 @@ class GridRun:
             raise SetupError(f"--out {self.out} must be an absolute path on a filesystem every node sees "
                              "(the populations are written by the cluster's workers)")
         check_grid_file(self.out, self.grid)  # first: it lists every difference at once
-        for (task, method), cfg in self.configs.items():
+        for population, cfg in self.configs.items():
             try:
                 # unknown tasks are caught here (it makes the env); a seed store may not exist yet
-                _checkable(cfg, self.grid.depends_on_baseline(method)).validate()
+                _checkable(cfg, self.grid.depends_on_baseline(population.method)).validate()
                 RunDirectory(cfg.out).check_settings(cfg)
             except ValueError as exc:
-                raise SetupError(f"{task} {method}: {exc}") from None
+                raise SetupError(f"{population.label}: {exc}") from None
         try:
             self._driver_lock.acquire(orphan_wait_s=0)
         except LockedError as exc:
@@ -215,12 +220,32 @@ class GridRun:
                 # Probe only: the task takes the lock for real. A live holder fails us at once.
                 DirectoryLock(cfg.out, driver_pid=os.getpid(), what="population").acquire().release()
             write_grid_file(self.out, self.grid)
+            self._link_baselines()
         except LockedError as exc:
             self.close()
             raise SetupError(str(exc)) from None
         except BaseException:
             self.close()
             raise
+
+    def _link_baselines(self) -> None:
+        """In a sweep, ``OUT/<cell>/<task>/ppo`` links to the task's one PPO population, so that
+        each cell's folder reads as a grid of its own (relative links: the grid may move)."""
+        if not self.grid.swept:
+            return
+        cells = {p.cell for p in self.configs if p.cell}
+        for cell in sorted(cells):
+            for task in self.grid.tasks:
+                link = Population(task, BASELINE, cell).directory(self.out)
+                target = Population(task, BASELINE).directory(self.out)
+                relative = os.path.relpath(target, link.parent)
+                if link.is_symlink() and os.readlink(link) == relative:
+                    continue
+                if link.exists() or link.is_symlink():
+                    raise SetupError(f"{link} is in the way of the link to {target} (the cell's {BASELINE} "
+                                     "baseline): remove it or use another --out")
+                link.parent.mkdir(parents=True, exist_ok=True)
+                os.symlink(relative, link, target_is_directory=True)
 
     def unfinished(self) -> list[PopulationConfig]:
         """Populations still to train (or to resume)."""
@@ -231,14 +256,15 @@ class GridRun:
         self._driver_lock.release()
 
     # ------------------------------------------------------------------ running
-    def statuses(self) -> dict[tuple[str, str], PopulationStatus]:
+    def statuses(self) -> dict[Population, PopulationStatus]:
         """A status per population, finished ones marked so."""
         out = {}
-        for (task, method), cfg in self.configs.items():
-            status = PopulationStatus(task, method, cfg.members, cfg.iterations * cfg.batch_size, Path(cfg.out))
+        for population, cfg in self.configs.items():
+            status = PopulationStatus(population.task, population.method, cfg.members,
+                                      cfg.iterations * cfg.batch_size, Path(cfg.out), cell=population.cell)
             if population_finished(cfg):
                 status.state = "finished earlier"
-            out[(task, method)] = status
+            out[population] = status
         return out
 
     def run(self) -> int:
@@ -254,8 +280,8 @@ class GridRun:
         ray = init_ray(self.ray_options)
         started = time.time()
         board = StatusBoard(statuses.values(), self.stream, bars=self.bars)
-        failures: list[tuple[tuple[str, str], BaseException]] = []
-        pending: dict[Any, tuple[str, str]] = {}
+        failures: list[tuple[Population, BaseException]] = []
+        pending: dict[Any, Population] = {}
         try:
             remote = ray.remote(num_cpus=1, max_retries=self.ray_options.max_retries)(train_one)
             pending = self._submit(remote, todo)
@@ -280,24 +306,26 @@ class GridRun:
             return 130
         finally:
             ray.shutdown()  # ends the workers; their locks go with them
-        for (task, method), exc in failures:
-            print(f"{task} {method} failed: {type(exc).__name__}: {' '.join(str(exc).split())} "
-                  f"(log: {self.configs[(task, method)].out}/{TRAIN_LOG})", file=sys.stderr, flush=True)
+        for population, exc in failures:
+            print(f"{population.label} failed: {type(exc).__name__}: {' '.join(str(exc).split())} "
+                  f"(log: {self.configs[population].out}/{TRAIN_LOG})", file=sys.stderr, flush=True)
         self._print_end(statuses)
         if failures:
             refused = all(isinstance(e, (LockedError, ValueError)) for _, e in failures)
             return 2 if refused else 1
         return 0
 
-    def _submit(self, remote: Any, todo: dict[tuple[str, str], PopulationConfig]) -> dict[Any, tuple[str, str]]:
-        """Submit the populations; one seeded by its task's PPO population gets that task's ref
-        as an argument, so Ray starts it only once the PPO population is done."""
-        refs: dict[tuple[str, str], Any] = {}
-        order = sorted(todo, key=lambda cell: self.grid.depends_on_baseline(cell[1]))  # baselines first
-        for task, method in order:
-            after = refs.get((task, BASELINE)) if self.grid.depends_on_baseline(method) else None
-            refs[(task, method)] = remote.remote(todo[(task, method)], os.getpid(), after)
-        return {ref: cell for cell, ref in refs.items()}
+    def _submit(self, remote: Any, todo: dict[Population, PopulationConfig]) -> dict[Any, Population]:
+        """Submit the populations; one seeded by its task's PPO population (every sweep cell's
+        shares the one) gets that population's ref as an argument, so Ray starts it only once
+        the PPO population is done."""
+        refs: dict[Population, Any] = {}
+        order = sorted(todo, key=lambda p: self.grid.depends_on_baseline(p.method))  # baselines first
+        for population in order:
+            seeded = self.grid.depends_on_baseline(population.method)
+            after = refs.get(Population(population.task, BASELINE)) if seeded else None
+            refs[population] = remote.remote(todo[population], os.getpid(), after)
+        return {ref: population for population, ref in refs.items()}
 
     def _mark_running(self, statuses: dict, cells: Any, started: float) -> None:
         """A pending population is running once a worker of this run wrote its pid."""
@@ -309,10 +337,12 @@ class GridRun:
             except OSError:
                 pass
 
-    def _print_end(self, statuses: dict[tuple[str, str], PopulationStatus]) -> None:
+    def _print_end(self, statuses: dict[Population, PopulationStatus]) -> None:
         done = sum(s.state in ("done", "finished earlier") for s in statuses.values())
+        layout = "OUT/<task>/<method>" + (", OUT/<cell>/<task>/<method>" if self.grid.swept else "")
         print(f"\n{done}/{len(statuses)} populations complete in {self.out} "
-              f"(OUT/<task>/<method>: summary.json, metrics.csv, population/, {TRAIN_LOG}; grid: grid.json)",
+              f"({layout}: summary.json, metrics.csv, population/, {TRAIN_LOG}; grid: grid.json)",
               file=self.stream)
-        print(f"report: python scripts/report.py {self.out} --out REPORT_DIR (or ipd-report)", file=self.stream,
+        target = f"{self.out}/<cell>" if self.grid.swept else str(self.out)
+        print(f"report: python scripts/report.py {target} --out REPORT_DIR (or ipd-report)", file=self.stream,
               flush=True)

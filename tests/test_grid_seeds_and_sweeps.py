@@ -1,0 +1,121 @@
+"""ipd-reproduce: every population of a grid its own run seed (PPO keeps the grid's), older
+grids resume with theirs, and --threshold / --start-step lists sweep one population per cell."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.reproduction.grid import GridError, resolve_grid, write_grid_file
+from agents.reproduction.runner import GridRun
+from agents.training.seeds import member_seed
+from cli_helpers import assert_one_line_error
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = dict(num_envs=4, num_steps=256, eval_episodes=2, ppo={"num_minibatches": 4, "update_epochs": 2})
+
+
+def _members(seed: int, members: int) -> set[int]:
+    return {member_seed(seed, i) for i in range(members)}
+
+
+def test_every_population_of_a_grid_has_its_own_members_seeds(tmp_path):
+    grid = resolve_grid(["Hopper-v5", "Walker2d-v5"], ["ppo", "ipd", "wsr", "tnb"], 10, timesteps=2048, seed=4, **SMALL)
+    configs = {(p.task, p.method): grid.population_config(p.task, p.method, tmp_path) for p in grid.populations()}
+    assert configs["Hopper-v5", "ppo"].seed == configs["Walker2d-v5", "ppo"].seed == 4  # as train_population --seed 4
+    seeds = {cell: cfg.seed for cell, cfg in configs.items()}
+    for task in grid.tasks:
+        members = [_members(seeds[task, m], 10) for m in grid.methods]
+        assert all(a.isdisjoint(b) for i, a in enumerate(members) for b in members[i + 1:]), seeds
+    again = resolve_grid(["Hopper-v5", "Walker2d-v5"], ["ppo", "ipd", "wsr", "tnb"], 10, timesteps=2048, seed=4, **SMALL)
+    assert again.seeds() == grid.seeds()  # deterministic: a rerun resumes the same populations
+    other = resolve_grid(["Hopper-v5"], ["ipd"], 10, timesteps=2048, seed=5, **SMALL)
+    assert other.run_seed("Hopper-v5", "ipd") != grid.run_seed("Hopper-v5", "ipd")
+    recorded = grid.to_dict()
+    assert recorded["seed_rule"] == "per-population"
+    assert recorded["seeds"]["Hopper-v5/ipd"] == seeds["Hopper-v5", "ipd"]
+
+
+def test_a_grid_begun_before_per_population_seeds_resumes_with_its_seeds(tmp_path):
+    grid = resolve_grid(["Hopper-v5"], ["ppo", "ipd"], 2, timesteps=2048, seed=3, **SMALL)
+    old = grid.to_dict()
+    for key in ("seed_rule", "seeds"):
+        old.pop(key)
+    (tmp_path / "grid.json").write_text(json.dumps(old))
+    run = GridRun(grid, tmp_path)
+    assert {cfg.seed for cfg in run.configs.values()} == {3}
+    assert run.seed_note and "keeps run seed 3" in run.seed_note
+    assert run.grid.to_dict() == old  # so check_grid_file finds the same grid
+    fresh = GridRun(grid, tmp_path / "new")
+    assert fresh.seed_note is None and fresh.configs[next(p for p in fresh.configs if p.method == "ipd")].seed != 3
+
+
+def test_a_sweep_has_one_population_per_cell_and_ppo_once_per_task(tmp_path):
+    grid = resolve_grid(["Hopper-v5"], ["ipd", "wsr"], 2, timesteps=2048, seed=0, thresholds=(0.6, 1.0),
+                        start_steps=(20, 100), seed_peers="ppo", **SMALL)
+    dirs = sorted(p.directory("").as_posix() for p in grid.populations())
+    assert dirs == sorted(["Hopper-v5/ppo"] + [f"r0={r},tS={t}/Hopper-v5/{m}" for r in ("0.6", "1")
+                                                 for t in (20, 100) for m in ("ipd", "wsr")])
+    cfg = grid.population_config("Hopper-v5", "wsr", tmp_path, "r0=1,tS=20")
+    assert (cfg.threshold, cfg.start_step, cfg.out) == (1.0, 20, str(tmp_path / "r0=1,tS=20" / "Hopper-v5" / "wsr"))
+    assert cfg.peers_from == str(tmp_path / "Hopper-v5" / "ppo" / "population")  # the one PPO population
+    assert len(set(grid.seeds().values())) == len(dirs)
+    one = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=2048, thresholds=(0.6,), start_steps=(50,), **SMALL)
+    assert not one.swept and [p.directory("").as_posix() for p in one.populations()] == ["Hopper-v5/ppo",
+                                                                                         "Hopper-v5/ipd"]
+    assert one.population_config("Hopper-v5", "ipd", tmp_path).start_step == 50
+    with pytest.raises(GridError, match="auto"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, thresholds=("auto", 0.6), seed_peers="ppo")
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--start-step", "20,-1", "argument --start-step: expected whole numbers >= 0, got '-1'"),
+    ("--start-step", "20,20", "argument --start-step: a value is repeated in '20,20'"),
+    ("--threshold", "0.6,,1", "argument --threshold: expected comma-separated values without empties"),
+    ("--threshold", "0.6,auto", "--threshold: 'auto' measures one r0 per task"),
+])
+def test_bad_sweep_lists_are_one_line(tmp_path, flag, value, message):
+    out = tmp_path / "grid"
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--tasks", "Hopper-v5",
+                           "--out", str(out), flag, value, "--seed-peers", "ppo"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    # argparse's own errors come after its usage lines; the grid's are the one line
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr[-2000:]
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("ipd-reproduce: error: ") and message in last, done.stderr
+    if not message.startswith("argument"):
+        assert_one_line_error(done, message)
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "sweep"
+    argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--out", str(out), "--tasks", "Hopper-v5",
+            "--methods", "ipd,wsr", "--members", "1", "--num-cpus", "2", "--refresh", "1", "--seed-peers", "ppo",
+            "--threshold", "0.6,1.0", "--timesteps", "256", "--num-envs", "2", "--num-steps", "128",
+            "--eval-episodes", "1", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=400, cwd=ROOT)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "sweep: 2 cells (r0=0.6, r0=1)" in done.stdout
+    seeds = {}
+    for cell in ("r0=0.6", "r0=1"):
+        for method in ("ipd", "wsr"):
+            summary = json.loads((out / cell / "Hopper-v5" / method / "summary.json").read_text())
+            seeds[cell, method] = summary["members"][0]["seed"]
+            assert summary["threshold"] == float(cell[3:])
+        assert (out / cell / "Hopper-v5" / "ppo").is_symlink()  # each cell reads as a grid with its baseline
+        assert (out / cell / "Hopper-v5" / "ppo" / "summary.json").is_file()
+    ppo = json.loads((out / "Hopper-v5" / "ppo" / "summary.json").read_text())
+    assert ppo["members"][0]["seed"] == 0 and 0 not in seeds.values()
+    assert len(set(seeds.values())) == 4, seeds  # members' seeds differ across methods and cells
+    recorded = json.loads((out / "grid.json").read_text())
+    assert recorded["thresholds"] == [0.6, 1.0] and recorded["seeds"]["r0=1/Hopper-v5/wsr"] == seeds["r0=1", "wsr"]
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "5/5 populations complete" in again.stdout
