@@ -115,7 +115,8 @@ def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
     assert ppo["members"][0]["seed"] == 0 and 0 not in seeds.values()
     assert len(set(seeds.values())) == 4, seeds  # members' seeds differ across methods and cells
     recorded = json.loads((out / "grid.json").read_text())
-    assert recorded["thresholds"] == [0.6, 1.0] and recorded["seeds"]["r0=1/Hopper-v5/wsr"] == seeds["r0=1", "wsr"]
+    assert recorded["thresholds"] == [0.6, 1.0]
+    assert member_seed(recorded["seeds"]["r0=1/Hopper-v5/wsr"], 0) == seeds["r0=1", "wsr"]  # member 0 of that run
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "5/5 populations complete" in again.stdout
