@@ -2,7 +2,8 @@
 
 The environment side of the project, one subpackage a job:
 
-* :mod:`ipd_zoo.core` - action distances, uniqueness, the constraint's spec and bookkeeping;
+* :mod:`ipd_zoo.core` - the metric registry (:func:`register_metric`), action distances,
+  uniqueness, the constraint's spec and bookkeeping;
 * :mod:`ipd_zoo.peers` - frozen peers (:class:`FrozenMLP`, callables, torch modules,
   :class:`ExternalPeer`) and :func:`check_peer`;
 * :mod:`ipd_zoo.envs` - the views: PettingZoo :func:`parallel_env` and :func:`env`, the
@@ -14,12 +15,17 @@ from .core import (
     CONSTRAINTS,
     ConstraintSpec,
     VOTE_RULES,
+    Metric,
     UniquenessConstraint,
     action_distance,
+    get_metric,
+    metric_names,
     population_distance,
+    register_metric,
     tv_distance,
     uniqueness,
     uniqueness_matrix,
+    unregister_metric,
 )
 from .envs import (
     EXECUTED,
@@ -51,6 +57,7 @@ __all__ = [
     "FrozenMLP",
     "LearnerEnv",
     "Member",
+    "Metric",
     "PeerGroup",
     "Population",
     "PopulationError",
@@ -63,13 +70,17 @@ __all__ = [
     "check_peer",
     "as_peer",
     "env",
+    "get_metric",
     "learner_env",
     "make_vector_task",
+    "metric_names",
     "paired_action_space",
     "parallel_env",
     "register_learner_env",
+    "register_metric",
     "population_distance",
     "tv_distance",
     "uniqueness",
     "uniqueness_matrix",
+    "unregister_metric",
 ]

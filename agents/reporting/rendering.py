@@ -250,26 +250,35 @@ def _follow(env: Any, viewer: Any) -> None:
 
 
 class _ConstraintWatch:
-    """The learner's constraint against frozen peers, measured but never enforced."""
+    """The learner's constraint against frozen peers, measured but never enforced: the envs'
+    own :class:`~ipd_zoo.envs.pipeline.StepPipeline` for one episode, so the same distances
+    (the spec's metric, total variation on Discrete tasks) and the same rule."""
 
-    def __init__(self, peers: Sequence[Policy], threshold: float, discrete: bool = False, **settings: Any):
-        from ipd_zoo import ConstraintSpec, UniquenessConstraint
+    def __init__(self, peers: Sequence[Policy], threshold: float, action_space: Any, obs_dim: int, **settings: Any):
+        from gymnasium import spaces
 
-        self.peers = list(peers)
+        from ipd_zoo import ConstraintSpec
+        from ipd_zoo.envs.pipeline import StepPipeline
+
         spec = ConstraintSpec(threshold=threshold, **settings)
-        self.metric = "tv" if discrete else spec.metric  # probabilities on Discrete tasks, as the envs do
-        self.constraint = UniquenessConstraint(spec, len(self.peers), num_envs=1)
-        self.constraint.reset()
+        peers = list(peers)
+        if isinstance(action_space, spaces.Discrete):  # these peers give action probabilities
+            peers = [p if hasattr(p, "action_probabilities") else _Probabilities(p) for p in peers]
+        self.pipeline = StepPipeline(peers, spec, obs_dim=obs_dim, action_space=action_space)
+        self.metric = self.pipeline.metric
+        self.pipeline.reset()
 
     def step(self, obs: np.ndarray, mu: np.ndarray) -> tuple[bool, float]:
         """Account for the learner's deterministic action ``mu`` on ``obs``: (fired, U_t)."""
-        from ipd_zoo import action_distance
+        decided = self.pipeline.step(obs[None, :], mu[None, :])
+        return bool(decided.violated[0]), float(decided.uniqueness[0])
 
-        batch = obs[None, :]
-        actions = np.stack([np.asarray(peer(batch), dtype=np.float64)[0] for peer in self.peers])
-        distances = action_distance(actions, mu[None, :], self.metric)[None, :]
-        decided = self.constraint.step(distances)
-        return bool(decided.terminated[0]), float(decided.uniqueness[0])
+
+class _Probabilities:
+    """A callable peer of a Discrete task (``obs -> action probabilities``) as the envs take it."""
+
+    def __init__(self, peer: Policy):
+        self.action_probabilities = peer
 
 
 def record_episode(
@@ -315,7 +324,10 @@ def record_episode(
 
     try:
         discrete = isinstance(env.action_space, gym.spaces.Discrete)
-        watch = _ConstraintWatch(peers, threshold, discrete, **(constraint or {})) if peers else None
+        watch = None
+        if peers:
+            obs_dim = int(np.prod(env.observation_space.shape))
+            watch = _ConstraintWatch(peers, threshold, env.action_space, obs_dim, **(constraint or {}))
         camera = _Camera(env, follow=follow, shadows=shadows)
         return _film(env, camera, policy, watch, task=task, seed=seed, max_steps=max_steps, every=every,
                      height=height, discrete=discrete)

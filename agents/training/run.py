@@ -26,7 +26,7 @@ import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-from ipd_zoo.core.distances import uniqueness
+from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Member, Population
@@ -338,8 +338,9 @@ class PopulationRun:
             "early_ratio": window["early_ratio"] if window else None,
             "early_ratio_training": state.early_ratio_training,
             "training_episodes": state.episodes,
-            # Definition 2: distance to the nearest peer it trained against, on its own states.
-            "uniqueness_to_peers": uniqueness(policy, peers, evaluation.states) if peers else None,
+            # Definition 2: distance to the nearest peer it trained against, on its own states,
+            # measured by the envs' pipeline (so under the run's metric).
+            "uniqueness_to_peers": uniqueness_to_peers(policy, peers, evaluation.states, spec) if peers else None,
             "num_peers": len(peers),
             "hidden": list(cfg.hidden),
         }

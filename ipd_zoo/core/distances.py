@@ -1,6 +1,7 @@
 """Policy distances and uniqueness (paper Section 3; docs/mechanics.md).
 
-* per-step distance between deterministic actions: L2 (the official code) or L1;
+* per-step distance between deterministic actions: L2 (the official code), L1, or any metric
+  added with :func:`~ipd_zoo.core.metrics.register_metric` (looked up in that one registry);
 * D_TV between discrete action distributions, ``sum_i |p_i - q_i|``;
 * the population metric ``D^rho(theta_i, theta_j) = E_{s~rho}[d(theta_i(s), theta_j(s))]``;
 * uniqueness ``U(theta | peers) = min_j D^rho(theta, theta_j)`` and the pairwise matrix.
@@ -14,6 +15,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .metrics import MetricNames, check_metric, get_metric
+
 __all__ = [
     "METRICS",
     "action_distance",
@@ -24,14 +27,8 @@ __all__ = [
     "check_metric",
 ]
 
-METRICS = ("l2", "l1", "tv")
-
-
-def check_metric(metric: str) -> str:
-    """Return ``metric`` if known, else raise ``ValueError`` naming the known ones."""
-    if metric not in METRICS:
-        raise ValueError(f"unknown metric {metric!r}; expected one of {METRICS}")
-    return metric
+#: Every registered metric's name (a live view of the registry: added metrics appear in it).
+METRICS = MetricNames()
 
 
 def action_distance(a: np.ndarray, b: np.ndarray, metric: str = "l2") -> np.ndarray:
@@ -39,16 +36,21 @@ def action_distance(a: np.ndarray, b: np.ndarray, metric: str = "l2") -> np.ndar
 
     :param a: actions ``(..., act_dim)``.
     :param b: actions broadcastable to ``a``.
-    :param metric: ``"l2"`` (Euclidean, the default), ``"l1"``, or ``"tv"`` (for probability
-        vectors: ``sum |p - q|``, the paper's D_TV with the factor 1/2 dropped, identical to L1).
+    :param metric: a registered metric: ``"l2"`` (Euclidean, the default), ``"l1"``, ``"tv"``
+        (for probability vectors: ``sum |p - q|``, the paper's D_TV with the factor 1/2 dropped,
+        identical to L1), or one added with :func:`~ipd_zoo.core.metrics.register_metric`.
     :return: distances with the last axis reduced.
+    :raises ValueError: an unknown metric, naming the registered ones.
     """
-    diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    if metric == "l2":
-        return np.sqrt(np.einsum("...i,...i->...", diff, diff))
-    if metric in ("l1", "tv"):
-        return np.abs(diff).sum(axis=-1)
-    raise ValueError(f"unknown metric {metric!r}; expected one of {METRICS}")
+    record = get_metric(metric)
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if record.builtin:  # they broadcast by themselves
+        return record.fn(a, b)
+    a, b = np.broadcast_arrays(a, b)  # an added metric is promised inputs of one shape
+    out = np.asarray(record.fn(a, b), dtype=np.float64)
+    if out.shape != a.shape[:-1]:  # checked at registration on one shape only
+        raise ValueError(f"metric {metric!r} gave distances of shape {out.shape} for actions of shape {a.shape}")
+    return out
 
 
 def tv_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -23,18 +23,20 @@ import numpy as np
 from gymnasium import spaces
 
 from ..core.constraint import ConstraintSpec, UniquenessConstraint
+from ..core.metrics import Metric, PipelineFn, get_metric
 from ..peers import ExternalPeer, PeerGroup
 from .checks import check_probabilities
 
-try:  # np.einsum minus its Python wrapper, which only forwards to this when optimize=False
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # pragma: no cover - numpy < 2 keeps it under numpy.core
-    try:
-        from numpy.core.multiarray import c_einsum as _einsum
-    except ImportError:
-        _einsum = np.einsum
-
-__all__ = ["StepPipeline", "StepResult", "LearnerActionSource", "EXECUTED", "check_action_space", "resolve_peers"]
+__all__ = [
+    "StepPipeline",
+    "StepResult",
+    "LearnerActionSource",
+    "EXECUTED",
+    "check_action_space",
+    "pipeline_distances",
+    "resolve_peers",
+    "uniqueness_to_peers",
+]
 
 #: ``learner_policy=EXECUTED`` compares the executed action on purpose (no warning).
 EXECUTED = "executed"
@@ -91,6 +93,8 @@ class StepPipeline:
         self.constraint = UniquenessConstraint(spec, len(peers), num_envs=num_envs)
         self.discrete, self.act_dim = check_action_space(action_space)
         self.metric = "tv" if self.discrete else spec.metric
+        #: resolved once here, so the per-step path makes no lookup (envs keep it if the registry changes)
+        self._distances = pipeline_distances(get_metric(self.metric))
         self.obs_dim = int(obs_dim)
         self.num_envs = int(num_envs)
         self.num_peers = len(peers)
@@ -117,7 +121,6 @@ class StepPipeline:
         self._all_held_box = self._group is not None and len(self.held_index) == m
         #: every peer in one group: the per-step path calls its evaluation directly
         self._forward = self._group.evaluate if self._all_held_box else None
-        self._l2 = self.metric == "l2"
         self._enforce = bool(spec.enforce)
         self._actions = np.zeros((m, k, self.act_dim))
         self._never = np.zeros(k, dtype=bool)
@@ -181,19 +184,24 @@ class StepPipeline:
             return None
         forward = self._forward
         actions = forward(obs) if forward is not None else self.peer_actions(obs, supplied)  # (M, K, A)
-        diff = actions - mu  # a fresh array: the reductions below may work in it
-        # (K, M) distances. One 3-D reduction serves every K: per row it sums the same terms in
-        # the same order as a 2-D one, and the K = 1 reshapes it saves are calls per step.
-        if self._l2:
-            distances = _einsum("mka,mka->km", diff, diff)
-            np.sqrt(distances, out=distances)
-        else:
-            distances = np.add.reduce(np.abs(diff, out=diff), axis=2).T
+        distances = self._distances(actions, mu)  # (K, M)
         # A NaN or infinite peer action, or one so large that its distance overflows, would
         # make U_t NaN or inf for the rest of the episode, silently: refuse it instead.
         if np.count_nonzero(np.isfinite(distances)) != distances.size:
-            _raise_not_finite(actions, distances)
+            _raise_not_finite(actions, distances, self.metric)
         return actions, distances
+
+    def mean_distances(
+        self, obs: np.ndarray, mu: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None
+    ) -> np.ndarray:
+        """``(M,)`` ``D^rho`` to each peer: the mean distance over the ``K`` rows of ``obs``, a
+        batch of states drawn from rho (``num_envs`` is the batch size). Changes no state.
+
+        :param obs: ``(K, obs_dim)`` states.
+        :param mu: ``(K, A)`` the learner's deterministic actions on them.
+        """
+        measured = self.measure(obs, mu, supplied)
+        return np.zeros(0) if measured is None else measured[1].mean(axis=0)
 
     def decide(self, measured: tuple[np.ndarray, np.ndarray] | None) -> StepResult:
         """Account for what :meth:`measure` returned and decide termination (the state changes here)."""
@@ -225,7 +233,51 @@ class StepPipeline:
             raise ValueError(f"peers gave actions of shape {out.shape[1:]}, expected (2, {self.act_dim})")
 
 
-def _raise_not_finite(actions: np.ndarray, distances: np.ndarray) -> None:
+def uniqueness_to_peers(policy: Callable[[np.ndarray], Any], peers: Sequence[Any], states: np.ndarray,
+                        spec: ConstraintSpec) -> float:
+    """``U = min_j D^rho(policy, peer_j)`` on ``states`` of a Box task, measured as the envs
+    measure it: the same :class:`StepPipeline`, so the spec's metric (``inf`` without peers).
+
+    :param policy: maps states ``(N, obs_dim)`` to deterministic actions ``(N, A)``.
+    :param peers: held peers (what the envs accept).
+    :param states: ``(N, obs_dim)`` states drawn from rho, e.g. the policy's own evaluation visits.
+    :param spec: the constraint whose ``metric`` is used.
+    """
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim != 2 or states.shape[0] == 0:
+        raise ValueError(f"states must be a non-empty (N, obs_dim) batch, got shape {states.shape}")
+    if not len(peers):
+        return math.inf
+    mu = np.asarray(policy(states), dtype=np.float64)
+    box = spaces.Box(-np.inf, np.inf, shape=(mu.shape[-1],), dtype=np.float64)
+    spec = spec.replace(vote_rule="any")  # votes play no part in U; k may exceed these peers
+    pipeline = StepPipeline(peers, spec, obs_dim=states.shape[1], action_space=box, num_envs=len(states))
+    return float(pipeline.mean_distances(states, mu).min())
+
+
+def pipeline_distances(metric: Metric) -> PipelineFn:
+    """The function the pipeline calls each step: peer actions ``(M, K, A)`` and the learner's
+    ``(K, A)`` to distances ``(K, M)``; the built-ins' fast path, else the metric's own ``fn``."""
+    return metric.fast if metric.fast is not None else _AddedMetric(metric)
+
+
+class _AddedMetric:
+    """A registered metric's ``fn`` in the pipeline's layout, its output's shape checked."""
+
+    def __init__(self, metric: Metric):
+        self.name, self.fn = metric.name, metric.fn
+
+    def __call__(self, actions: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        out = np.asarray(self.fn(actions, np.broadcast_to(mu, actions.shape)), dtype=np.float64)
+        if out.shape != actions.shape[:2]:
+            raise ValueError(
+                f"metric {self.name!r} gave distances of shape {out.shape} for peer actions of shape "
+                f"{actions.shape}; expected {actions.shape[:2]}"
+            )
+        return out.T
+
+
+def _raise_not_finite(actions: np.ndarray, distances: np.ndarray, metric: str) -> None:
     """Raise a ``ValueError`` naming the first peer whose action or distance is not finite."""
     bad = ~np.isfinite(distances)  # (K, M)
     j = int(np.flatnonzero(bad.any(axis=0))[0])
@@ -233,6 +285,8 @@ def _raise_not_finite(actions: np.ndarray, distances: np.ndarray) -> None:
     action = actions[j, k]
     if not np.isfinite(action).all():
         raise ValueError(f"peer_{j} returned NaN or infinite actions: {action}")
+    if np.isnan(distances[k, j]):  # finite actions: only an added metric's fn gives NaN
+        raise ValueError(f"metric {metric!r} gave a NaN distance between peer_{j}'s action {action} and the learner's")
     raise ValueError(
         f"peer_{j}'s distance to the learner overflowed to {distances[k, j]} (its action {action} is too "
         "large to compare): a peer must return actions on the task's scale"
