@@ -51,7 +51,8 @@ class SocialInfluenceEnv(ParallelEnv):
     ``threshold``            ``r0 >= 0``, the minimal uniqueness (required when there are peers)
     ``start_step``           ``tS >= 0``, steps before the constraint applies (default 20)
     ``bound``                ``b > 0`` of the cumulative rule (default 0.1)
-    ``metric``               ``"l2"`` (default) or ``"l1"``; Discrete tasks always use D_TV
+    ``metric``               ``"l2"`` (default), ``"l1"`` or one added with ``register_metric``;
+                             Discrete tasks always use D_TV
     ``vote_rule``            ``"any"`` (default), ``"majority"``, ``"all"`` or an integer ``k``
     ``enforce``              end episodes when the constraint fires (default ``True``); ``False``
                              only measures (reward-shaping methods)
