@@ -142,12 +142,14 @@ def get_metric(name: str, kind: str | None = None) -> Metric:
     if not isinstance(name, str):
         raise TypeError(f"a metric is named by a string, got {type(name).__name__} {name!r}")
     metric = _REGISTRY.get(name)
-    known = metric_names(kind)
     if metric is None:
-        raise ValueError(f"unknown metric {name!r}; expected one of {known} (add one with ipd_zoo.register_metric)")
+        raise ValueError(
+            f"unknown metric {name!r}; expected one of {metric_names(kind)} (add one with ipd_zoo.register_metric)"
+        )
     if kind is not None and metric.kind != kind:
         raise ValueError(
-            f"metric {name!r} compares {_WHAT[metric.kind]}, not {_WHAT.get(kind, kind)}; expected one of {known}"
+            f"metric {name!r} compares {_WHAT[metric.kind]}, not {_WHAT.get(kind, kind)}; "
+            f"expected one of {metric_names(kind)}"
         )
     return metric
 
