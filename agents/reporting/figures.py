@@ -3,7 +3,8 @@
 * :func:`uniqueness_vs_return` - paper Fig. 3: relative uniqueness against return, a point per member;
 * :func:`return_boxes` - paper Fig. 5: the members' returns per method, a box each;
 * :func:`learning_curves` - training return (rolling mean) with the early-termination ratio;
-* :func:`uniqueness_heatmap` - ``D^rho`` between every pair of members of a task.
+* :func:`uniqueness_heatmap` - ``D^rho`` between every pair of members of a task;
+* :func:`behaviour_map` - every member of every method in gait-descriptor space.
 
 Every figure is one PNG written atomically, drawn with the Agg backend (no display needed), at
 a resolution that keeps it small (about 100 KB).
@@ -34,6 +35,8 @@ __all__ = [
     "return_boxes",
     "learning_curves",
     "uniqueness_heatmap",
+    "behaviour_map",
+    "PRINT_DPI",
     "save_figure",
     "compact_png",
 ]
@@ -42,6 +45,8 @@ __all__ = [
 METHOD_COLORS = {"ppo": "#7f7f7f", "ipd": "#d62728", "wsr": "#1f77b4", "tnb": "#2ca02c"}
 #: Pixels per inch of every figure (a panel of 5 x 4 inches is 400 x 320 pixels).
 DPI = 80
+#: Pixels per inch of the figures meant for print (Fig. 3): 7 x 5.5 inches is 1050 x 825 pixels.
+PRINT_DPI = 150
 
 
 def method_color(method: str) -> str:
@@ -68,16 +73,17 @@ def compact_png(data: bytes) -> bytes:
     return smaller if len(smaller) < len(data) else data
 
 
-def save_figure(fig: plt.Figure, path: Path | str) -> Path:
+def save_figure(fig: plt.Figure, path: Path | str, dpi: int = DPI) -> Path:
     """Save ``fig`` as PNG at ``path`` (atomically) and close it.
 
     :param fig: the figure.
     :param path: the file to write; its folder is created.
+    :param dpi: pixels per inch.
     :returns: the path written.
     """
     path = Path(path)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI)
+    fig.savefig(buffer, format="png", dpi=dpi)
     plt.close(fig)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, compact_png(buffer.getvalue()))
@@ -99,41 +105,60 @@ def uniqueness_vs_return(
     path: Path | str,
     *,
     notes: Mapping[str, str] | None = None,
+    intervals: Mapping[str, Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]]] | None = None,
 ) -> Path:
-    """Paper Fig. 3: a point per member at (relative uniqueness, evaluation return), a panel per task.
+    """Paper Fig. 3: a point per member at (relative uniqueness, evaluation return), a panel per task,
+    sized for print (7 x 5.5 inches a panel at :data:`PRINT_DPI`).
+
+    PPO's own spread is shaded: the range of its members' relative uniqueness (a vertical band)
+    and of their returns (a horizontal band), so a method's points can be read against it.
 
     :param points: ``{task: {method: (relative uniquenesses, returns)}}``, one entry per member.
     :param path: the PNG to write.
     :param notes: ``{task: text}`` written in a panel that has no points (e.g. no PPO baseline).
+    :param intervals: ``{task: {method: ((x, x_low, x_high), (y, y_low, y_high))}}``: each
+        population's mean with its 95 % intervals, drawn as a cross.
     """
-    notes = notes or {}
-    fig, axes = _panels(len(points))
-    for ax, (task, by_method) in zip(axes, points.items()):
-        drawn = False
-        for method, (xs, ys) in by_method.items():
-            pairs = [(x, y) for x, y in zip(xs, ys) if x is not None and y is not None]
-            if not pairs:
-                continue
-            x, y = zip(*pairs)
-            ax.scatter(x, y, s=40, color=method_color(method), edgecolors="black", linewidths=0.5,
-                       label=method.upper(), zorder=3)
-            drawn = True
-        if not drawn:
-            ax.text(0.5, 0.5, notes.get(task, "no members to show"), transform=ax.transAxes, ha="center",
-                    va="center", wrap=True)
-            ax.set_xticks([])
-            ax.set_yticks([])
-        else:
-            ax.axvline(1.0, color="black", ls="--", lw=1, label="PPO level (x = 1)")
-            ax.legend(fontsize=8, loc="best")
-        ax.set_xlabel("relative uniqueness (D^ρ to own population / PPO's)")
-        ax.set_ylabel("evaluation return (mean over episodes)")
-        ax.set_title(f"{task}: uniqueness vs return")
-        ax.grid(alpha=0.3)
-    fig.suptitle("Each point is one member; right of the dashed line: more distinct than independent PPO seeds",
-                 fontsize=10, wrap=True)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    notes, intervals = notes or {}, intervals or {}
+    with plt.rc_context({"font.size": 12}):
+        fig, axes = _panels(len(points), width=7.0, height=5.5, max_cols=2)
+        for ax, (task, by_method) in zip(axes, points.items()):
+            _fig3_panel(ax, task, by_method, notes.get(task), intervals.get(task, {}))
+        fig.suptitle("Each point is one member; right of the dashed line: more distinct than independent PPO "
+                     "seeds; grey bands: PPO's own spread", fontsize=12, wrap=True)
+        fig.tight_layout()
+    return save_figure(fig, path, dpi=PRINT_DPI)
+
+
+def _fig3_panel(ax, task: str, by_method, note: str | None, intervals) -> None:
+    drawn = False
+    for method, (xs, ys) in by_method.items():
+        pairs = [(x, y) for x, y in zip(xs, ys) if x is not None and y is not None]
+        if not pairs:
+            continue
+        x, y = zip(*pairs)
+        if method == "ppo" and len(pairs) > 1:
+            ax.axvspan(min(x), max(x), color=method_color(method), alpha=0.15, lw=0, label="PPO members' range")
+            ax.axhspan(min(y), max(y), color=method_color(method), alpha=0.10, lw=0)
+        ax.scatter(x, y, s=60, color=method_color(method), edgecolors="black", linewidths=0.6,
+                   label=method.upper(), zorder=3)
+        drawn = True
+    for method, ((x, x0, x1), (y, y0, y1)) in intervals.items():
+        ax.errorbar([x], [y], xerr=[[x - x0], [x1 - x]], yerr=[[y - y0], [y1 - y]], fmt="s", ms=9,
+                    color=method_color(method), mec="black", capsize=4, lw=1.5, zorder=4)
+    if not drawn:
+        ax.text(0.5, 0.5, note or "no members to show", transform=ax.transAxes, ha="center", va="center", wrap=True)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    else:
+        ax.axvline(1.0, color="black", ls="--", lw=1, label="PPO level (x = 1)")
+        if intervals:
+            ax.plot([], [], "s", color="black", label="population mean, 95 % interval")
+        ax.legend(fontsize=10, loc="best")
+    ax.set_xlabel("relative uniqueness (mean D^ρ to own population / PPO's)")
+    ax.set_ylabel("evaluation return (mean over episodes)")
+    ax.set_title(f"{task}: uniqueness vs return")
+    ax.grid(alpha=0.3)
 
 
 def return_boxes(returns: Mapping[str, Mapping[str, Sequence[float | None]]], path: Path | str) -> Path:
@@ -238,6 +263,7 @@ def uniqueness_heatmap(
     *,
     title: str,
     metric: str,
+    label: str | None = None,
 ) -> Path:
     """``D^rho`` between every pair of members, with a separator and a label per method group.
 
@@ -247,6 +273,7 @@ def uniqueness_heatmap(
     :param path: the PNG to write.
     :param title: the figure's title.
     :param metric: the action distance, for the colour bar's label.
+    :param label: the colour bar's label instead (e.g. for a state distance).
     """
     n = len(labels)
     if matrix.shape != (n, n) or sum(size for _, size in groups) != n:
@@ -254,7 +281,7 @@ def uniqueness_heatmap(
     side = min(12.0, 3.5 + 0.3 * n)
     fig, ax = plt.subplots(figsize=(side + 1.5, side))
     image = ax.imshow(matrix, cmap="viridis", interpolation="nearest")
-    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label=f"D^ρ: mean {metric} action distance")
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label=label or f"D^ρ: mean {metric} action distance")
     ticks = range(n)
     fontsize = 8 if n <= 30 else 6
     ax.set_xticks(ticks, labels, rotation=90, fontsize=fontsize)
@@ -271,4 +298,51 @@ def uniqueness_heatmap(
     ax.set_ylabel("member (method, index)")
     ax.set_title(title, pad=22)
     fig.tight_layout()
+    return save_figure(fig, path)
+
+
+#: The descriptor pairs of a behaviour map's panels (``None``: the task's first foot contact).
+BEHAVIOUR_AXES = (("forward_velocity", "torso_height"), (None, "stride_frequency"), ("torso_pitch", "torso_height"))
+_AXIS_LABELS = {"forward_velocity": "forward velocity (m/s)", "torso_height": "torso height (m)",
+                "torso_pitch": "torso pitch (rad)", "stride_frequency": "stride frequency (Hz)"}
+
+
+def behaviour_map(
+    descriptors: Mapping[str, Mapping[str, Sequence[Mapping[str, float]]]],
+    path: Path | str,
+) -> Path:
+    """Every member of every method in gait-descriptor space: a row of panels per task
+    (forward velocity / torso height, first foot's contact fraction / stride frequency,
+    torso pitch / height), a point per member coloured by method.
+
+    :param descriptors: ``{task: {method: one descriptor dict per member}}``.
+    :param path: the PNG to write.
+    """
+    tasks = list(descriptors)
+    with plt.rc_context({"font.size": 11}):
+        fig, grid = plt.subplots(max(1, len(tasks)), len(BEHAVIOUR_AXES), figsize=(5.0 * len(BEHAVIOUR_AXES),
+                                 4.2 * max(1, len(tasks))), squeeze=False)
+        for axes, task in zip(grid, tasks):
+            by_method = descriptors[task]
+            names = [k for d in (d for ds in by_method.values() for d in ds) for k in d]
+            contact = next((k for k in names if k.startswith("contact_")), "contact")
+            for ax, (xk, yk) in zip(axes, BEHAVIOUR_AXES):
+                xk = xk or contact
+                for method, members in by_method.items():
+                    pts = [(d.get(xk), d.get(yk)) for d in members]
+                    pts = [(x, y) for x, y in pts if x is not None and y is not None
+                           and math.isfinite(x) and math.isfinite(y)]
+                    if pts:
+                        x, y = zip(*pts)
+                        ax.scatter(x, y, s=50, color=method_color(method), edgecolors="black", linewidths=0.5,
+                                   label=method.upper(), zorder=3)
+                ax.set_xlabel(_AXIS_LABELS.get(xk, xk.replace("_", " ") + " (fraction of steps)"))
+                ax.set_ylabel(_AXIS_LABELS.get(yk, yk))
+                ax.set_title(task, fontsize=10)
+                ax.grid(alpha=0.3)
+            if axes[0].get_legend_handles_labels()[0]:
+                axes[0].legend(fontsize=9, loc="best")
+        fig.suptitle("Behaviour map: each point is one member's gait (deterministic evaluation episodes)",
+                     fontsize=12, wrap=True)
+        fig.tight_layout()
     return save_figure(fig, path)

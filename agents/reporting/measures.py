@@ -6,6 +6,12 @@
 * **success** (paper Section 5.2): a member succeeds if its training return, as a
   ``window``-iteration rolling mean, reaches at any point the plain-PPO population's mean final
   training return on the same task; the **success rate** is the fraction of members that do;
+* **final training performance** (the paper's Table 1 return): the episode-weighted mean
+  training return of a member's last :data:`FINAL_EPISODES` finished training episodes, taken
+  as the trailing whole iterations that together hold at least that many episodes;
+* **official success** (the official scripts' rule): a member whose last iteration's training
+  return beats the PPO bar (the mean over PPO members of their final training performance)
+  with an early-termination ratio in that iteration below :data:`OFFICIAL_EARLY_LIMIT`;
 * **relative uniqueness** (paper Fig. 3): a population's mean uniqueness divided by the
   plain-PPO population's mean pairwise uniqueness on the same task (above 1: more diverse
   than independent seeds).
@@ -33,7 +39,23 @@ __all__ = [
     "success_rate",
     "relative_uniqueness",
     "training_early_ratio",
+    "FINAL_EPISODES",
+    "OFFICIAL_EARLY_LIMIT",
+    "WOULD_BE_COLUMNS",
+    "final_training_performance",
+    "last_iteration",
+    "official_success",
+    "training_early_ratio_would_be",
+    "early_column",
 ]
+
+#: Finished training episodes behind a member's final training performance (the official scripts' 100).
+FINAL_EPISODES = 100
+#: The official rule's bound on the early-termination ratio of a successful member.
+OFFICIAL_EARLY_LIMIT = 0.1
+#: ``metrics.csv`` columns, first found first used, holding the fraction of episodes the constraint
+#: *would* have ended for WSR and TNB (which measure it but never end an episode by it).
+WOULD_BE_COLUMNS = ("would_be_early_ratio", "early_ratio_would_be", "violation_ratio")
 
 
 def _number(value: Any) -> float:
@@ -180,3 +202,88 @@ def training_early_ratio(rows: Sequence[Mapping[str, Any]]) -> float:
             episodes += n
             early += n * _number(r["early_ratio"])
     return early / episodes if episodes else math.nan
+
+
+def early_column(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The would-be early ratio column (:data:`WOULD_BE_COLUMNS`) when the log has one with a value,
+    else ``early_ratio``.
+
+    :param rows: one member's ``metrics.csv`` rows.
+    """
+    for name in WOULD_BE_COLUMNS:
+        if rows and name in rows[0] and any(math.isfinite(_number(r.get(name))) for r in rows):
+            return name
+    return "early_ratio"
+
+
+def final_training_performance(rows: Sequence[Mapping[str, Any]], episodes: int = FINAL_EPISODES) -> float:
+    """The member's final training performance: episode-weighted mean return of its last ``episodes``
+    finished training episodes (the trailing whole iterations that hold at least that many; all of
+    them when the member finished fewer).
+
+    :param rows: the member's ``metrics.csv`` rows in iteration order.
+    :param episodes: how many finished episodes to take.
+    :raises ValueError: the member finished no training episode.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    count, total = 0, 0.0
+    for r in reversed(rows):
+        n = _count(r["episodes"])
+        if n:
+            count += n
+            total += n * _number(r["episode_return_mean"])
+        if count >= episodes:
+            break
+    if not count:
+        raise ValueError("the member finished no training episode")
+    return total / count
+
+
+def last_iteration(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+    """``(return, early ratio)`` of the member's last iteration that finished an episode.
+
+    The early ratio is the would-be ratio (:data:`WOULD_BE_COLUMNS`) where the log has one,
+    so WSR and TNB are judged by the violations they measured rather than by a ratio of 0.
+
+    :raises ValueError: the member finished no training episode.
+    """
+    column = early_column(rows)
+    for r in reversed(rows):
+        if _count(r["episodes"]):
+            early = _number(r.get(column))
+            return _number(r["episode_return_mean"]), early if math.isfinite(early) else 0.0
+    raise ValueError("the member finished no training episode")
+
+
+def official_success(
+    members: Iterable[Sequence[Mapping[str, Any]]], ppo_members: Iterable[Sequence[Mapping[str, Any]]]
+) -> tuple[float, list[bool], float]:
+    """``(rate, per-member success, bar)`` by the official rule: a member succeeds when its last
+    iteration's training return beats the bar and that iteration's early ratio is below
+    :data:`OFFICIAL_EARLY_LIMIT`; the bar is the mean over PPO members of
+    :func:`final_training_performance`.
+
+    :param members: each member's metrics rows.
+    :param ppo_members: each member's rows of the same task's plain-PPO population.
+    """
+    ppo = [final_training_performance(rows) for rows in ppo_members]
+    if not ppo:
+        raise ValueError("the plain-PPO baseline population has no members")
+    bar = float(np.mean(ppo))
+    flags = []
+    for rows in members:
+        ret, early = last_iteration(rows)
+        flags.append(bool(ret > bar and early < OFFICIAL_EARLY_LIMIT))
+    if not flags:
+        raise ValueError("the population has no members")
+    return sum(flags) / len(flags), flags, bar
+
+
+def training_early_ratio_would_be(rows: Sequence[Mapping[str, Any]]) -> float | None:
+    """Like :func:`training_early_ratio` on the would-be column; ``None`` when the log has none."""
+    column = early_column(rows)
+    if column == "early_ratio":
+        return None
+    kept = [{**r, "early_ratio": r[column]} for r in rows if math.isfinite(_number(r.get(column)))]
+    return training_early_ratio(kept)

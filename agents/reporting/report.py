@@ -3,15 +3,28 @@
     ipd-report runs/repro --out runs/repro/report
 
 reads ``RUN_DIR/<task>/<method>/`` (see :mod:`agents.reporting.grid_runs`) and writes
-``report.md``, ``table1.csv`` and PNG figures to the report folder:
+``report.md``, ``table1.csv``, ``members.csv``, ``comparisons.csv``,
+``distances_<task>.npz`` and PNG figures to the report folder:
 
 * **Table 1** (:mod:`agents.reporting.table1`): per task and method, the members'
-  deterministic evaluation return (mean ± std over members), the success rate and relative
-  uniqueness against the task's plain-PPO population, and the training early-termination ratio;
+  deterministic evaluation return (mean ± population std over members), the success rate and
+  relative uniqueness against the task's plain-PPO population, and the training
+  early-termination ratio;
+* **both forms of every figure with intervals** (:mod:`agents.reporting.verdicts`): return as
+  final training performance and as evaluation of the kept checkpoint, uniqueness min and
+  mean by action and by state, success by the project's and by the official rule, each with
+  a bootstrap 95 % interval over members and, against PPO, a permutation test;
+* **behaviour** (:mod:`agents.reporting.behaviour`): state distances, their noise floor and
+  gait descriptors; ``members.csv`` holds every member's figures
+  (:mod:`agents.reporting.members_table`), the npz files the pooled distance matrices;
 * **Fig. 3** relative uniqueness against return, **Fig. 5** box plots of the returns, the
-  learning curves, a ``D^rho`` heatmap per task on the pooled evaluation states, and motion
-  strips (paper Fig. 2) rendered off-screen (:mod:`agents.reporting.rendering`);
-* a paragraph per task, from the numbers, saying whether IPD meets the paper's bar.
+  learning curves, a ``D^rho`` and a state-distance heatmap per task, the behaviour map,
+  and motion strips (paper Fig. 2) rendered off-screen (:mod:`agents.reporting.rendering`);
+* a paragraph per task: each method against PPO, "above", "indistinguishable" or "below" on
+  the intervals.
+
+Without the population stores (a grid copied without ``population/``) the figures that need
+the policies are left out and the report says so.
 
 The figures are drawn by :mod:`agents.reporting.figures` from plain numbers.
 
@@ -27,16 +40,17 @@ from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
-from ipd_zoo.core.distances import uniqueness_matrix
 from ipd_zoo.store.atomic import atomic_write_bytes
 
 from ..arguments import positive_int
 from ..extras import require
 from ..methods import METHODS
 from .command import OneLineParser, fail, guarded
-from .evaluation import evaluate_policy, evaluation_seed
+from .behaviour import GAIT_EPISODES, MAX_POOLED_STATES, TaskBehaviour, pooled_uniqueness, task_behaviour
+from .evaluation import evaluation_seed
 from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
-from .measures import rolling_mean
+from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
+from .members_table import distances_npz, member_records, members_csv
 from .outputs import OutputError, check_output_folder
 from .table1 import (
     WINDOW,
@@ -46,61 +60,34 @@ from .table1 import (
     table_markdown,
     table_notes,
     table_rows,
-    what_it_shows,
 )
+from .verdicts import Comparison, comparisons, comparisons_csv, interval_table, verdict_paragraphs
 
 __all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "build_parser", "main", "MAX_POOLED_STATES"]
 
-#: At most this many pooled states for a task's heatmap, an equal share from every member.
-MAX_POOLED_STATES = 6000
-
-# ---------------------------------------------------------------------------------------- uniqueness
-def pooled_uniqueness(
-    policies: Sequence[Any], states: Sequence[np.ndarray], *, metric: str = "l2", max_states: int = MAX_POOLED_STATES,
-    chunk: int = 1000,
-) -> np.ndarray:
-    """``D^rho`` between every pair of policies on one pooled state set (symmetric).
-
-    The pool is the union of every member's visited states, thinned evenly to an equal share
-    of at most ``max_states`` per member so each member's visits weigh the same.
-
-    :param policies: the ``N`` policies, batch callables ``(B, obs_dim) -> (B, act_dim)``.
-    :param states: each member's visited states ``(S_i, obs_dim)``.
-    :param metric: the action distance (the runs' constraint metric).
-    :param max_states: cap on the pooled states.
-    :param chunk: states per call, to bound memory (``N x N x chunk`` distances at once).
-    """
-    if len(policies) != len(states):
-        raise ValueError(f"{len(states)} state sets for {len(policies)} policies")
-    share = max(1, max_states // max(1, len(states)))
-    pool = []
-    for batch in states:
-        batch = np.asarray(batch, dtype=np.float64)
-        if len(batch) > share:
-            batch = batch[np.linspace(0, len(batch) - 1, share).astype(np.int64)]
-        pool.append(batch)
-    pooled = np.concatenate(pool)
-    total = np.zeros((len(policies), len(policies)))
-    for start in range(0, len(pooled), chunk):  # the mean over states, one chunk at a time
-        part = pooled[start : start + chunk]
-        total += uniqueness_matrix(list(policies), part, metric) * len(part)
-    return total / len(pooled)
-
-
-def _task_metric(pops: Sequence[PopulationRuns]) -> str:
-    metrics = {pop.setting("metric", "l2") for pop in pops} - {None}
-    return metrics.pop() if len(metrics) == 1 else "l2"
-
-
 # ---------------------------------------------------------------------------------------- figures
-def _fig3(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
+def _fig3(grid: Grid, rows: Sequence[TableRow], found: Sequence[Comparison], out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     points = {t: {} for t in grid.tasks}
     for r in rows:
         points[r.task][r.method] = (r.member_relative_uniqueness, r.member_returns)
     notes = {t: f"no {BASELINE} population: relative uniqueness is undefined" for t in grid.tasks
              if grid.baseline(t) is None}
-    return figures.uniqueness_vs_return(points, out / "fig3_uniqueness_vs_return.png", notes=notes)
+    # Each population's mean with its intervals: x the relative (action, mean) uniqueness, y the return.
+    by = {(c.task, c.method, c.quantity.key): c for c in found}
+    intervals: dict[str, dict] = {t: {} for t in grid.tasks}
+    for (task, method, key), c in by.items():
+        ret = by.get((task, method, "eval_return"))
+        if key != "action_uniqueness_mean" or ret is None:
+            continue
+        if method == BASELINE:  # PPO over itself: 1, its interval the members' spread around their mean
+            x = (1.0, c.value.low / c.value.estimate, c.value.high / c.value.estimate) if c.value.estimate else None
+        else:
+            x = (c.against.estimate, c.against.low, c.against.high) if c.against else None
+        if x is not None:
+            intervals[task][method] = (x, (ret.value.estimate, ret.value.low, ret.value.high))
+    return figures.uniqueness_vs_return(points, out / "fig3_uniqueness_vs_return.png", notes=notes,
+                                        intervals=intervals)
 
 
 def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
@@ -122,7 +109,8 @@ def _curves(grid: Grid, task: str, out: Path) -> Path:
                 label=f"m{m['index']}",
                 steps=np.array([float(r["global_step"]) for r in rows]),
                 returns=rolling_mean([r["episode_return_mean"] for r in rows], WINDOW),
-                early_ratio=rolling_mean([r["early_ratio"] for r in rows], WINDOW),
+                # WSR and TNB end no episode: their would-be ratio, where logged, is the one to see
+                early_ratio=rolling_mean([r.get(early_column(rows)) for r in rows], WINDOW),
             ))
         panels[f"{task} / {method.upper()}"] = curves
     return figures.learning_curves(panels, out / f"learning_curves_{task}.png",
@@ -130,26 +118,55 @@ def _curves(grid: Grid, task: str, out: Path) -> Path:
                                    "early-termination ratio (dotted)", window=WINDOW)
 
 
-def _heatmap(grid: Grid, task: str, out: Path) -> Path:
+def _heatmaps(behaviour: TaskBehaviour, out: Path) -> list[tuple[Path, str]]:
+    """The task's pooled action-distance and state-distance heatmaps, those that were measured."""
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
-    pops = list(grid.populations[task].values())
-    policies, states, labels, groups = [], [], [], []
-    for pop in pops:
-        for member in pop.store_members():
-            policies.append(member.policy)
-            if (pop.path / "eval" / f"{member.name}.npz").is_file():
-                states.append(pop.states(member.name))
-            else:  # a store brought in without its evaluation: evaluate it again, as the summary does
-                seed = evaluation_seed(member.metadata.get("seed", member.index))
-                episodes = int(pop.setting("eval_episodes", 10))
-                states.append(evaluate_policy(member.policy, task, episodes, seed=seed).states)
-            labels.append(f"{pop.method} m{member.index}")
-        groups.append((pop.method, len(pop.members)))
-    metric = _task_metric(pops)
-    matrix = pooled_uniqueness(policies, states, metric=metric)
-    return figures.uniqueness_heatmap(matrix, labels, groups, out / f"uniqueness_{task}.png",
-                                      title=f"{task}: D^ρ between members on the pooled evaluation states",
-                                      metric=metric)
+    task, drawn = behaviour.task, []
+    if behaviour.action is not None:
+        path = figures.uniqueness_heatmap(behaviour.action, behaviour.labels, behaviour.groups,
+                                          out / f"uniqueness_{task}.png", metric=behaviour.metric,
+                                          title=f"{task}: D^ρ between members on the pooled evaluation states")
+        drawn.append((path, f"D^ρ between all members on {task}, on the union of their evaluation states; bright "
+                            "cells off the diagonal are pairs that act differently, dark blocks are near-copies."))
+    if behaviour.state is not None:
+        floor = behaviour.noise_floor
+        path = figures.uniqueness_heatmap(behaviour.state, behaviour.labels, behaviour.groups,
+                                          out / f"state_distance_{task}.png", metric=behaviour.metric,
+                                          title=f"{task}: state distance (RBF-MMD) between members",
+                                          label="MMD between evaluation state distributions")
+        drawn.append((path, f"State distance between all members on {task} (RBF-MMD in the state space standardised "
+                            f"by {'the PPO population' if behaviour.space_source == 'ppo' else 'all members'}); "
+                            + (f"the noise floor is {floor:.3f}: " if floor is not None else "")
+                            + "bright cells are pairs that go to different states."))
+    return drawn
+
+
+def _behaviour_map(behaviours: Sequence[TaskBehaviour], out: Path) -> Path | None:
+    from . import figures  # matplotlib: only when a report is drawn (--help needs none)
+    points = {}
+    for b in behaviours:
+        by_method: dict[str, list] = {}
+        for method, d in zip(b.methods, b.descriptors):
+            if d is not None:
+                by_method.setdefault(method, []).append(d)
+        if by_method:
+            points[b.task] = by_method
+    return figures.behaviour_map(points, out / "behaviour_map.png") if points else None
+
+
+def _noise_sentences(behaviours: Sequence[TaskBehaviour]) -> dict[str, str]:
+    """Per task: the state distance's noise floor, and where the members' distances lie against it."""
+    out = {}
+    for b in behaviours:
+        if b.state is None or b.noise_floor is None:
+            continue
+        n = len(b.labels)
+        off = b.state[~np.eye(n, dtype=bool)] if n > 1 else np.zeros(0)
+        below = int(np.sum(off <= b.noise_floor) // 2)
+        out[b.task] = (f"State noise floor (the same policy under other evaluation seeds, {len(b.noise_floors)} "
+                       f"members): {b.noise_floor:.3f}; {below} of {n * (n - 1) // 2} member pairs lie at or below it"
+                       + (f", the closest pair at {off.min():.3f}." if len(off) else "."))
+    return out
 
 
 # ---------------------------------------------------------------------------------------- motion strips
@@ -203,6 +220,28 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
 
 
 # ---------------------------------------------------------------------------------------- the report
+def _definitions() -> list[str]:
+    """What each column of the interval table is, exactly."""
+    return [
+        f"- **Return, final training (paper)**: a member's mean training return over its last {FINAL_EPISODES} "
+        f"finished training episodes (the trailing whole PPO iterations holding at least {FINAL_EPISODES}, "
+        "episode-weighted, from metrics.csv). **Return, evaluation**: the deterministic evaluation return of the "
+        "kept checkpoint (summary.json). Returns are compared with PPO as the difference of the population means.",
+        "- **Relative uniqueness**: a population's mean member uniqueness over PPO's. *min (Definition 2)*: a "
+        "member's distance to the nearest other member of its population; *mean*: to the others on average. "
+        "*action*: D^ρ on the member's own evaluation states (summary.json); *state*: RBF-MMD between the "
+        "members' evaluation state distributions, in the state space standardised by the task's PPO population.",
+        f"- **Success, project's rule**: the member's {WINDOW}-iteration rolling training return reaches, at any "
+        "point, the mean final rolling training return of the task's PPO members. **Success, official rule**: its "
+        f"last iteration's training return beats the mean over PPO members of their final training return (last "
+        f"{FINAL_EPISODES} episodes) and that iteration's early-termination ratio is below {OFFICIAL_EARLY_LIMIT:g} "
+        "(WSR's and TNB's would-be ratio where metrics.csv logs it).",
+        "- Cells are the mean over members with a percentile-bootstrap 95 % interval over members "
+        "(10,000 resamples, seed 0); a method's uniqueness cell is the ratio to PPO's with its interval, both "
+        "populations resampled. Table 1's ± is the population std over members (ddof 0), not an interval.",
+    ]
+
+
 def _figure(lines: list[str], out: Path, path: Path, caption: str) -> None:
     """Embed the figure with its caption (the alt text is the file's name)."""
     lines += [f"![{path.stem}]({path.relative_to(out).as_posix()})", "", f"*{caption}*", ""]
@@ -213,13 +252,16 @@ def write_report(
     out: Path | str,
     *,
     render: RenderSettings | None = None,
+    gait_episodes: int = GAIT_EPISODES,
     log=print,
 ) -> Path:
-    """Write ``report.md``, ``table1.csv`` and the figures of the grid in ``run_dir`` to ``out``.
+    """Write ``report.md``, ``table1.csv``, ``members.csv``, ``comparisons.csv``, the distance
+    matrices and the figures of the grid in ``run_dir`` to ``out``.
 
     :param run_dir: the grid directory ``RUN_DIR/<task>/<method>/``.
     :param out: the report folder (created).
     :param render: motion-strip settings; ``None`` skips the motion strips (``--no-render``).
+    :param gait_episodes: episodes per member for gait descriptors that ``summary.json`` lacks (0: none).
     :param log: where progress lines go.
     :returns: the path of ``report.md``.
     :raises GridError: the run directory cannot be reported on.
@@ -232,31 +274,53 @@ def write_report(
 
         check_gl()  # before anything is written: a missing GL library fails the report at once
     rows = table_rows(grid)
+    behaviours = [task_behaviour(grid, task, gait_episodes=gait_episodes, log=log) for task in grid.tasks]
+    records = member_records(grid, behaviours)
+    found = comparisons(records)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "table1.csv", table_csv(rows))
+    atomic_write_bytes(out / "members.csv", members_csv(records))
+    atomic_write_bytes(out / "comparisons.csv", comparisons_csv(found))
+    for b in behaviours:
+        atomic_write_bytes(out / f"distances_{b.task}.npz", distances_npz(b))
 
     md = [f"# Population report: {grid.path}", "", "## Table 1", ""]
     md += settings_lines(grid, rows) + [""] + table_markdown(rows) + [""]
-    notes = table_notes(grid, rows)
+    notes = table_notes(grid, rows) + [n for b in behaviours for n in b.notes]
     if notes:
-        md += ["Notes:", ""] + [f"- {n}" for n in notes] + [""]
-    md += ["The same table, in full precision: [table1.csv](table1.csv).", "", "## What this shows", ""]
-    md += [p + "\n" for p in what_it_shows(rows)]
+        md += ["Notes:", ""] + [f"- {n}" for n in dict.fromkeys(notes)] + [""]
+    md += ["The same table, in full precision: [table1.csv](table1.csv).", ""]
+    md += ["## Both forms, with intervals", ""] + _definitions() + [""] + interval_table(found) + [""]
+    md += ["Every member's figures: [members.csv](members.csv); every interval, comparison and verdict: "
+           "[comparisons.csv](comparisons.csv); the pooled action and state distance matrices, in the order of "
+           "members.csv: " + ", ".join(f"[distances_{b.task}.npz](distances_{b.task}.npz)" for b in behaviours)
+           + ".", ""]
+    md += ["## What this shows", ""]
+    md += ["Each verdict is read off a 95 % interval: **above** or **below** when the whole interval of the "
+           "difference (returns) or ratio (uniqueness) lies on one side of PPO's level, else **indistinguishable**; "
+           "p is the exact permutation test of the members' values against PPO's.", ""]
+    md += [p + "\n" for p in verdict_paragraphs(found, _noise_sentences(behaviours))]
 
     md += ["## Figures", ""]
-    _figure(md, out, _fig3(grid, rows, out),
-            "Fig. 3: each member's relative uniqueness against its evaluation return; look for points up and to "
-            "the right of the dashed PPO line.")
+    _figure(md, out, _fig3(grid, rows, found, out),
+            "Fig. 3: each member's relative uniqueness against its evaluation return; squares are each population's "
+            "mean with its 95 % intervals, grey bands PPO's own spread; look for a square whose interval lies right "
+            "of the dashed PPO line.")
     _figure(md, out, _fig5(grid, rows, out),
             "Fig. 5: the spread of the members' evaluation returns per method; compare each box with PPO's.")
     for task in grid.tasks:
         _figure(md, out, _curves(grid, task, out),
                 f"Learning curves on {task}: look for members whose return keeps rising while the dotted "
                 "early-termination ratio falls.")
-    for task in grid.tasks:
-        _figure(md, out, _heatmap(grid, task, out),
-                f"D^ρ between all members on {task}, on the union of their evaluation states; bright cells "
-                "off the diagonal are pairs that act differently, dark blocks are near-copies.")
+    for b in behaviours:
+        for path, caption in _heatmaps(b, out):
+            _figure(md, out, path, caption)
+    behaviour_map = _behaviour_map(behaviours, out)
+    if behaviour_map is not None:
+        _figure(md, out, behaviour_map,
+                "Behaviour map: every member in gait-descriptor space (MuJoCo foot contacts, torso height and pitch, "
+                "forward velocity, stride frequency); members of one method far apart are distinct gaits, "
+                "a method's points inside PPO's cloud are gaits PPO finds by itself.")
 
     md += ["## Motion strips", ""]
     if render is None:
@@ -285,6 +349,17 @@ def _fail(message: str) -> NoReturn:
     fail(PROG, message)
 
 
+def _non_negative_int(text: str) -> int:
+    """An ``argparse`` type: an integer of at least 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ipd-report`` argument parser (every flag documented)."""
     p = OneLineParser(
@@ -300,6 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshots", type=positive_int, default=8, help="most snapshots per member in a motion strip (default: 8)")
     p.add_argument("--max-steps", type=positive_int, default=None,
                    help="stop each rendered episode after this many steps (default: the task's time limit)")
+    p.add_argument("--gait-episodes", type=_non_negative_int, default=GAIT_EPISODES,
+                   help="episodes per member for gait descriptors that summary.json lacks; 0 skips them "
+                   f"(default: {GAIT_EPISODES})")
     return p
 
 
@@ -325,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     with guarded(PROG):
         try:
-            write_report(args.run_dir, out, render=render)
+            write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
         except (GridError, RenderError) as exc:
             _fail(str(exc))
 

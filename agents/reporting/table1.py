@@ -24,7 +24,6 @@ __all__ = [
     "table_rows",
     "selection_rule",
     "novelty_offset",
-    "what_it_shows",
     "settings_lines",
     "table_notes",
     "table_markdown",
@@ -165,67 +164,6 @@ def _return_cell(row: TableRow) -> str:
     return f"{row.return_mean:.1f} ± {row.return_std:.1f}"
 
 
-def what_it_shows(rows: Sequence[TableRow]) -> list[str]:
-    """What each task's numbers show, one paragraph per task (computed from the rows, never assumed).
-
-    :param rows: Table 1 (:func:`table_rows`).
-    """
-    paragraphs = []
-    for task in dict.fromkeys(r.task for r in rows):
-        mine = {r.method: r for r in rows if r.task == task}
-        parts = []
-        with_return = [r for r in mine.values() if r.return_mean is not None]
-        if with_return:
-            best = max(with_return, key=lambda r: r.return_mean)
-            parts.append(f"the highest mean return is {best.method.upper()}'s ({best.return_mean:.1f})")
-        with_u = [r for r in mine.values() if r.relative_uniqueness is not None and r.method != BASELINE]
-        if with_u:
-            best = max(with_u, key=lambda r: r.relative_uniqueness)
-            parts.append(f"the highest relative uniqueness is {best.method.upper()}'s ({best.relative_uniqueness:.2f})")
-        text = f"**{task}**: " + ("; ".join(parts) if parts else "no figures") + ". "
-        ipd, ppo = mine.get("ipd"), mine.get(BASELINE)
-        if ipd is None:
-            text += "There is no IPD population here, so the paper's bar is not assessed."
-        elif ppo is None:
-            text += f"There is no {BASELINE.upper()} baseline here, so the paper's bar cannot be assessed."
-        else:
-            text += _ipd_bar(ipd, ppo, [mine[m] for m in ("wsr", "tnb") if m in mine])
-        paragraphs.append(text)
-    return paragraphs
-
-
-def _ipd_bar(ipd: TableRow, ppo: TableRow, rivals: Sequence[TableRow]) -> str:
-    """The paper's claims for IPD on one task, each met or not met from the numbers."""
-    checks: list[tuple[str, bool | None]] = []
-    if ipd.return_mean is not None and ppo.return_mean is not None:
-        checks.append((f"mean return at least PPO's ({ipd.return_mean:.1f} vs {ppo.return_mean:.1f})",
-                       ipd.return_mean >= ppo.return_mean))
-    else:
-        checks.append(("mean return at least PPO's (no returns)", None))
-    u = ipd.relative_uniqueness
-    checks.append((f"relative uniqueness above 1 ({_fmt(u, '.2f')})", None if u is None else u > 1.0))
-    s = ipd.success_rate
-    checks.append((f"success rate 1.0 ({_fmt(s, '.2f')})", None if s is None else s >= 1.0))
-    if rivals:
-        short = []
-        for r in rivals:
-            if not (ipd.return_mean is not None and r.return_mean is not None and ipd.return_mean > r.return_mean):
-                short.append(f"{r.method.upper()}'s return {_fmt(r.return_mean, '.1f')}")
-            if not (u is not None and r.relative_uniqueness is not None and u > r.relative_uniqueness):
-                short.append(f"{r.method.upper()}'s relative uniqueness {_fmt(r.relative_uniqueness, '.2f')}")
-        names = " and ".join(r.method.upper() for r in rivals)
-        detail = f" (not above {', '.join(short)})" if short else ""
-        checks.append((f"better than {names} on both return and relative uniqueness{detail}", not short))
-    else:
-        checks.append(("better than WSR and TNB (neither was run)", None))
-    words = {True: "met", False: "not met", None: "not assessed"}
-    listed = "; ".join(f"{name}: {words[ok]}" for name, ok in checks)
-    assessed = [ok for _, ok in checks if ok is not None]
-    overall = "met" if assessed and all(assessed) and len(assessed) == len(checks) else (
-        "not met" if any(ok is False for _, ok in checks) else "not fully assessed")
-    return f"IPD against the paper's bar — {listed}. Overall: **{overall}**."
-
-
 def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
     """The header: budgets, thresholds and the checkpoint selection rule, from the runs' settings."""
     lines = []
@@ -257,7 +195,8 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
         lines.append(f"- Checkpoint kept per member: **{rules[0]}**, {explained.split(': ', 1)[-1]}.")
     elif rules:
         lines.append(f"- Checkpoint kept per member: **the methods differ**, see the *Selection* column ({explained}).")
-    lines.append(f"- Return: deterministic evaluation return of each member, mean ± std over the members. "
+    lines.append(f"- Return: deterministic evaluation return of each member, mean ± std over the members (the "
+                 f"population std, ddof 0: the members' spread, not an interval; intervals are below). "
                  f"Success: a member's {WINDOW}-iteration rolling training return reaches the PPO population's "
                  f"mean final training return. Relative uniqueness: the population's mean pairwise uniqueness "
                  f"over PPO's. Early ratio: fraction of training episodes ended by the constraint, mean over members.")
@@ -307,7 +246,7 @@ def table_markdown(rows: Sequence[TableRow]) -> list[str]:
     vary_select = len({r.select for r in rows}) > 1
     head = ["Task", "Method", "Members"] + (["Steps/member"] if vary_steps else []) + (
         ["Selection"] if vary_select else []) + [
-        "Return (mean ± std)", "Success rate", "Relative uniqueness", "Early ratio (training)"]
+        "Return (mean ± std, ddof 0)", "Success rate", "Relative uniqueness", "Early ratio (training)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         cells = [r.task, r.method.upper(), str(r.members)]
