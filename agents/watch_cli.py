@@ -7,7 +7,10 @@ For each member: one deterministic episode rendered off-screen, written as a vid
 (``member_NNN.mp4`` or ``.gif``), and one motion strip of all the filmed members
 (``motion_strip.png``). Against ``--peers`` (default: the other members of the store) the
 uniqueness constraint is measured at the store's threshold, and the strip marks where it
-would have ended the episode. Errors are one line on stderr and exit status 2.
+would have ended the episode. For a MuJoCo walker each member's gait descriptors (foot contacts,
+torso height and pitch, forward velocity, stride frequency) are printed from the same episode
+run once more without rendering, with its state uniqueness (min and mean) when the run's
+``summary.json`` records it. Errors are one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -129,6 +132,37 @@ def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None
                   f"but {task} has obs_dim={dims[0]}, act_dim={dims[1]}")
 
 
+def _behaviour_line(member, task: str, seed: int, summary: dict) -> str | None:
+    """The member's gait descriptors (one deterministic episode) and recorded state uniqueness, or None."""
+    from .reporting.gait import descriptor_names, gait_descriptors
+
+    try:
+        descriptor_names(task)
+    except ValueError:  # not a MuJoCo walker: no feet to read
+        return None
+    d = gait_descriptors(member.policy, task, 1, seed=seed)
+    contacts = ", ".join(f"{k[len('contact_'):]} {v:.2f}" for k, v in d.items() if k.startswith("contact_"))
+    text = (f"{member.name} gait: contact {contacts}; torso height {d['torso_height']:.2f} m, pitch "
+            f"{d['torso_pitch']:+.2f} rad; forward velocity {d['forward_velocity']:+.2f} m/s; stride "
+            f"{d['stride_frequency']:.2f} Hz")
+    row = next((r for r in summary.get("members", []) if r.get("name") == member.name), {})
+    if row.get("state_uniqueness_min") is not None and row.get("state_uniqueness_mean") is not None:
+        text += (f"; state uniqueness min {row['state_uniqueness_min']:.3f} / mean {row['state_uniqueness_mean']:.3f}"
+                 " (summary.json)")
+    return text
+
+
+def _summary(store) -> dict:
+    """The run's ``summary.json`` next to the store, if it is there and readable (else empty)."""
+    import json
+
+    try:
+        found = json.loads((store.path.parent / "summary.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return found if isinstance(found, dict) else {}
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Run ``ipd-watch``; exits with status 2 and a one-line message on bad input, 130 on Ctrl-C.
 
@@ -178,6 +212,7 @@ def _watch(args: argparse.Namespace) -> None:
         _fail(str(exc))
     print(f"filming {len(chosen)} member{'s' if len(chosen) != 1 else ''} of {store.task} into {out}", flush=True)
     episodes, labels = [], []
+    summary = _summary(store)
     for member in chosen:
         if external is not None:
             peers = external.peers()
@@ -206,6 +241,9 @@ def _watch(args: argparse.Namespace) -> None:
         moved = f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""
         print(f"{member.name}: return {episode.episode_return:.1f}, {episode.length} steps{moved}; {verdict}; {video}",
               flush=True)
+        behaviour = _behaviour_line(member, store.task, args.seed, summary)
+        if behaviour:
+            print(behaviour, flush=True)
         episodes.append(episode)
         labels.append(member.name)
     strip = motion_strip(episodes, out / "motion_strip.png", labels=labels, snapshots=args.snapshots,

@@ -86,3 +86,39 @@ def test_a_partial_window_covers_what_there_is():
     assert (partial.episodes, partial.steps, partial.first_iteration) == (3, 200.0, 1)
     assert partial.mean_return == 200.0 and partial.early_ratio == pytest.approx(1 / 3)
     assert window_score(rows((0, "", "", "")), 0, partial=True) is None
+
+
+# ---------------------------------------------------------------------------------------- issue 16: both forms
+def test_final_training_performance_is_the_last_hundred_episodes_episode_weighted():
+    from agents.reporting.measures import final_training_performance
+
+    member = rows((50, 10.0, 10, 0), (60, 100.0, 10, 0), (0, "", "", ""), (70, 200.0, 10, 0))
+    # Trailing whole iterations until 100 episodes: 70 at 200 and 60 at 100 (130 episodes); not the 50 at 10.
+    assert final_training_performance(member) == pytest.approx((70 * 200 + 60 * 100) / 130)
+    assert final_training_performance(member, episodes=70) == 200.0
+    assert final_training_performance(rows((3, 5.0, 1, 0))) == 5.0  # fewer than 100 finished: all of them
+    with pytest.raises(ValueError, match="no training episode"):
+        final_training_performance(rows((0, "", "", "")))
+
+
+def test_official_success_needs_the_bar_and_an_early_ratio_below_a_tenth():
+    from agents.reporting.measures import last_iteration, official_success
+
+    ppo = [rows((100, 100.0, 10, 0)), rows((100, 300.0, 10, 0))]  # bar: (100 + 300) / 2 = 200
+    above = rows((10, 0.0, 10, 0.0), (10, 250.0, 10, 0.05))
+    early = rows((10, 250.0, 10, 0.2))  # beats the bar but the constraint ended 20 % of its episodes
+    below = rows((10, 199.0, 10, 0.0), (0, "", "", ""))  # its last iteration with an episode is 199
+    rate, flags, bar = official_success([above, early, below], ppo)
+    assert bar == 200.0 and flags == [True, False, False] and rate == pytest.approx(1 / 3)
+    assert last_iteration(below) == (199.0, 0.0)
+
+
+def test_a_logged_would_be_early_ratio_replaces_wsr_and_tnbs_zero():
+    from agents.reporting.measures import last_iteration, official_success, training_early_ratio_would_be
+
+    member = rows((10, 250.0, 10, 0.0), (10, 250.0, 10, 0.0))
+    member[0]["would_be_early_ratio"], member[1]["would_be_early_ratio"] = 0.5, 0.3
+    assert last_iteration(member) == (250.0, 0.3)
+    assert training_early_ratio_would_be(member) == pytest.approx(0.4)
+    assert official_success([member], [rows((100, 200.0, 10, 0))])[1] == [False]
+    assert training_early_ratio_would_be(rows((10, 250.0, 10, 0.0))) is None  # no such column: nothing to report

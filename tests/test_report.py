@@ -30,7 +30,7 @@ from agents import train_population
 from agents.reporting import figures
 from agents.reporting.grid_runs import GridError, load_grid
 from agents.reporting.report import RenderSettings, pooled_uniqueness, write_report
-from agents.reporting.table1 import TableRow, what_it_shows
+from agents.reporting.verdicts import comparisons, verdict_paragraphs
 from ipd_zoo import Population, uniqueness_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,10 +112,10 @@ def _csv_rows(report: Path) -> dict[tuple[str, str], dict[str, str]]:
 
 
 # ---------------------------------------------------------------------------------------- tests
-def _png_size(path: Path) -> tuple[int, int]:
+def _png_size(path: Path, limit: int = 150_000) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == PNG_SIGNATURE, path
-    assert len(data) < 150_000, f"{path.name} is {len(data)} bytes"
+    assert len(data) < limit, f"{path.name} is {len(data)} bytes"
     image = imageio.imread(io.BytesIO(data))
     assert image.ndim == 3 and image.shape[2] in (3, 4) and image.std() > 1, path  # a picture, not a blank
     return image.shape[1], image.shape[0]
@@ -127,19 +127,24 @@ def test_report_writes_markdown_table_and_figures(report):
     assert "## Table 1" in text and "Motion strips were not rendered (`--no-render`)" in text
     linked = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", text)
     assert sorted(linked) == sorted(p.name for p in report.glob("*.png"))
-    dpi = figures.DPI
+    dpi, heatmap = figures.DPI, (3.5 + 0.3 * 4 + 1.5, 3.5 + 0.3 * 4)  # four members
     expected = {  # width x height in inches of each figure, as figures.py lays them out
-        "fig3_uniqueness_vs_return.png": (5.0, 4.0),  # one task: one panel
         "fig5_return_boxes.png": (5.0, 4.0),
         f"learning_curves_{TASK}.png": (12.0, 4.0),  # two methods side by side
-        f"uniqueness_{TASK}.png": (3.5 + 0.3 * 4 + 1.5, 3.5 + 0.3 * 4),  # four members
+        f"uniqueness_{TASK}.png": heatmap,
+        f"state_distance_{TASK}.png": heatmap,
+        "behaviour_map.png": (15.0, 4.2),  # one task: a row of three descriptor panels
     }
-    assert set(expected) == set(linked)
+    assert set(expected) | {"fig3_uniqueness_vs_return.png"} == set(linked)
     for name, (w, h) in expected.items():
         assert _png_size(report / name) == (round(w * dpi), round(h * dpi)), name
-    # Each figure has a caption saying what to look at, and the paragraph judges IPD per task.
+    # Fig. 3 is drawn for print: 7 x 5.5 inches at 150 dpi.
+    assert _png_size(report / "fig3_uniqueness_vs_return.png", limit=400_000) == (1050, 825)
+    # Each figure has a caption saying what to look at, and the paragraph judges IPD on intervals.
     assert text.count("\n*") >= len(linked)
-    assert re.search(rf"\*\*{TASK}\*\*: .*IPD against the paper's bar .*Overall: \*\*(met|not met)\*\*", text)
+    assert "not met" not in text and "Overall" not in text
+    assert re.search(rf"\*\*{TASK}\*\*: IPD against PPO — return, final training \(paper\): "
+                     r"\*\*(above|indistinguishable|below)\*\* \(difference -?\d+ \[-?\d+, -?\d+\], p = [01]\.\d\d\)", text)
 
 
 @pytest.mark.slow  # shares the module's grid
@@ -172,6 +177,87 @@ def test_table_numbers_equal_the_run_files(grid, report):
         early += (n[done] * e[done]).sum() / n[done].sum() / 2  # mean over the two members
     assert float(ipd["early_ratio"]) == pytest.approx(early, rel=1e-9, abs=1e-12)
     assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"].startswith("best (window ≥ 2,048 steps")
+
+
+def _members_csv(report: Path) -> list[dict[str, str]]:
+    with open(report / "members.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report):
+    members = _members_csv(report)
+    summaries = {m: json.loads((grid / TASK / m / "summary.json").read_text()) for m in ("ppo", "ipd")}
+    assert [(r["method"], int(r["member"])) for r in members] == [(m, i) for m in ("ppo", "ipd") for i in (0, 1)]
+    with np.load(report / f"distances_{TASK}.npz") as npz:
+        labels, action, state = list(npz["labels"]), npz["action"], npz["state"]
+        floor, source = float(npz["noise_floor"]), str(npz["space_source"])
+    assert labels == [f"{r['method']} m{r['member']}" for r in members]  # the order of members.csv
+    for matrix in (action, state):
+        assert matrix.shape == (4, 4) and np.allclose(matrix, matrix.T) and np.all(np.diag(matrix) == 0)
+        assert np.all(matrix[~np.eye(4, dtype=bool)] > 0)
+    assert source == "ppo" and 0 < floor < np.sqrt(2)
+    for row in members:
+        mine = summaries[row["method"]]["members"][int(row["member"])]
+        assert row["name"] == mine["name"] and int(row["seed"]) == mine["seed"]
+        assert float(row["eval_return"]) == mine["eval_return_mean"]
+        assert float(row["action_uniqueness_min"]) == mine["uniqueness_min"]
+        assert float(row["action_uniqueness_mean"]) == mine["uniqueness_mean"]
+        assert set(mine["descriptors"]) == {"contact_foot_geom", "torso_height", "torso_pitch", "forward_velocity",
+                                            "stride_frequency"}
+        for key, value in mine["descriptors"].items():  # the descriptors training wrote, not a new measure
+            assert (row[key] == "" and value is None) or float(row[key]) == value
+        # State uniqueness of a 2-member population: the MMD to the other member, in PPO's space.
+        rows = [i for i, r in enumerate(members) if r["method"] == row["method"]]
+        here = members.index(row)
+        other = next(i for i in rows if i != here)
+        assert float(row["state_uniqueness_min"]) == float(row["state_uniqueness_mean"]) == state[here, other]
+        metrics = _metrics(grid / TASK / row["method"])[int(row["member"])]
+        n = np.array([float(r["episodes"] or 0) for r in metrics])
+        done = np.flatnonzero(n > 0)
+        kept, total = [], 0.0
+        for i in done[::-1]:  # trailing iterations until 100 finished episodes
+            kept.append(i)
+            total += n[i]
+            if total >= 100:
+                break
+        expected = sum(n[i] * float(metrics[i]["episode_return_mean"]) for i in kept) / total
+        assert float(row["final_training_return"]) == pytest.approx(expected, rel=1e-12)
+        assert row["success_project"] in ("0", "1") and row["success_official"] in ("0", "1")
+    # PPO's state space is its own population's in summary.json too: the same state uniqueness.
+    for row in members[:2]:
+        recorded = summaries["ppo"]["members"][int(row["member"])]["state_uniqueness_min"]
+        assert float(row["state_uniqueness_min"]) == pytest.approx(recorded, rel=1e-9)
+    # The noise floor and the behaviour map are in the report.
+    text = (report / "report.md").read_text()
+    assert f"State noise floor (the same policy under other evaluation seeds, 2 members): {floor:.3f}" in text
+    assert "](behaviour_map.png)" in text and "[members.csv](members.csv)" in text
+    with open(report / "comparisons.csv", newline="") as fh:
+        compared = {(r["method"], r["quantity"]): r for r in csv.DictReader(fh)}
+    ret = compared[("ipd", "eval_return")]
+    mean = np.mean([float(r["eval_return"]) for r in members if r["method"] == "ipd"])
+    assert float(ret["estimate"]) == pytest.approx(mean) and float(ret["low"]) <= mean <= float(ret["high"])
+    assert ret["verdict"] in ("above", "indistinguishable", "below") and 0 < float(ret["p"]) <= 1
+
+
+REPRO = ROOT / "benchmarks" / "data" / "repro" / "hopper-1m"
+
+
+@pytest.mark.slow  # ~10 s: the committed 5 x 1M Hopper grid, without its stores
+@pytest.mark.skipif(not REPRO.is_dir(), reason="the committed repro grid is not in this checkout")
+def test_the_committed_grid_without_stores_gets_interval_verdicts(tmp_path):
+    shutil.copytree(REPRO, tmp_path / "grid")
+    done = _report(str(tmp_path / "grid"), "--out", str(tmp_path / "report"), "--no-render")
+    assert done.returncode == 0, done.stderr
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "no population store for ppo, ipd, wsr, tnb (population/ was not kept)" in text
+    # One failed PPO seed no longer makes IPD's return "met": both forms are indistinguishable from PPO's.
+    assert ("IPD against PPO — return, final training (paper): **indistinguishable**" in text
+            and "return, evaluation of the kept checkpoint: **indistinguishable**" in text)
+    members = _members_csv(tmp_path / "report")
+    assert len(members) == 20 and {r["state_uniqueness_min"] for r in members} == {""}
+    with np.load(tmp_path / "report" / "distances_Hopper-v5.npz") as npz:
+        assert npz["state"].shape == (20, 20) and np.all(np.isnan(npz["state"]))
 
 
 def test_empty_run_directory_is_one_line(tmp_path):
@@ -212,7 +298,8 @@ def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path)
     row = next(line for line in text.splitlines() if line.startswith(f"| {TASK} | IPD"))
     cells = [cell.strip() for cell in row.strip("|").split("|")]
     assert cells[4:6] == ["—", "—"] and cells[3] != "—"  # success rate and relative uniqueness; the return stays
-    assert f"no ppo population for {TASK}" in text and "cannot be assessed" in text
+    assert f"no ppo population for {TASK}" in text and "no PPO population, so no method is compared with PPO" in text
+    assert f"{TASK}: no ppo population, so the state space is standardised by all members" in text
     assert _csv_rows(tmp_path / "out")[(TASK, "ipd")]["success_rate"] == ""
     # grid.json: the planned budget (2048 steps ran: whole iterations), the members still missing, the preset.
     assert "2,048 environment steps per member (grid.json budget 2,500" in text
@@ -275,26 +362,30 @@ def test_missing_gl_library_is_one_line_naming_it(grid, tmp_path):
     assert not out.exists()  # checked before anything is written
 
 
-def test_what_it_shows_follows_the_numbers():
-    def row(method: str, ret: float, rel: float | None, success: float | None) -> TableRow:
-        return TableRow(task=TASK, method=method, members=3, steps_per_member=100, threshold=0.6, select="best",
-                        return_mean=ret, return_std=1.0, success_rate=success, success_bar=50.0,
-                        relative_uniqueness=rel, uniqueness_mean=None, early_ratio=0.1)
+def test_verdicts_are_read_off_the_intervals_not_the_point_estimates():
+    def member(method: str, ret: float, u: float) -> dict:
+        return {"task": TASK, "method": method, "eval_return": ret, "final_training_return": ret,
+                "action_uniqueness_mean": u, "success_project": True}
 
-    ppo, wsr = row("ppo", 100.0, 1.0, 0.5), row("wsr", 90.0, 1.2, 1.0)
-    good = row("ipd", 120.0, 1.5, 1.0)
-    (text,) = what_it_shows([ppo, good, wsr])
-    assert "highest mean return is IPD's (120.0)" in text and "highest relative uniqueness is IPD's (1.50)" in text
-    assert text.endswith("Overall: **met**.") and "not met" not in text
-    # WSR more distinct than IPD: the last claim fails, and with it the bar.
-    (text,) = what_it_shows([ppo, replace(good, relative_uniqueness=1.1), wsr])
-    assert "better than WSR on both return and relative uniqueness (not above WSR's relative uniqueness 1.20): not met" in text
-    assert text.endswith("Overall: **not met**.")
-    # Below PPO's mean return, one member short of success.
-    (text,) = what_it_shows([ppo, replace(good, return_mean=99.0, success_rate=2 / 3)])
-    assert "mean return at least PPO's (99.0 vs 100.0): not met" in text and "success rate 1.0 (0.67): not met" in text
-    (text,) = what_it_shows([good])
-    assert "no PPO baseline" in text and "Overall" not in text
+    # PPO's median is above IPD's but one PPO seed failed: the means differ, the intervals overlap.
+    ppo = [member("ppo", r, u) for r, u in ((3562, 1.0), (3600, 1.1), (3550, 0.9), (3580, 1.0), (1200, 1.0))]
+    ipd = [member("ipd", r, u) for r, u in ((3536, 2.0), (3500, 2.1), (3540, 1.9), (3520, 2.0), (3510, 2.2))]
+    found = comparisons(ppo + ipd)
+    by = {c.quantity.key: c for c in found if c.method == "ipd"}
+    ret, uniq = by["eval_return"], by["action_uniqueness_mean"]
+    assert ret.against.low < 0 < ret.against.high and ret.verdict == "indistinguishable"
+    assert uniq.against.low > 1 and uniq.verdict == "above" and uniq.p == pytest.approx(2 / 252)  # exact, 5 vs 5
+    assert by["success_project"].verdict is None  # a rate gets its interval, not a verdict
+    (text,) = verdict_paragraphs(found)
+    assert "return, evaluation of the kept checkpoint: **indistinguishable** (difference" in text
+    assert f"relative uniqueness, action, mean: **above** (ratio {uniq.against.estimate:.2f} [" in text
+    assert "met" not in text
+    # Every IPD member below every PPO member: below, whatever the point estimates say.
+    worse = [member("ipd", r, 0.5) for r in (100, 110, 120, 130, 140)]
+    low = {c.quantity.key: c for c in comparisons(ppo + worse) if c.method == "ipd"}
+    assert low["eval_return"].verdict == "below" and low["action_uniqueness_mean"].verdict == "below"
+    (alone,) = verdict_paragraphs(comparisons(ipd))
+    assert "no PPO population" in alone
 
 
 def test_pooled_uniqueness_is_the_mean_over_the_pooled_states(make_mlp):

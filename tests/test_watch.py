@@ -7,6 +7,7 @@ import ctypes.util
 import errno
 import io
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -74,6 +75,10 @@ def test_watch_writes_a_video_and_a_strip(store):
     # member 0 has an identical twin among its peers: d = 0 < r0, the cumulative rule fires at tS.
     first = next(line for line in done.stdout.splitlines() if line.startswith("member_000: "))
     assert "would fire at step 20" in first
+    # The member's gait from the simulator, printed under its line (a still policy: no stride).
+    gait = next(line for line in done.stdout.splitlines() if line.startswith("member_000 gait: "))
+    assert re.fullmatch(r"member_000 gait: contact foot_geom [01]\.\d\d; torso height \d\.\d\d m, pitch [+-]\d\.\d\d rad; "
+                        r"forward velocity [+-]\d\.\d\d m/s; stride (\d+\.\d\d|nan) Hz", gait), gait
     video = out / "member_000.mp4"
     reader = imageio.get_reader(video, format="FFMPEG")
     frames = [frame for frame in reader]
@@ -176,7 +181,14 @@ def test_strip_snapshots_follow_the_distance(tmp_path):
     stander = _synthetic(np.full(101, 5.0))
     picks = rendering._snapshot_picks(runner, count=6, gap=1.5)
     assert picks[0] == 0 and len(picks) <= 6 and np.all(np.diff(runner.x[picks]) >= 2.0 - 1e-9)  # 10 m / 5 gaps
-    assert list(rendering._snapshot_picks(stander, count=6, gap=1.5)) == [0]  # standing still: one picture
+    # Standing still (or travelling under a metre): the snapshots are spaced in time, not one picture.
+    assert rendering.spaced_in_time(stander) and not rendering.spaced_in_time(runner)
+    assert list(rendering._snapshot_picks(stander, count=6, gap=1.5)) == [0, 20, 40, 60, 80, 100]
+    shuffler = _synthetic(np.linspace(5.0, 5.9, 101))
+    assert rendering.spaced_in_time(shuffler) and len(rendering._snapshot_picks(shuffler, count=6, gap=0.2)) == 6
+    row = rendering._strip_row(stander, np.array([0, 50, 100]), crop=16, left=0.0, scale=30.0, width=400)
+    assert np.array_equal(row[:, :16], stander.frames[0, :, 8:24])  # first snapshot at the left edge,
+    assert np.array_equal(row[:, 384:], stander.frames[100, :, 8:24])  # the last at the right: spread in time
     assert len(rendering._snapshot_picks(runner, count=4, gap=None)) == 4  # no scale: evenly in time
     out = rendering.motion_strip([runner, stander], tmp_path / "s.png", snapshots=6, crop=16, max_width=400)
     image = imageio.imread(out)

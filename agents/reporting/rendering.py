@@ -40,6 +40,8 @@ __all__ = [
     "write_video",
     "motion_strip",
     "VIDEO_FORMATS",
+    "MIN_TRAVEL",
+    "spaced_in_time",
 ]
 
 #: ``MUJOCO_GL`` value -> (library name for ``ctypes.util.find_library``, how to install it)
@@ -48,6 +50,9 @@ _GL_LIBRARIES = {
     "osmesa": ("OSMesa", "apt-get install -y libosmesa6"),
 }
 VIDEO_FORMATS = ("mp4", "gif")
+#: A strip row whose episode travels less than this (metres) spaces its snapshots in time: placed
+#: by distance they would all land on one spot and show a single picture.
+MIN_TRAVEL = 1.0
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -468,11 +473,23 @@ def write_video(frames: np.ndarray, path: str | os.PathLike, fps: float = 30.0) 
     return path
 
 
+def spaced_in_time(episode: Episode, min_travel: float = MIN_TRAVEL) -> bool:
+    """Whether a strip row of ``episode`` spaces its snapshots in time rather than by distance:
+    it has no x positions, or its body travels less than ``min_travel`` metres.
+
+    :param episode: a recorded episode.
+    :param min_travel: metres from the start to the furthest point reached.
+    """
+    if episode.x is None:
+        return True
+    return float(np.abs(episode.x - episode.x[0]).max()) < min_travel
+
+
 def _snapshot_picks(episode: Episode, count: int, gap: float | None) -> np.ndarray:
     """Frames for a strip row: ``count`` evenly in time, or, with positions, one whenever the body
     has moved ``gap`` metres from the last one kept (so snapshots do not cover each other)."""
     last = len(episode.frames) - 1
-    if gap is None or episode.x is None:
+    if gap is None or spaced_in_time(episode):
         return np.unique(np.linspace(0, last, count).round().astype(int))
     span = float(episode.x.max() - episode.x.min())
     gap = max(gap, span / max(1, count - 1))  # at most ``count`` snapshots
@@ -492,7 +509,7 @@ def _strip_row(episode: Episode, picks: np.ndarray, crop: int, left: float, scal
     c0 = (frame_w - crop) // 2  # the camera follows the body: it is in the middle of each frame
     row = np.full((height, width, 3), 255, dtype=np.uint8)
     for n, i in enumerate(picks):
-        if scale is not None and episode.x is not None:
+        if scale is not None and not spaced_in_time(episode):
             at = int(round((episode.x[i] - left) * scale))
         else:
             at = int(round(n * (width - crop) / max(1, len(picks) - 1)))
@@ -525,10 +542,10 @@ def motion_strip(
 
     All rows share one horizontal scale (pixels per metre), so a member that went further
     reaches further right. A snapshot is taken each time the body has moved on by one
-    snapshot's width (at most ``snapshots`` per row), so a member that stands still shows one
-    picture and snapshots never hide each other. Where an episode has no x position, or no
-    episode moved, the snapshots are spaced evenly in time. A red line marks where the
-    constraint would have fired.
+    snapshot's width (at most ``snapshots`` per row), so snapshots never hide each other. A row
+    whose episode travels less than :data:`MIN_TRAVEL` (or has no x position) has its
+    ``snapshots`` spaced evenly in time across the row instead, and says so in its title. A red
+    line marks where the constraint would have fired.
 
     :param episodes: the episodes, one row each (frames of equal height).
     :param path: the PNG to write (replaced atomically).
@@ -616,14 +633,21 @@ def _draw_strip(rows: list[np.ndarray], episodes: Sequence[Episode], labels: Seq
         ax.set_yticks([])
         ax.set_ylabel(label, rotation=0, ha="right", va="center")
         ax.set_xticks([])
-        if episode.fired_x is not None and layout.scale is not None:
+        timed = layout.scale is None or spaced_in_time(episode)
+        where = None
+        if episode.fired_x is not None and not timed:
             where = (episode.fired_x - layout.left) * layout.scale + crop / 2
+        elif episode.fired_step is not None and len(episode.steps) > 1:  # between the snapshots, by step
+            first, last = float(episode.steps[0]), float(episode.steps[-1])
+            where = (episode.fired_step - first) / max(1.0, last - first) * (layout.width - crop) + crop / 2
+        if where is not None:
             ax.axvline(where, color="red", lw=2)
             ax.text(where, 4, f"constraint fires at step {episode.fired_step}", color="red", va="top", fontsize=8,
                     bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
         ax.set_title(
             f"{label}: return {episode.episode_return:.0f}, {episode.length} steps"
-            + (f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else ""),
+            + (f", {episode.x[-1] - episode.x[0]:+.2f} m" if episode.x is not None else "")
+            + (", snapshots spaced in time" if timed and layout.scale is not None else ""),
             fontsize=8,
             loc="left",
         )

@@ -1,4 +1,5 @@
-"""A run's summary: each member's evaluation return and uniqueness, and a plain-text table of it."""
+"""A run's summary: each member's evaluation return, uniqueness (by action and by state) and gait,
+and a plain-text table of it."""
 
 from __future__ import annotations
 
@@ -10,8 +11,12 @@ import numpy as np
 from ipd_zoo.store.population import Member, Population
 
 from .evaluation import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
+from .state_distance import StateSpace, nearest_and_mean, state_distance_matrix
 
-__all__ = ["summarise", "summary_table"]
+__all__ = ["summarise", "summary_table", "SUMMARY_GAIT_EPISODES"]
+
+#: Episodes behind each member's gait descriptors in ``summary.json``.
+SUMMARY_GAIT_EPISODES = 3
 
 
 def summarise(
@@ -24,8 +29,15 @@ def summarise(
     visited_states: Callable[[Member], np.ndarray | None],
     eval_episodes: int,
     default_seed: Callable[[int], int],
+    gait_episodes: int = SUMMARY_GAIT_EPISODES,
 ) -> dict[str, Any]:
     """The figures written to ``summary.json``.
+
+    Besides the action uniqueness, each member gets its state uniqueness (``state_uniqueness_min``,
+    Definition 2's form, and ``state_uniqueness_mean``: the RBF-MMD to the other members'
+    evaluation states, in the state space standardised by this population; a grid's report
+    measures it again in the space of the task's PPO population) and its gait ``descriptors``
+    (:mod:`agents.reporting.gait`; ``None`` for a task without a foot table).
 
     :param store: the run's population.
     :param env: the task.
@@ -35,6 +47,7 @@ def summarise(
     :param visited_states: a member's saved evaluation states, or ``None`` to evaluate it again.
     :param eval_episodes: episodes of such a new evaluation.
     :param default_seed: the training seed of member ``index`` when its metadata lacks one.
+    :param gait_episodes: deterministic episodes behind each member's gait descriptors (0: none).
     """
     members = store.members()
     states = []
@@ -45,7 +58,12 @@ def summarise(
             saved = evaluate_policy(m.policy, env, eval_episodes, seed=seed).states
         states.append(saved)
     matrix = population_uniqueness([m.policy for m in members], states) if members else np.zeros((0, 0))
+    state = state_distance_matrix(states, StateSpace.fit(states)) if len(members) > 1 else None
     rows = [_member_row(m, i, matrix) for i, m in enumerate(members)]
+    for i, (row, m) in enumerate(zip(rows, members)):
+        low, mean = nearest_and_mean(state, i, range(len(members))) if state is not None else (None, None)
+        row["state_uniqueness_min"], row["state_uniqueness_mean"] = low, mean
+        row["descriptors"] = _descriptors(m, env, gait_episodes, default_seed)
     returns = np.array([r["eval_return_mean"] for r in rows], dtype=float)
     return {
         "env": env,
@@ -58,6 +76,8 @@ def summarise(
             "uniqueness_mean": _finite_or_none(mean_pairwise_uniqueness(matrix)),
         },
         "uniqueness_matrix": matrix.tolist(),
+        "state_distance_matrix": state.tolist() if state is not None else None,
+        "state_space": "this population" if state is not None else None,
         "config": dict(config),
     }
 
@@ -95,6 +115,20 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
     }
 
 
+def _descriptors(member: Member, env: str, episodes: int, default_seed: Callable[[int], int]) -> dict[str, Any] | None:
+    """The member's gait descriptors over ``episodes`` evaluation-seeded episodes (None: no foot table)."""
+    from .gait import descriptor_names, gait_descriptors
+
+    try:
+        descriptor_names(env)
+    except ValueError:  # not a MuJoCo walker: no feet to read
+        return None
+    if episodes < 1:
+        return None
+    seed = evaluation_seed(member.metadata.get("seed", default_seed(member.index)))
+    return {k: _finite_or_none(v) for k, v in gait_descriptors(member.policy, env, episodes, seed=seed).items()}
+
+
 def _finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
@@ -110,20 +144,22 @@ def summary_table(summary: Mapping[str, Any]) -> str:
 
     lines = [
         f"{summary['method'].upper()} population on {summary['env']} (threshold r0 = {summary['threshold']:.3g})",
-        f"{'member':>8} {'return':>16} {'U to its peers':>15} {'U min (all)':>12} {'early (train)':>14}"
-        f" {'early (chosen)':>15}",
+        f"{'member':>8} {'return':>16} {'U to its peers':>15} {'U min (all)':>12} {'state U min':>12}"
+        f" {'early (train)':>14} {'early (chosen)':>15}",
     ]
     for r in summary["members"]:
         ret = f"{fmt(r['eval_return_mean'], '.1f')} ± {fmt(r['eval_return_std'], '.1f')}"
         to_peers = r.get("uniqueness_to_peers", r.get("uniqueness_nearest_earlier"))
         lines.append(
             f"{r['index']:>8} {ret:>16} {fmt(to_peers, '.3f'):>15} "
-            f"{fmt(r['uniqueness_min'], '.3f'):>12} {fmt(r.get('early_ratio_training'), '.3f'):>14}"
+            f"{fmt(r['uniqueness_min'], '.3f'):>12} {fmt(r.get('state_uniqueness_min'), '.3f'):>12}"
+            f" {fmt(r.get('early_ratio_training'), '.3f'):>14}"
             f" {fmt(r['early_ratio'], '.3f'):>15}"
         )
     pop = summary["population"]
     lines.append(
-        f"population: return {fmt(pop['return_mean'], '.1f')} ± {fmt(pop['return_std'], '.1f')}, "
+        f"population: return {fmt(pop['return_mean'], '.1f')} ± {fmt(pop['return_std'], '.1f')} "
+        "(mean ± std over members, ddof 0), "
         f"mean pairwise uniqueness {fmt(pop['uniqueness_mean'], '.3f')}"
     )
     return "\n".join(lines)
