@@ -193,9 +193,11 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
         labels, action, state = list(npz["labels"]), npz["action"], npz["state"]
         floor, source = float(npz["noise_floor"]), str(npz["space_source"])
     assert labels == [f"{r['method']} m{r['member']}" for r in members]  # the order of members.csv
+    twins = np.zeros((4, 4), dtype=bool)
+    twins[0, 2] = twins[2, 0] = True  # IPD's first member has no peers: the same policy as PPO's first (seed 0)
     for matrix in (action, state):
         assert matrix.shape == (4, 4) and np.allclose(matrix, matrix.T) and np.all(np.diag(matrix) == 0)
-        assert np.all(matrix[~np.eye(4, dtype=bool)] > 0)
+        assert np.all(matrix[twins] == 0) and np.all(matrix[~np.eye(4, dtype=bool) & ~twins] > 0)
     assert source == "ppo" and 0 < floor < np.sqrt(2)
     for row in members:
         mine = summaries[row["method"]]["members"][int(row["member"])]
@@ -317,7 +319,7 @@ def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tm
     settings = mixed / TASK / "ipd" / "run_config.json"
     settings.write_text(json.dumps({**json.loads(settings.read_text()), "select": "last"}))
     write_report(mixed, tmp_path / "out", render=None, log=lambda line: None)
-    text = (tmp_path / "out" / "report.md").read_text()
+    text = (tmp_path / "out" / "report.md").read_text().split("## Both forms")[0]  # Table 1 alone
     assert "**the methods differ**, see the *Selection* column" in text
     header = next(line for line in text.splitlines() if line.startswith("| Task |"))
     column = [cell.strip() for cell in header.strip("|").split("|")].index("Selection")
