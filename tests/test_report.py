@@ -30,6 +30,7 @@ from agents import train_population
 from agents.reporting import figures
 from agents.reporting.grid_runs import GridError, load_grid
 from agents.reporting.report import RenderSettings, pooled_uniqueness, write_report
+from agents.reporting.state_distance import StateSpace, mmd
 from agents.reporting.verdicts import comparisons, verdict_paragraphs
 from ipd_zoo import Population, uniqueness_matrix
 
@@ -227,9 +228,12 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
         assert float(row["final_training_return"]) == pytest.approx(expected, rel=1e-12)
         assert row["success_project"] in ("0", "1") and row["success_official"] in ("0", "1")
     # PPO's state space is its own population's in summary.json too: the same state uniqueness.
+    ppo_states = [np.load(grid / TASK / "ppo" / "eval" / f"member_00{i}.npz")["states"] for i in (0, 1)]
+    by_hand = mmd(ppo_states[0], ppo_states[1], StateSpace.fit(ppo_states))
     for row in members[:2]:
         recorded = summaries["ppo"]["members"][int(row["member"])]["state_uniqueness_min"]
-        assert float(row["state_uniqueness_min"]) == pytest.approx(recorded, rel=1e-9)
+        assert float(row["state_uniqueness_min"]) == pytest.approx(recorded, rel=1e-9) == pytest.approx(by_hand)
+    assert summaries["ppo"]["state_distance_matrix"][0][1] == pytest.approx(by_hand, rel=1e-12)
     # The noise floor and the behaviour map are in the report.
     text = (report / "report.md").read_text()
     assert f"State noise floor (the same policy under other evaluation seeds, 2 members): {floor:.3f}" in text
@@ -240,6 +244,26 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
     mean = np.mean([float(r["eval_return"]) for r in members if r["method"] == "ipd"])
     assert float(ret["estimate"]) == pytest.approx(mean) and float(ret["low"]) <= mean <= float(ret["high"])
     assert ret["verdict"] in ("above", "indistinguishable", "below") and 0 < float(ret["p"]) <= 1
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_a_logged_would_be_early_ratio_is_the_one_reported(grid, tmp_path):
+    copy = tmp_path / "grid"
+    for method in ("ppo", "ipd"):
+        shutil.copytree(grid / TASK / method, copy / TASK / method,
+                        ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    metrics = copy / TASK / "ipd" / "metrics.csv"  # as WSR/TNB log it: the ratio the constraint would have had
+    with open(metrics, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(metrics, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, [*rows[0], "would_be_early_ratio"])
+        writer.writeheader()
+        writer.writerows({**r, "would_be_early_ratio": "0.5"} for r in rows)
+    write_report(copy, tmp_path / "out", render=None, gait_episodes=0, log=lambda line: None)
+    assert float(_csv_rows(tmp_path / "out")[(TASK, "ipd")]["early_ratio"]) == 0.5  # not the logged early_ratio
+    ipd = [r for r in _members_csv(tmp_path / "out") if r["method"] == "ipd"]
+    assert [float(r["early_ratio_would_be"]) for r in ipd] == [0.5, 0.5]
+    assert [r["success_official"] for r in ipd] == ["0", "0"]  # 0.5 is not below 0.1, whatever the return
 
 
 REPRO = ROOT / "benchmarks" / "data" / "repro" / "hopper-1m"

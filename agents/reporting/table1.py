@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from .grid_runs import BASELINE, Grid, PopulationRuns, finite
-from .measures import relative_uniqueness, success_rate, training_early_ratio
+from .measures import relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
 
 __all__ = [
     "WINDOW",
@@ -94,12 +94,19 @@ def _mean_std(values: Sequence[float | None]) -> tuple[float | None, float | Non
     return float(np.mean(values)), float(np.std(values))
 
 
+def _early_ratio(rows: Sequence[dict]) -> float:
+    """The member's training early ratio: the would-be ratio where ``metrics.csv`` logs one (WSR and TNB
+    end no episode, so their own ratio is 0 however often the constraint is violated)."""
+    would_be = training_early_ratio_would_be(rows)
+    return would_be if would_be is not None else training_early_ratio(rows)
+
+
 def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> TableRow:
     members = pop.members
     # One entry per member (None: not evaluated), aligned with member_relative_uniqueness.
     returns = [float(m["eval_return_mean"]) if finite(m.get("eval_return_mean")) else None for m in members]
     mean, std = _mean_std(returns)
-    early = [training_early_ratio(pop.member_rows(m["index"])) for m in members]
+    early = [_early_ratio(pop.member_rows(m["index"])) for m in members]
     early = [e for e in early if finite(e)]
     uniqueness = pop.summary.get("population", {}).get("uniqueness_mean")
     row = TableRow(
@@ -199,7 +206,8 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
                  f"population std, ddof 0: the members' spread, not an interval; intervals are below). "
                  f"Success: a member's {WINDOW}-iteration rolling training return reaches the PPO population's "
                  f"mean final training return. Relative uniqueness: the population's mean pairwise uniqueness "
-                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint, mean over members.")
+                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint (WSR and TNB: that it "
+                 f"would have ended, where metrics.csv logs it), mean over members.")
     if grid.spec:
         shown = {k: v for k, v in grid.spec.items() if isinstance(v, (str, int, float, bool)) or (
             isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (str, int, float)) for x in v))}
