@@ -145,7 +145,8 @@ def test_report_writes_markdown_table_and_figures(report):
     assert text.count("\n*") >= len(linked)
     assert "not met" not in text and "Overall" not in text
     assert re.search(rf"\*\*{TASK}\*\*: IPD against PPO — return, final training \(paper\): "
-                     r"\*\*(above|indistinguishable|below)\*\* \(difference -?\d+ \[-?\d+, -?\d+\], p = [01]\.\d\d\)", text)
+                     r"not judged \(fewer than 3 members a population\) \(difference -?\d+ \[-?\d+, -?\d+\], "
+                     r"p = [01]\.\d\d\)", text)  # two members a population: an interval, no verdict
 
 
 @pytest.mark.slow  # shares the module's grid
@@ -243,7 +244,7 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
     ret = compared[("ipd", "eval_return")]
     mean = np.mean([float(r["eval_return"]) for r in members if r["method"] == "ipd"])
     assert float(ret["estimate"]) == pytest.approx(mean) and float(ret["low"]) <= mean <= float(ret["high"])
-    assert ret["verdict"] in ("above", "indistinguishable", "below") and 0 < float(ret["p"]) <= 1
+    assert ret["verdict"] == "" and 0 < float(ret["p"]) <= 1  # two members a population: no verdict
 
 
 @pytest.mark.slow  # shares the module's grid
@@ -412,6 +413,10 @@ def test_verdicts_are_read_off_the_intervals_not_the_point_estimates():
     assert low["eval_return"].verdict == "below" and low["action_uniqueness_mean"].verdict == "below"
     (alone,) = verdict_paragraphs(comparisons(ipd))
     assert "no PPO population" in alone
+    # Two members a side: the interval is printed, no verdict is drawn from it.
+    pair = {c.quantity.key: c for c in comparisons(ppo[:2] + ipd[:2]) if c.method == "ipd"}
+    assert pair["action_uniqueness_mean"].against is not None and pair["action_uniqueness_mean"].verdict is None
+    assert "not judged (fewer than 3 members a population)" in verdict_paragraphs(comparisons(ppo[:2] + ipd[:2]))[0]
 
 
 def test_pooled_uniqueness_is_the_mean_over_the_pooled_states(make_mlp):

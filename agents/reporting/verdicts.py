@@ -9,7 +9,9 @@ From the member records (:func:`agents.reporting.members_table.member_records`):
   the means (relative uniqueness), each with a bootstrap interval (both samples resampled) and
   an exact permutation test of the members' values;
 * the verdict is where that interval lies: ``above`` / ``below`` the reference (0 for a
-  difference, 1 for a ratio) when the whole interval is on one side, else ``indistinguishable``.
+  difference, 1 for a ratio) when the whole interval is on one side, else ``indistinguishable``;
+  with fewer than :data:`MIN_VERDICT_MEMBERS` members on either side there is no verdict (two
+  members' state uniqueness are one distance twice: their interval has no width and says nothing).
 """
 
 from __future__ import annotations
@@ -29,8 +31,12 @@ from .intervals import (
     verdict,
 )
 
-__all__ = ["QUANTITIES", "Quantity", "Comparison", "comparisons", "comparisons_csv", "interval_table",
+__all__ = ["MIN_VERDICT_MEMBERS", "QUANTITIES", "Quantity", "Comparison", "comparisons", "comparisons_csv", "interval_table",
            "verdict_paragraphs"]
+
+
+#: Members each population needs before a comparison gets a verdict.
+MIN_VERDICT_MEMBERS = 3
 
 
 @dataclass(frozen=True)
@@ -107,8 +113,9 @@ def comparisons(records: Sequence[dict[str, Any]], *, seed: int = 0) -> list[Com
                 against, reference = bootstrap_ratio_interval(mine, ppo, seed=seed), 1.0
             else:
                 against, reference = bootstrap_difference_interval(mine, ppo, seed=seed), 0.0
+            judged = min(len(mine), len(ppo)) >= MIN_VERDICT_MEMBERS
             out.append(Comparison(task, method, q, value, against, permutation_test(mine, ppo, seed=seed),
-                                  verdict(against, reference)))
+                                  verdict(against, reference) if judged else None))
     return out
 
 
@@ -177,10 +184,12 @@ def verdict_paragraphs(found: Sequence[Comparison], noise: dict[str, str] | None
             for method in methods:
                 said = []
                 for c in found:
-                    if c.task != task or c.method != method or c.verdict is None:
+                    if c.task != task or c.method != method or c.against is None:
                         continue
                     what = "difference" if c.quantity.kind == "difference" else "ratio"
-                    said.append(f"{c.quantity.label}: **{c.verdict}** ({what} {_interval(c.against, _spec(c.quantity))}, "
+                    word = (f"**{c.verdict}**" if c.verdict else
+                            f"not judged (fewer than {MIN_VERDICT_MEMBERS} members a population)")
+                    said.append(f"{c.quantity.label}: {word} ({what} {_interval(c.against, _spec(c.quantity))}, "
                                 f"p = {c.p:.2f})")
                 parts.append(f"{method.upper()} against PPO — " + ("; ".join(said) if said else "nothing to compare")
                              + ".")
