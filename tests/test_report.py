@@ -239,6 +239,9 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
     text = (report / "report.md").read_text()
     assert f"State noise floor (the same policy under other evaluation seeds, 2 members): {floor:.3f}" in text
     assert "](behaviour_map.png)" in text and "[members.csv](members.csv)" in text
+    contact = np.mean([float(r["contact_foot_geom"]) for r in members if r["method"] == "ppo"])
+    gaits = text.split("## Gaits")[1].split("## What this shows")[0]
+    assert f"| {TASK} | PPO | 2 | {contact:.3g} [" in gaits
     with open(report / "comparisons.csv", newline="") as fh:
         compared = {(r["method"], r["quantity"]): r for r in csv.DictReader(fh)}
     ret = compared[("ipd", "eval_return")]

@@ -50,7 +50,7 @@ from .behaviour import GAIT_EPISODES, MAX_POOLED_STATES, TaskBehaviour, pooled_u
 from .evaluation import evaluation_seed
 from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
 from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
-from .members_table import distances_npz, member_records, members_csv
+from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
 from .outputs import OutputError, check_output_folder
 from .table1 import (
     WINDOW,
@@ -61,7 +61,7 @@ from .table1 import (
     table_notes,
     table_rows,
 )
-from .verdicts import Comparison, comparisons, comparisons_csv, interval_table, verdict_paragraphs
+from .verdicts import Comparison, comparisons, comparisons_csv, descriptor_table, interval_table, verdict_paragraphs
 
 __all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "build_parser", "main", "MAX_POOLED_STATES"]
 
@@ -295,6 +295,13 @@ def write_report(
            "[comparisons.csv](comparisons.csv); the pooled action and state distance matrices, in the order of "
            "members.csv: " + ", ".join(f"[distances_{b.task}.npz](distances_{b.task}.npz)" for b in behaviours)
            + ".", ""]
+    names = list(dict.fromkeys(k for r in records for k in r if k not in MEMBER_FIELDS))
+    gaits = descriptor_table(records, names)
+    if gaits:
+        md += ["## Gaits", "", "Gait descriptors from the simulator (MuJoCo foot contacts: the fraction of steps each "
+               "foot touches the floor; torso height in m and pitch in rad; forward velocity in m/s; the dominant "
+               "stride frequency of the first foot's contact in Hz), mean over members [bootstrap 95 % interval]; "
+               "each member's are in members.csv and the behaviour map below.", ""] + gaits + [""]
     md += ["## What this shows", ""]
     md += ["Each verdict is read off a 95 % interval: **above** or **below** when the whole interval of the "
            "difference (returns) or ratio (uniqueness) lies on one side of PPO's level, else **indistinguishable**; "

@@ -31,7 +31,7 @@ from .intervals import (
     verdict,
 )
 
-__all__ = ["MIN_VERDICT_MEMBERS", "QUANTITIES", "Quantity", "Comparison", "comparisons", "comparisons_csv", "interval_table",
+__all__ = ["MIN_VERDICT_MEMBERS", "QUANTITIES", "descriptor_table", "Quantity", "Comparison", "comparisons", "comparisons_csv", "interval_table",
            "verdict_paragraphs"]
 
 
@@ -198,3 +198,23 @@ def verdict_paragraphs(found: Sequence[Comparison], noise: dict[str, str] | None
             text += " " + noise[task]
         paragraphs.append(text)
     return paragraphs
+
+
+def descriptor_table(records: Sequence[dict[str, Any]], names: Sequence[str], *, seed: int = 0) -> list[str]:
+    """Markdown: per population, each gait descriptor's mean over members with its bootstrap 95 % interval.
+
+    :param records: the member records.
+    :param names: the descriptor keys to show, in order.
+    :param seed: seed of the bootstraps.
+    """
+    head = ["Task", "Method", "n", *[n.replace("_", " ") for n in names]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for task, method in dict.fromkeys((r["task"], r["method"]) for r in records):
+        cells, count = [], 0
+        for name in names:
+            values = _values(records, task, method, name)
+            count = max(count, len(values))
+            cells.append(_interval(bootstrap_interval(values, seed=seed), ".3g") if values else "—")
+        if count:
+            lines.append("| " + " | ".join([task, method.upper(), str(count), *cells]) + " |")
+    return lines if len(lines) > 2 else []
