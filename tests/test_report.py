@@ -286,6 +286,7 @@ def test_the_committed_grid_without_stores_gets_interval_verdicts(tmp_path):
             and "return, evaluation of the kept checkpoint: **indistinguishable**" in text)
     members = _members_csv(tmp_path / "report")
     assert len(members) == 20 and {r["state_uniqueness_min"] for r in members} == {""}
+    assert _members_csv(tmp_path / "report")[0]["final_training_return"] != ""  # metrics.csv is committed
     with np.load(tmp_path / "report" / "distances_Hopper-v5.npz") as npz:
         assert npz["state"].shape == (20, 20) and np.all(np.isnan(npz["state"]))
 

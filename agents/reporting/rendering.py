@@ -651,7 +651,7 @@ def _draw_strip(rows: list[np.ndarray], episodes: Sequence[Episode], labels: Seq
             fontsize=8,
             loc="left",
         )
-    if layout.scale is not None:
+    if layout.scale is not None and not all(spaced_in_time(e) for e in episodes):  # some row is placed by x
         axes[-1, 0].set_xlabel(f"x position: {layout.span:.2f} m across (from {layout.left:.2f} m)")
     if title:
         fig.suptitle(title, fontsize=10)

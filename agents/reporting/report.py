@@ -333,13 +333,19 @@ def write_report(
     if render is None:
         md += ["Motion strips were not rendered (`--no-render`).", ""]
     else:
+        from .rendering import MIN_TRAVEL
+
         for pop in grid.all():
+            if not (pop.path / "population").exists():  # a grid copied without its stores
+                md += [f"{pop.label}: no motion strip (no population store: population/ was not kept).", ""]
+                continue
             strip, videos = _strip(pop, out, render, log)
             fired = ("; a red line marks where the constraint against the earlier members would have ended "
                      "the episode" if METHODS[pop.method].has_peers else "")
             _figure(md, out, strip,
                     f"{pop.task}, {pop.method.upper()}: one deterministic episode per member (its first evaluation "
-                    f"episode), snapshots placed by the distance travelled: compare the gaits row by row{fired}.")
+                    f"episode), snapshots placed by the distance travelled (spaced in time for a member that travels "
+                    f"under {MIN_TRAVEL:g} m): compare the gaits row by row{fired}.")
             if videos:
                 md += ["Videos: " + ", ".join(f"[{v.stem}]({v.relative_to(out).as_posix()})" for v in videos), ""]
     report = out / "report.md"
