@@ -26,7 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .behaviour import TaskBehaviour
-from .grid_runs import BASELINE, Grid, finite
+from .grid_runs import Grid, finite
 from .measures import (
     final_training_performance,
     last_iteration,
@@ -162,7 +162,3 @@ def distances_npz(behaviour: TaskBehaviour) -> bytes:
     np.savez(buffer, **arrays)
     return buffer.getvalue()
 
-
-def baseline_records(records: Sequence[dict[str, Any]], task: str) -> list[dict[str, Any]]:
-    """The PPO members' records of ``task``."""
-    return [r for r in records if r["task"] == task and r["method"] == BASELINE]
