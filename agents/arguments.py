@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import MISSING, Field
-from typing import Any, Callable
+from dataclasses import fields as dataclass_fields
+from typing import Any, Callable, Collection
 
-__all__ = ["positive_int", "json_object", "argparse_type", "field_default"]
+__all__ = ["positive_int", "json_object", "argparse_type", "field_default", "add_field_flags", "given_fields"]
 
 
 def positive_int(text: str) -> int:
@@ -49,3 +50,79 @@ def argparse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 def field_default(f: Field) -> Any:
     """A dataclass field's default, calling its ``default_factory`` when it has one."""
     return f.default_factory() if f.default_factory is not MISSING else f.default
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"expected comma-separated sizes like 64,64, got {text!r}") from None
+    if not sizes or any(s < 1 for s in sizes):
+        raise ValueError(f"sizes must be positive, got {text!r}")
+    return sizes
+
+
+def _optional_float(text: str) -> float | None:
+    if text.lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected a number or 'none', got {text!r}") from None
+
+
+#: How a dataclass field's (string) annotation is typed on the command line, and shown in ``--help``.
+_PARSERS: dict[str, tuple[Callable[[str], Any], str]] = {
+    "int": (int, "N"),
+    "float": (float, "X"),
+    "tuple[int, ...]": (_sizes, "SIZES"),
+    "float | None": (_optional_float, "X|none"),
+}
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, tuple):
+        return ",".join(str(v) for v in value)
+    return "none" if value is None else str(value)
+
+
+def add_field_flags(parser: argparse._ActionsContainer, cls: type, prefix: str,
+                    exclude: Collection[str] = ()) -> dict[str, str]:
+    """One ``--flag`` per field of the dataclass ``cls``, its help from ``metadata["help"]``.
+
+    The flags default to "not given" (:data:`argparse.SUPPRESS`), so that only what was typed
+    reaches ``vars(args)``, under ``prefix + field name``; a ``bool`` field gets ``--name`` and
+    ``--no-name``.
+
+    :param parser: where the flags go (a parser or an argument group).
+    :param cls: the dataclass.
+    :param prefix: prepended to each field's name to make its ``dest``.
+    :param exclude: fields with no flag (another flag sets them).
+    :returns: ``{field name: flag}``.
+    """
+    flags: dict[str, str] = {}
+    for f in dataclass_fields(cls):
+        if f.name in exclude:
+            continue
+        flag = f"--{f.name.replace('_', '-')}"
+        default = field_default(f)
+        text = f"{f.metadata.get('help', f.name)} (default: {_shown(default)})"
+        kwargs: dict[str, Any] = {"dest": prefix + f.name, "default": argparse.SUPPRESS, "help": text}
+        if f.type == "bool" or isinstance(default, bool):
+            kwargs["action"] = argparse.BooleanOptionalAction
+        else:
+            parse, metavar = _PARSERS.get(str(f.type), (type(default), None))
+            kwargs["type"] = argparse_type(parse)
+            kwargs["metavar"] = metavar
+        parser.add_argument(flag, **kwargs)
+        flags[f.name] = flag
+    return flags
+
+
+def given_fields(args: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """Pop the values :func:`add_field_flags` parsed under ``prefix`` out of ``args``; keyed by field name.
+
+    :param args: ``vars(namespace)``, changed in place.
+    :param prefix: as given to :func:`add_field_flags`.
+    """
+    return {key[len(prefix):]: args.pop(key) for key in [k for k in args if k.startswith(prefix)]}

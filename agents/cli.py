@@ -18,10 +18,12 @@ from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 from ipd_zoo.store.population import MissingPopulationError, PopulationError
 
-from .arguments import argparse_type, field_default, json_object
+from .arguments import add_field_flags, argparse_type, field_default, given_fields, json_object
+from .methods import METHODS
+from .ppo_config import PPOConfig
 from .extras import require
 from .reproduction.locks import LockedError
-from .training.config import PopulationConfig
+from .training.config import RUN_PPO_FLAGS, PopulationConfig
 
 if TYPE_CHECKING:
     from .training.run import PopulationRun
@@ -31,6 +33,8 @@ __all__ = ["build_parser", "main"]
 PROG = "train_population"
 #: Exit status after Ctrl-C (128 + SIGINT) and after SIGTERM (128 + SIGTERM).
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+#: ``dest`` prefixes of the flags built from PPOConfig's fields and from the methods' settings.
+_PPO, _METHOD = "ppo:", "method:"
 
 
 class Terminated(KeyboardInterrupt):
@@ -67,11 +71,42 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     for f in fields(PopulationConfig):
+        if f.metadata.get("flag", True) is False:
+            continue
         if f.name == "progress":
             parser.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
         else:
             _add_flag(parser, f)
+    ppo = parser.add_argument_group(
+        "PPO settings", "each a field of PPOConfig; --ppo JSON may set the same ones (not both, and not "
+        f"{', '.join(RUN_PPO_FLAGS)}, which are {', '.join(RUN_PPO_FLAGS.values())})")
+    add_field_flags(ppo, PPOConfig, _PPO, exclude=RUN_PPO_FLAGS)
+    for method in METHODS.values():
+        if method.settings is not None:
+            group = parser.add_argument_group(f"--method {method.name} settings")
+            add_field_flags(group, method.settings, f"{_METHOD}{method.name}:")
     return parser
+
+
+def config_from_args(args: dict[str, Any]) -> PopulationConfig:
+    """The run's settings from the parsed flags: the PPO flags merged into ``ppo``, the method's
+    into ``method_settings``; a ``ValueError`` names a setting given twice or for another method.
+
+    :param args: ``vars()`` of :func:`build_parser`'s result (changed in place).
+    """
+    given = given_fields(args, _PPO)
+    twice = sorted(set(given) & set(args["ppo"]))
+    if twice:
+        key = twice[0]
+        raise ValueError(f"--ppo sets {key} and so does --{key.replace('_', '-')}: give it once")
+    args["ppo"] = {**args["ppo"], **given}
+    settings: dict[str, Any] = {}
+    for key, value in given_fields(args, _METHOD).items():
+        method, name = key.split(":", 1)
+        if method != args["method"]:
+            raise ValueError(f"--{name.replace('_', '-')} is a setting of --method {method}, not {args['method']}")
+        settings[name] = value
+    return PopulationConfig(**args, method_settings=settings)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -120,7 +155,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     :param argv: the arguments (default: ``sys.argv[1:]``).
     """
-    config = PopulationConfig(**vars(build_parser().parse_args(argv)))
+    try:
+        config = config_from_args(vars(build_parser().parse_args(argv)))
+    except ValueError as exc:
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
     require(PROG, "train")  # after parsing, so --help answers without the extra
     from .reporting.summary import summary_table
     from .training.run import PopulationRun  # torch: only once the flags are parsed and the extra is there

@@ -16,10 +16,13 @@ Sampling and the update compute in numpy (:mod:`agents.mlp`, :mod:`agents.ppo_lo
 is ~4x faster; ``tests/test_numpy_update.py`` checks it against torch autograd and Adam).
 
 One iteration is :meth:`PPO.collect` (a batch of ``num_steps`` steps in each env) then
-:meth:`PPO.update`. A population method changes PPO through two hooks only
-(:mod:`agents.methods`): ``reward_streams`` maps each step's task reward and uniqueness to
-the rewards the value heads learn from, and ``gradient_step`` turns a minibatch's loss into
-gradients (:mod:`agents.gradient_steps`).
+:meth:`PPO.update`. A population method changes PPO only through its
+:class:`~agents.methods.base.MethodHooks`: each step PPO hands them a
+:class:`~agents.methods.base.StepSignals` (reward, uniqueness, constraint events; PPO reads
+no method's info keys itself) and learns from the reward streams they return; their
+``gradient_step`` turns a minibatch's loss into gradients (:mod:`agents.gradient_steps`);
+``end_iteration`` runs after each update (its metrics join the iteration's), and their state
+travels in :meth:`PPO.state_dict`.
 
 PPO trains on any Gymnasium vector env with Box actions in ``SAME_STEP`` autoreset mode. On a
 :class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv` it hands over the deterministic action
@@ -44,6 +47,7 @@ from ipd_zoo.peers import FrozenMLP
 
 from .adam import FlatAdam
 from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
+from .methods.base import MethodHooks, StepSignals
 from .mlp import FlatParameters, NumpyMLP
 from .normalization import RewardScaler, RunningMeanStd
 from .ppo_config import PPOConfig
@@ -143,6 +147,18 @@ def task_reward(reward: np.ndarray, uniqueness: np.ndarray) -> list[np.ndarray]:
     return [reward]
 
 
+class _FunctionHooks(MethodHooks):
+    """Hooks from a bare ``(reward, uniqueness) -> streams`` function (PPO's older keywords)."""
+
+    def __init__(self, reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]],
+                 num_values: int, gradient_step: GradientStep):
+        super().__init__(num_values, gradient_step)
+        self._reward_streams = reward_streams
+
+    def streams(self, step: StepSignals) -> Sequence[np.ndarray]:
+        return self._reward_streams(step.reward, step.uniqueness)
+
+
 @dataclass
 class Rollout:
     """One iteration's batch, ``(T, K, ...)`` arrays, and what its episodes did."""
@@ -194,8 +210,12 @@ class PPO:
     :param config: hyper-parameters.
     :param total_timesteps: budget, rounded down to whole iterations; anneals the learning rate.
     :param seed: seeds torch, the sampling noise, minibatch order and the environments.
+    :param hooks: the population method's hooks (:meth:`agents.methods.Method.make_hooks`):
+        reward streams, value heads, gradient step, iteration end and state. Given, the three
+        keywords below are ignored.
     :param reward_streams: ``(task reward (K,), uniqueness (K,)) -> [stream (K,), ...]``, one
-        stream per value head; uniqueness is ``nan`` where the env does not measure it.
+        stream per value head; uniqueness is ``nan`` where the env does not measure it (a
+        shorthand for hooks without state).
     :param num_values: value heads (reward streams).
     :param gradient_step: turns a minibatch's loss into gradients (:mod:`agents.gradient_steps`).
     """
@@ -207,6 +227,7 @@ class PPO:
         total_timesteps: int,
         seed: int = 0,
         *,
+        hooks: MethodHooks | None = None,
         reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]] = task_reward,
         num_values: int = 1,
         gradient_step: GradientStep = ppo_gradient,
@@ -224,9 +245,9 @@ class PPO:
         self.obs_dim = int(envs.single_observation_space.shape[0])
         self.act_dim = int(envs.single_action_space.shape[0])
         self.num_iterations = total_timesteps // config.batch_size
-        self.reward_streams = reward_streams
-        self.num_values = num_values
-        self.gradient_step = gradient_step
+        self.hooks = hooks if hooks is not None else _FunctionHooks(reward_streams, num_values, gradient_step)
+        self.num_values = num_values = self.hooks.num_values
+        self.gradient_step = self.hooks.gradient_step
         self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values)
         self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5)
         self.obs_rms = RunningMeanStd((self.obs_dim,))
@@ -239,7 +260,6 @@ class PPO:
         self._episode_return = np.zeros(config.num_envs)
         self._episode_length = np.zeros(config.num_envs, dtype=np.int64)
         self._episode_violated = np.zeros(config.num_envs, dtype=bool)  # the constraint's rule fired this episode
-        self._no_uniqueness = np.full(config.num_envs, np.nan)
         self._next_obs: np.ndarray | None = None
 
     # ------------------------------------------------------------------ observation handling
@@ -270,6 +290,7 @@ class PPO:
         rollout = self.collect()
         t_sample = time.perf_counter() - t_start
         stats = self.update(rollout, clip)
+        method_metrics = self.hooks.end_iteration()
         self.iteration += 1
         elapsed = time.perf_counter() - t_start
         steps = self.cfg.batch_size
@@ -282,6 +303,7 @@ class PPO:
             "update_time_s": elapsed - t_sample,
             "learning_rate": lr,
             **stats,
+            **method_metrics,
         }
 
     def _anneal(self) -> tuple[float, float]:
@@ -322,17 +344,19 @@ class PPO:
 
     def _record(self, batch: Rollout, step: int, reward, terminated, truncated, infos: dict) -> None:
         """Store the step's reward streams (scaled, time limits bootstrapped) and its episode stats."""
-        done = terminated | truncated
+        signals = StepSignals.from_step(reward, terminated, truncated, infos)
+        done = signals.done
         batch.dones[step] = done
-        self._track_episodes(batch, reward, done, infos)
-        uniqueness = infos.get("uniqueness", self._no_uniqueness)
+        self._track_episodes(batch, signals)
+        uniqueness = signals.uniqueness
         finite = np.isfinite(uniqueness)
         if finite.any():
             batch.uniqueness_sum += float(uniqueness[finite].sum())
             batch.uniqueness_count += int(finite.sum())
-        streams = self.reward_streams(reward, uniqueness)
+        streams = self.hooks.streams(signals)
         if len(streams) != self.num_values:
-            raise ValueError(f"reward_streams returned {len(streams)} streams for {self.num_values} value heads")
+            raise ValueError(f"the method's hooks returned {len(streams)} reward streams for {self.num_values} "
+                             "value heads")
         for v, (scaler, stream) in enumerate(zip(self.reward_scalers, streams)):
             batch.rewards[step, :, v] = scaler(stream, done) if self.cfg.norm_reward else stream
         # Time limits bootstrap from the value of the final observation; terminations don't.
@@ -341,18 +365,15 @@ class PPO:
             final = np.stack(infos["final_obs"][cut]).astype(np.float64)
             batch.rewards[step, cut] += self.cfg.gamma * self.agent.critic_np(self._normalise(final))
 
-    def _track_episodes(self, batch: Rollout, reward: np.ndarray, done: np.ndarray, infos: dict) -> None:
-        self._episode_return += reward
+    def _track_episodes(self, batch: Rollout, signals: StepSignals) -> None:
+        done = signals.done
+        self._episode_return += signals.reward
         self._episode_length += 1
-        violated = infos.get("constraint_violated")
-        if violated is not None:
-            self._episode_violated |= violated
+        self._episode_violated |= signals.would_be_terminated
         if done.any():
             batch.episode_returns.extend(self._episode_return[done].tolist())
             batch.episode_lengths.extend(self._episode_length[done].tolist())
-            ended_by_constraint = infos.get("constraint_terminated")
-            if ended_by_constraint is not None:
-                batch.early_ends += int((ended_by_constraint & done).sum())
+            batch.early_ends += int((signals.constraint_terminated & done).sum())
             # Would the constraint have ended it? An enforced rule ends the episode where it fires,
             # so for IPD this equals early_ends; for WSR and TNB it is what enforcing would do.
             batch.would_be_ends += int((self._episode_violated & done).sum())
@@ -420,6 +441,7 @@ class PPO:
             "iteration": self.iteration,
             "global_step": self.global_step,
             "num_iterations": self.num_iterations,
+            "method": self.hooks.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -433,6 +455,8 @@ class PPO:
         torch.set_rng_state(state["torch_rng"])
         self.iteration = int(state["iteration"])
         self.global_step = int(state["global_step"])
+        if state.get("method"):  # checkpoints from before method state have none: the hooks' start
+            self.hooks.load_state_dict(state["method"])
         self._next_obs = None
 
 

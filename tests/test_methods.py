@@ -8,7 +8,7 @@ import torch
 
 from agents import METHODS, PPOConfig, get_method
 from agents.gradient_steps import LossSettings, bisector_gradient, ppo_gradient
-from agents.methods import ShapingSettings, novelty
+from agents.methods import PAPER_METHODS, Method, MethodHooks, ShapingSettings, StepSignals, novelty
 from agents.ppo import ActorCritic
 from helpers import small_population_config
 
@@ -26,13 +26,15 @@ def test_every_method_gives_one_stream_per_value_head(name):
 
 
 def test_the_table_of_methods():
-    got = {m.name: (m.has_peers, m.enforce, m.num_values, m.gradient_step) for m in METHODS.values()}
+    got = {m.name: (m.role, m.has_peers, m.enforce, m.num_values, m.gradient_step) for m in METHODS.values()}
     assert got == {
-        "ppo": (False, False, 1, ppo_gradient),
-        "ipd": (True, True, 1, ppo_gradient),
-        "wsr": (True, False, 1, ppo_gradient),
-        "tnb": (True, False, 2, bisector_gradient),
+        "ppo": ("baseline", False, False, 1, ppo_gradient),
+        "ipd": ("constraint", True, True, 1, ppo_gradient),
+        "wsr": ("shaping", True, False, 1, ppo_gradient),
+        "tnb": ("gradient", True, False, 2, bisector_gradient),
+        "lagrangian": ("multiplier", True, False, 1, ppo_gradient),
     }
+    assert PAPER_METHODS == ("ppo", "ipd", "wsr", "tnb")
 
 
 def test_ppo_and_ipd_learn_from_the_task_reward_alone():
@@ -71,9 +73,9 @@ def test_novelty_offset_is_zero_as_in_the_official_runs_or_r0_on_request(tmp_pat
     from agents.training.config import parse_offset
 
     assert small_population_config(tmp_path).shaping(0.7) == ShapingSettings(weight=0.5, novelty_offset=0.0)
-    assert small_population_config(tmp_path, novelty_offset=None).shaping(0.7) == ShapingSettings(0.5, 0.7)
+    assert small_population_config(tmp_path, novelty_offset="r0").shaping(0.7) == ShapingSettings(0.5, 0.7)
     assert small_population_config(tmp_path, novelty_offset=0.2, weight=2.0).shaping(0.7) == ShapingSettings(2.0, 0.2)
-    assert parse_offset("r0") is None and parse_offset("0.25") == 0.25
+    assert parse_offset("r0") == "r0" and parse_offset("0.25") == 0.25
     with pytest.raises(ValueError, match="a number or 'r0'"):
         parse_offset("zero")
 
@@ -133,3 +135,54 @@ def test_bisector_gradient_moves_every_parameter_by_the_tnb_step():
     g_nov = flat(pg[1] + 0.5 * v_nov)
     np.testing.assert_allclose(got, tnb_step(g_task, g_nov), rtol=1e-4, atol=1e-6)
     assert np.linalg.norm(got) == pytest.approx((np.linalg.norm(g_task) + np.linalg.norm(g_nov)) / 2, rel=1e-4)
+
+
+def test_a_saved_null_offset_still_means_r0_and_none_is_refused(tmp_path):
+    from agents.training import PopulationConfig
+
+    assert PopulationConfig.from_saved({"novelty_offset": None})["novelty_offset"] == "r0"
+    assert PopulationConfig.from_saved({})["novelty_offset"] == "r0"
+    with pytest.raises(ValueError, match="--novelty-offset must be a finite number or 'r0', got None"):
+        small_population_config(tmp_path, novelty_offset=None).validate()
+
+
+def test_ppo_hands_the_hooks_step_signals_and_keeps_their_state(tmp_path):
+    """PPO reads no method's info keys: the hooks get StepSignals, their end-of-iteration metrics
+    join the iteration's, and their state travels in PPO's state_dict."""
+    from agents import PPO, PPOConfig
+    from ipd_zoo import SocialInfluenceVectorEnv, make_vector_task
+
+    class Counting(MethodHooks):
+        def __init__(self):
+            super().__init__()
+            self.steps, self.iterations = 0, 0
+
+        def streams(self, step):
+            assert isinstance(step, StepSignals) and step.uniqueness.shape == step.reward.shape
+            self.steps += 1
+            return [step.reward]
+
+        def end_iteration(self):
+            self.iterations += 1
+            return {"counted_steps": float(self.steps)}
+
+        def state_dict(self):
+            return {"iterations": self.iterations}
+
+        def load_state_dict(self, state):
+            self.iterations = state["iterations"]
+
+    envs = SocialInfluenceVectorEnv(make_vector_task("Hopper-v5", 2), [])
+    cfg = PPOConfig(num_envs=2, num_steps=16, num_minibatches=2, update_epochs=1)
+    ppo = PPO(envs, cfg, total_timesteps=64, hooks=Counting())
+    metrics = ppo.train_iteration()
+    assert metrics["counted_steps"] == 16.0 and ppo.state_dict()["method"] == {"iterations": 1}
+    other = PPO(envs, cfg, total_timesteps=64, hooks=Counting())
+    other.load_state_dict(ppo.state_dict())
+    assert other.hooks.iterations == 1
+    envs.close()
+
+
+def test_a_method_entry_names_a_known_role():
+    with pytest.raises(ValueError, match="role must be one of baseline, constraint"):
+        Method(name="x", summary="", role="novel", has_peers=True, enforce=False, hooks=lambda c: MethodHooks())

@@ -60,7 +60,7 @@ def novelty_offset(pop: PopulationRuns) -> str:
     :param pop: the population (its ``run_config.json``; a run without the setting used r0).
     """
     offset = pop.setting("novelty_offset")
-    return "r0" if offset is None else f"{float(offset):g}"
+    return "r0" if offset in (None, "r0") else f"{float(offset):g}"
 _DASH = "—"
 
 

@@ -87,13 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _threshold(text: str) -> float | str:
+    """A number or ``auto``; its range is ConstraintSpec's to check, with each population's settings."""
     try:
-        value = parse_threshold(text)
+        return parse_threshold(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-    if value != "auto" and not value >= 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
 
 
 def _items(text: str) -> list[str]:

@@ -36,6 +36,7 @@ from ipd_zoo.store.atomic import atomic_write_bytes
 from ..methods import METHODS
 from ..training.config import PopulationConfig
 from ..training.seeds import population_seed
+from ..training.paper import PAPER, family
 from ..training.thresholds import default_threshold
 
 __all__ = [
@@ -61,7 +62,7 @@ __all__ = [
 BASELINE = "ppo"
 
 #: The paper's environment steps per member, by task family.
-PAPER_BUDGETS = {"Hopper": 1_000_000, "Walker2d": 1_600_000, "HalfCheetah": 3_000_000}
+PAPER_BUDGETS = {name: task.budget for name, task in PAPER.items()}
 #: The paper's tasks: ``--all``.
 PAPER_TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 #: Training steps per second of one IPD population with the paper preset on one core (README,
@@ -119,8 +120,8 @@ PRESETS: dict[str, Preset] = {
     "default": Preset(description="the project's defaults (PopulationConfig and PPOConfig)"),
     "paper": Preset(
         description="the official implementation's settings",
-        hidden={"Hopper": (32, 10), "Walker2d": (32, 64), "HalfCheetah": (32, 256)},
-        threshold={"Hopper": 0.6, "Walker2d": 1.1, "HalfCheetah": 1.3},
+        hidden={name: task.hidden for name, task in PAPER.items()},
+        threshold={name: task.threshold for name, task in PAPER.items()},
         ppo={
             "gamma": 0.995,
             "gae_lambda": 0.97,
@@ -135,14 +136,6 @@ PRESETS: dict[str, Preset] = {
         minibatch_size=256,
     ),
 }
-
-
-def family(task: str) -> str:
-    """``Hopper-v5`` -> ``Hopper``.
-
-    :param task: a Gymnasium id.
-    """
-    return task.split("-")[0]
 
 
 def parse_list(text: str, what: str) -> tuple[str, ...]:
@@ -492,9 +485,6 @@ def resolve_grid(
         raise GridError(f"--seed-peers must be 'none' or '{BASELINE}', got {seed_peers!r}")
     if threshold == "auto" and seed_peers != BASELINE:
         raise GridError(f"--threshold auto measures r0 on the task's {BASELINE} population: add --seed-peers {BASELINE}")
-    for value in (threshold, *thresholds):
-        if value is not None and value != "auto" and not (isinstance(value, (int, float)) and value >= 0):
-            raise GridError(f"--threshold must be a number >= 0 or 'auto', got {value!r}")
     added = BASELINE not in methods
     if added:
         methods = (BASELINE, *methods)

@@ -16,15 +16,20 @@ import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
-from ..methods import METHODS, Method, ShapingSettings, get_method
-from ..ppo_config import PPOConfig
+from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
+from ..ppo_config import PPOConfig, check_ppo_settings
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
 
-__all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "parse_hidden", "parse_threshold", "parse_vote_rule"]
+__all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "RUN_PPO_FLAGS", "parse_hidden", "parse_threshold",
+           "parse_vote_rule"]
 
-#: Run settings passed straight to the ConstraintSpec (``threshold`` is resolved first, ``enforce`` is the method's).
-CONSTRAINT_FIELDS = ("start_step", "rule", "bound", "vote_rule", "metric")
 _SPEC_FIELDS = {f.name: f for f in fields(ConstraintSpec)}
+#: Run settings passed straight to the ConstraintSpec: its fields but ``threshold`` (resolved first)
+#: and ``enforce`` (the method's). Read from the spec, so a reader of run_config.json needs no list of its own.
+CONSTRAINT_FIELDS = tuple(name for name in _SPEC_FIELDS if name not in ("threshold", "enforce"))
+#: PPOConfig fields that are run settings with flags of their own: ``ppo`` may not set them
+#: (it would override the flag and the run would record the flag's value, not what trained).
+RUN_PPO_FLAGS = {"num_envs": "--num-envs", "num_steps": "--num-steps", "actor_hidden": "--hidden"}
 
 
 def parse_threshold(text: str) -> float | str:
@@ -37,10 +42,14 @@ def parse_threshold(text: str) -> float | str:
         raise ValueError(f"expected a number or 'auto', got {text!r}") from None
 
 
-def parse_offset(text: str) -> float | None:
+#: ``novelty_offset`` set to the run's threshold (the paper's ``U - r0``), recorded as this string.
+OFFSET_R0 = "r0"
+
+
+def parse_offset(text: str) -> float | str:
     """A number, or ``r0`` (the run's threshold: the paper's ``U - r0``), from the command line."""
-    if text == "r0":
-        return None
+    if text == OFFSET_R0:
+        return OFFSET_R0
     try:
         return float(text)
     except ValueError:
@@ -106,7 +115,7 @@ class PopulationConfig:
     vote_rule: str | int = _from_spec("vote_rule", parse=parse_vote_rule)
     metric: str = _from_spec("metric")
     weight: float = _setting(0.5, "WSR's weight w of the novelty term U - offset")
-    novelty_offset: float | None = _setting(
+    novelty_offset: float | str = _setting(
         0.0,
         "subtracted from U in WSR's and TNB's novelty term U - offset: 0 as in the official runs (novelty = U), "
         "or 'r0' for the paper's U - r0 form",
@@ -140,6 +149,9 @@ class PopulationConfig:
     progress: bool = _setting(True, "progress bars")
     ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}",
                          metavar="JSON")
+    method_settings: dict = _setting(
+        dict, "the method's own settings (its Method.settings fields; the command line sets them with their own "
+        "flags, such as --lagrange-lr); run_config.json records them resolved", flag=False)
 
     # ------------------------------------------------------------------ derived settings
     @property
@@ -158,7 +170,7 @@ class PopulationConfig:
     def ppo_config(self) -> PPOConfig:
         """PPO's hyper-parameters: the run's sizes, then the extra ``ppo`` settings."""
         base = PPOConfig(num_envs=self.num_envs, num_steps=self.num_steps, actor_hidden=tuple(self.hidden))
-        return replace(base, **self.ppo)
+        return replace(base, **{k: tuple(v) if isinstance(v, list) else v for k, v in self.ppo.items()})
 
     def constraint_spec(self, threshold: float) -> ConstraintSpec:
         """The constraint the member's env applies, with the resolved ``threshold``.
@@ -168,16 +180,45 @@ class PopulationConfig:
         settings = {name: getattr(self, name) for name in CONSTRAINT_FIELDS}
         return ConstraintSpec(threshold=threshold, enforce=self.method_spec.enforce, **settings)
 
-    def shaping(self, threshold: float) -> ShapingSettings:
-        """WSR's weight and the novelty offset (``None``: r0, the paper's form).
+    def method_options(self) -> Any:
+        """The method's own settings (an instance of its :attr:`~agents.methods.Method.settings`), or ``None``.
+
+        :raises ValueError: a setting the method does not have, or a bad value (the message names its flag).
+        """
+        method = self.method_spec
+        if method.settings is None:
+            if self.method_settings:
+                raise ValueError(f"--method {method.name} has no settings of its own, got "
+                                 f"{', '.join('--' + _flag(k) for k in self.method_settings)}")
+            return None
+        known = {f.name for f in fields(method.settings)}
+        unknown = sorted(set(self.method_settings) - known)
+        if unknown:
+            raise ValueError(f"--method {method.name} has no setting {', '.join(unknown)} "
+                             f"(its settings: {', '.join(sorted(known))})")
+        return method.settings(**self.method_settings)
+
+    def method_context(self, threshold: float) -> MethodContext:
+        """What the method's hooks are built from: r0, the shaping numbers and its own settings.
 
         :param threshold: r0, resolved from ``self.threshold``.
         """
-        offset = threshold if self.novelty_offset is None else self.novelty_offset
+        return MethodContext(threshold=threshold, shaping=self.shaping(threshold), settings=self.method_options())
+
+    def shaping(self, threshold: float) -> ShapingSettings:
+        """WSR's weight and the novelty offset, resolved (``"r0"``: the threshold, the paper's form).
+
+        :param threshold: r0, resolved from ``self.threshold``.
+        """
+        offset = threshold if self.novelty_offset == OFFSET_R0 else self.novelty_offset
         return ShapingSettings(weight=self.weight, novelty_offset=offset)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The settings as ``run_config.json`` records them (the method's settings resolved)."""
+        data = asdict(self)
+        options = self.method_options()
+        data["method_settings"] = asdict(options) if options is not None else {}
+        return data
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> "PopulationConfig":
@@ -203,22 +244,24 @@ class PopulationConfig:
         self._check_constraint()
         self._check_paths()
         self._check_ppo()
+        self.method_options()
         return self
 
     def _check_threshold(self) -> None:
         if self.threshold == "auto":
             if not self.peers_from:
                 raise ValueError("--threshold auto needs --peers-from (a plain-PPO population to measure)")
-        elif self.threshold is not None and not (
-            isinstance(self.threshold, (int, float)) and math.isfinite(self.threshold) and self.threshold >= 0
+        offset = self.novelty_offset
+        if offset != OFFSET_R0 and not (
+            isinstance(offset, (int, float)) and not isinstance(offset, bool) and math.isfinite(offset)
         ):
-            raise ValueError(f"--threshold must be a finite number >= 0 or 'auto', got {self.threshold}")
-        if self.novelty_offset is not None and not math.isfinite(self.novelty_offset):
-            raise ValueError(f"--novelty-offset must be a finite number, got {self.novelty_offset}")
+            raise ValueError(f"--novelty-offset must be a finite number or 'r0', got {offset!r}")
 
     def _check_constraint(self) -> None:
+        # r0 is checked here, by ConstraintSpec alone (the task's default and 'auto' are resolved later).
+        threshold = 0.0 if self.threshold is None or self.threshold == "auto" else self.threshold
         try:
-            self.constraint_spec(0.0)
+            self.constraint_spec(threshold)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"constraint settings: {exc}") from None
 
@@ -236,9 +279,9 @@ class PopulationConfig:
             raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json); {hint}")
 
     def _check_ppo(self) -> None:
-        unknown = set(self.ppo) - set(PPOConfig.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"unknown PPO settings {sorted(unknown)} in --ppo")
+        if not isinstance(self.ppo, dict):
+            raise ValueError(f"--ppo must be a JSON object, got {self.ppo!r}")
+        check_ppo_settings(self.ppo, owned=RUN_PPO_FLAGS)
         try:
             self.ppo_config().validate()
         except (TypeError, ValueError) as exc:
@@ -250,8 +293,12 @@ class PopulationConfig:
         data = dict(data)
         if "constraint" in data and "rule" not in data:
             data["rule"] = data.pop("constraint")
-        if "novelty_offset" not in data:  # runs from before the setting used r0
-            data["novelty_offset"] = None
+        if data.get("novelty_offset") is None:  # runs from before the setting used r0; then null meant r0
+            data["novelty_offset"] = OFFSET_R0
+        ppo = data.get("ppo")
+        if isinstance(ppo, dict) and "actor_hidden" in ppo:  # trained with it, though it recorded --hidden
+            data["ppo"] = {k: v for k, v in ppo.items() if k != "actor_hidden"}
+            data["hidden"] = ppo["actor_hidden"]
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "threshold_seed"):

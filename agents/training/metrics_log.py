@@ -7,6 +7,7 @@ import io
 from pathlib import Path
 from typing import Any
 
+from ..methods import method_metrics
 from .run_dir import RunWriteError, write_file
 
 __all__ = ["METRIC_FIELDS", "MetricsLog"]
@@ -29,6 +30,7 @@ METRIC_FIELDS = [
     "clipfrac",
     "explained_variance",
     "learning_rate",
+    *method_metrics(),  # each method's own columns (lagrange_multiplier), empty in other methods' rows
 ]
 
 

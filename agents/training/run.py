@@ -214,15 +214,8 @@ class PopulationRun:
         """
         if plain:
             return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed)
-        return PPO(
-            envs,
-            self.cfg.ppo_config(),
-            self.cfg.timesteps,
-            seed=seed,
-            reward_streams=self.method.reward_streams(self.cfg.shaping(self.threshold)),
-            num_values=self.method.num_values,
-            gradient_step=self.method.gradient_step,
-        )
+        hooks = self.method.make_hooks(self.cfg.method_context(self.threshold))
+        return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed, hooks=hooks)
 
     def _trains_plain(self, name: str, peers: list[FrozenMLP]) -> bool:
         """Whether the member trains as plain PPO: when it has no peers, unless it resumes a
@@ -366,6 +359,9 @@ class PopulationRun:
             "num_peers": len(peers),
             "hidden": list(cfg.hidden),
         }
+        method_state = ppo.hooks.metadata()
+        if method_state:  # the method's own state at the end of training (Lagrangian IPD: its multiplier)
+            metadata["method_state"] = method_state
         self.store.freeze(policy, metadata=metadata, promote=True, name=name)
         self.log(
             f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "

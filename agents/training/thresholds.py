@@ -13,6 +13,7 @@ from ipd_zoo.store.jsonio import dumps
 from ipd_zoo.store.population import Population
 
 from ..reporting.evaluation import evaluate_policy, population_uniqueness
+from .paper import FALLBACK_THRESHOLD, PAPER, family
 
 __all__ = [
     "AUTO_QUANTILE",
@@ -25,10 +26,8 @@ __all__ = [
     "store_checksum",
 ]
 
-#: The paper's thresholds for its networks (Appendix D), by task family.
-DEFAULT_THRESHOLDS = {"Hopper": 0.6, "Walker2d": 1.1, "HalfCheetah": 1.3}
-#: r0 for task families the paper did not train on.
-FALLBACK_THRESHOLD = 0.5
+#: The paper's thresholds for its networks (Appendix D), by task family (from :data:`~agents.training.paper.PAPER`).
+DEFAULT_THRESHOLDS = {name: task.threshold for name, task in PAPER.items()}
 
 
 def default_threshold(env_id: str) -> float:
@@ -36,8 +35,7 @@ def default_threshold(env_id: str) -> float:
 
     :param env_id: a Gymnasium id such as ``Hopper-v5``.
     """
-    family = env_id.split("-")[0]
-    return DEFAULT_THRESHOLDS.get(family, FALLBACK_THRESHOLD)
+    return DEFAULT_THRESHOLDS.get(family(env_id), FALLBACK_THRESHOLD)
 
 
 #: ``--threshold auto`` takes this quantile of the reference members' nearest-neighbour uniqueness.

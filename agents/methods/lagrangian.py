@@ -1,0 +1,121 @@
+"""Lagrangian IPD: the uniqueness constraint ``U >= r0`` as a Lagrange multiplier, not as episode ends.
+
+Constrained RL's dual ascent (Reward Constrained Policy Optimization, Tessler, Mankowitz and
+Mannor 2019; the PPO-Lagrangian baseline of Safety Gym, Ray, Achiam and Amodei 2019) applied to
+IPD's constraint. PPO learns from one reward stream,
+
+    ``r + lambda (U - r0)``  (the novelty term is 0 where ``U`` is not finite: nothing to be novel against),
+
+and after each iteration the multiplier follows the measured violation,
+
+    ``v = mean over the iteration's steps of (r0 - U_t)``  (steps where ``U_t`` is finite),
+    ``lambda <- max(0, lambda + lr * v)``.
+
+``v`` is the signed margin, not its negative part: while the member clears r0 on average,
+lambda shrinks back towards 0 and the task reward takes over again (the dual of the average
+constraint; the negative part would only ever raise it). An iteration without a finite ``U``
+leaves lambda as it is.
+
+Episodes are never ended by the constraint (``enforce=False``, as WSR and TNB): it is only
+measured, and ``would_be_early_ratio`` says how often it would have ended them.
+
+Settings (``--lagrange-init``, ``--lagrange-lr``): lambda starts at 0, so a member starts as
+plain PPO and pays for novelty only once it violates the constraint, as in RCPO. The step 0.05
+per iteration: uniqueness is an action distance of order r0 (0.6 to 1.3 on the paper's tasks),
+so a member that stays 0.5 below r0 raises lambda by 0.025 an iteration and reaches WSR's
+weight 0.5 in 20 iterations (40k steps of a 1M budget), fast enough to act within a run and
+slow enough not to swamp the task reward after one bad batch.
+
+Its state (lambda) is saved in checkpoints and restored on resume, logged per iteration as
+``metrics.csv``'s ``lagrange_multiplier`` (after that iteration's update) and recorded in the
+member's metadata (``method_state``) when it is frozen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .base import Method, MethodContext, MethodHooks, StepSignals
+
+__all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
+
+
+@dataclass(frozen=True)
+class LagrangianSettings:
+    """The multiplier's start and step (``train_population --lagrange-init/--lagrange-lr``)."""
+
+    lagrange_init: float = field(default=0.0, metadata={
+        "help": "Lagrangian IPD: the multiplier lambda at the start of each member (>= 0; 0: start as plain PPO)"})
+    lagrange_lr: float = field(default=0.05, metadata={
+        "help": "Lagrangian IPD: lambda's step per iteration, times the mean violation r0 - U (> 0)"})
+
+    def __post_init__(self) -> None:
+        for name, value, low in (("lagrange_init", self.lagrange_init, "0"), ("lagrange_lr", self.lagrange_lr, "0")):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {value!r}")
+        if self.lagrange_init < 0:
+            raise ValueError(f"--lagrange-init must be >= 0, got {self.lagrange_init}")
+        if self.lagrange_lr <= 0:
+            raise ValueError(f"--lagrange-lr must be > 0, got {self.lagrange_lr}")
+
+
+class LagrangianHooks(MethodHooks):
+    """One member's multiplier: the reward's weight of ``U - r0``, raised by violations.
+
+    :param threshold: r0.
+    :param settings: lambda's start and step.
+    """
+
+    def __init__(self, threshold: float, settings: LagrangianSettings):
+        super().__init__()
+        self.threshold = float(threshold)
+        self.lr = float(settings.lagrange_lr)
+        self.multiplier = float(settings.lagrange_init)
+        self._margin_sum = 0.0  # of r0 - U over this iteration's steps with a finite U
+        self._margin_count = 0
+
+    def streams(self, step: StepSignals) -> Sequence[np.ndarray]:
+        finite = np.isfinite(step.uniqueness)
+        if finite.any():
+            self._margin_sum += float((self.threshold - step.uniqueness[finite]).sum())
+            self._margin_count += int(finite.sum())
+        if self.multiplier == 0.0:
+            return [step.reward]
+        margin = np.where(finite, step.uniqueness - self.threshold, 0.0)
+        return [step.reward + self.multiplier * margin]
+
+    def end_iteration(self) -> dict[str, float]:
+        if self._margin_count:
+            violation = self._margin_sum / self._margin_count
+            self.multiplier = max(0.0, self.multiplier + self.lr * violation)
+        self._margin_sum, self._margin_count = 0.0, 0
+        return {"lagrange_multiplier": self.multiplier}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"lagrange_multiplier": self.multiplier}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.multiplier = float(state["lagrange_multiplier"])
+        self._margin_sum, self._margin_count = 0.0, 0
+
+
+def _hooks(context: MethodContext) -> MethodHooks:
+    return LagrangianHooks(context.threshold, context.settings or LagrangianSettings())
+
+
+METHODS = (
+    Method(
+        name="lagrangian",
+        summary="reward r + lambda (U - r0), lambda >= 0 raised each iteration by the mean violation r0 - U",
+        role="multiplier",
+        has_peers=True,
+        enforce=False,
+        hooks=_hooks,
+        settings=LagrangianSettings,
+        metrics=("lagrange_multiplier",),
+    ),
+)
