@@ -399,3 +399,15 @@ def test_a_seeded_grid_trains_ppo_first_and_measures_its_threshold_on_it(tmp_pat
     ipd_log = (out / "Hopper-v5" / "ipd" / "train.log").read_text().splitlines()
     started = time.mktime(time.strptime(ipd_log[0][:19], "%Y-%m-%d %H:%M:%S"))
     assert started >= int(ppo_end) - 1 and len(ppo["members"]) == 2
+
+
+@pytest.mark.slow
+def test_a_bad_threshold_is_refused_by_the_constraint_alone_in_one_line(tmp_path):
+    out = tmp_path / "grid"
+    argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--out", str(out), "--tasks", "Hopper-v5",
+            "--methods", "ipd", "--members", "2", "--threshold=-1", *SMALL_FLAGS]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr[-3000:]
+    (line,) = done.stderr.strip().splitlines()
+    assert "threshold must be a finite number >= 0, got -1.0" in line  # ConstraintSpec's own words
+    assert not out.exists()
