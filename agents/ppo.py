@@ -355,8 +355,8 @@ class PPO:
             batch.uniqueness_count += int(finite.sum())
         streams = self.hooks.streams(signals)
         if len(streams) != self.num_values:
-            raise ValueError(f"the method's hooks returned {len(streams)} reward streams for {self.num_values} "
-                             "value heads")
+            raise ValueError(f"reward streams: the method's hooks returned {len(streams)} streams for "
+                             f"{self.num_values} value heads")
         for v, (scaler, stream) in enumerate(zip(self.reward_scalers, streams)):
             batch.rewards[step, :, v] = scaler(stream, done) if self.cfg.norm_reward else stream
         # Time limits bootstrap from the value of the final observation; terminations don't.

@@ -48,7 +48,7 @@ def _walker_store(path: Path) -> Path:
         (["--bound", "-1"], "bound must be a finite number > 0"),
         (["--vote-rule", "2", "--members", "2"], "--vote-rule 2 needs at least 2 peers, but member 1 has 1"),
         (["--timesteps", "100"], "less than one PPO batch"),
-        (["--ppo", '{"learning_rte": 0.1}'], "unknown PPO settings ['learning_rte']"),
+        (["--ppo", '{"learning_rte": 0.1}'], "unknown PPO settings learning_rte; valid keys: critic_hidden"),
     ],
 )
 def test_bad_settings_write_nothing(tmp_path, capsys, args, message):

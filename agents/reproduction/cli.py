@@ -9,7 +9,7 @@ from typing import Sequence
 
 from ..arguments import json_object
 from ..extras import require
-from ..methods import METHODS
+from ..methods import METHODS, PAPER_METHODS
 from ..training.config import parse_threshold
 from .grid import BASELINE, PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
 
@@ -38,8 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     tasks.add_argument("--all", action="store_true",
                        help=f"the paper's full protocol: --tasks {','.join(PAPER_TASKS)} (with the default "
                             "--members and --timesteps, many core-hours: the size is printed first)")
-    parser.add_argument("--methods", default=",".join(METHODS),
-                        help=f"comma-separated, of {', '.join(METHODS)} (default: {','.join(METHODS)})")
+    parser.add_argument("--methods", default=",".join(PAPER_METHODS),
+                        help=f"comma-separated, of {', '.join(METHODS)}; the paper's by default "
+                             f"(default: {','.join(PAPER_METHODS)})")
     parser.add_argument("--members", type=int, default=PAPER_MEMBERS,
                         help=f"policies per population (default: {PAPER_MEMBERS})")
     parser.add_argument("--timesteps", default="paper",
@@ -150,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         if args.tasks is None and not args.all:
-            full = resolve_grid(PAPER_TASKS, tuple(METHODS), PAPER_MEMBERS)
+            full = resolve_grid(PAPER_TASKS, PAPER_METHODS, PAPER_MEMBERS)
             raise GridError(f"name the tasks to train with --tasks (e.g. --tasks Hopper-v5), or pass --all for the "
                             f"paper's full protocol ({', '.join(PAPER_TASKS)} x {len(full.methods)} methods x "
                             f"{PAPER_MEMBERS} members: about {full.core_hours():.0f} core-hours)")
