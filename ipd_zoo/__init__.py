@@ -4,11 +4,15 @@ The environment side of the project, one subpackage a job:
 
 * :mod:`ipd_zoo.core` - the metric registry (:func:`register_metric`), action distances,
   uniqueness, the constraint's spec and bookkeeping;
+* :mod:`ipd_zoo.tasks` - building the task from a Gymnasium id or a factory;
 * :mod:`ipd_zoo.peers` - frozen peers (:class:`FrozenMLP`, callables, torch modules,
   :class:`ExternalPeer`) and :func:`check_peer`;
 * :mod:`ipd_zoo.envs` - the views: PettingZoo :func:`parallel_env` and :func:`env`, the
   single-agent :func:`learner_env`, and the batched :class:`SocialInfluenceVectorEnv`;
 * :mod:`ipd_zoo.store` - the on-disk population store (:class:`Population`).
+
+Each imports only the ones above it in this list (``tests/test_layers.py`` checks it), except
+that the views read peers from a store: core <- tasks <- peers <- store <- envs.
 """
 
 from .core import (

@@ -7,8 +7,9 @@
 * :mod:`~ipd_zoo.envs.learner` - a single-agent Gymnasium env (:func:`learner_env`), registered
   as ``ipd_zoo/<task id>`` (:mod:`~ipd_zoo.envs.registration`);
 * :mod:`~ipd_zoo.envs.vector` - the batched ``gymnasium.vector.VectorEnv`` trainers use, with
-  :mod:`~ipd_zoo.envs.split_vector` to share task copies over processes;
-* :mod:`~ipd_zoo.envs.tasks` - building the task from an id or a factory.
+  :mod:`~ipd_zoo.envs.split_vector` to share task copies over processes.
+
+The task itself is built by :func:`ipd_zoo.tasks.make_task`, below the peers.
 """
 
 from .aec import SocialInfluenceAECEnv, env
@@ -17,7 +18,6 @@ from .parallel import LEARNER, SocialInfluenceEnv, paired_action_space, parallel
 from .pipeline import EXECUTED, StepPipeline, StepResult
 from .registration import register_all, register_learner_env
 from .split_vector import SplitVectorEnv
-from .tasks import make_task
 from .vector import SocialInfluenceVectorEnv, make_vector_task
 
 register_all()
@@ -34,7 +34,6 @@ __all__ = [
     "StepResult",
     "env",
     "learner_env",
-    "make_task",
     "make_vector_task",
     "paired_action_space",
     "parallel_env",

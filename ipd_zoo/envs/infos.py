@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping, Sequence
 
+import gymnasium as gym
 import numpy as np
 
 from .pipeline import StepResult
@@ -31,6 +32,7 @@ __all__ = [
     "learner_info",
     "peer_infos",
     "peers_summary",
+    "probe_step_info",
     "reset_learner_info",
     "reset_peer_infos",
     "reset_peers_summary",
@@ -43,7 +45,7 @@ def learner_info(
     task_info: Mapping[str, Any], result: StepResult, k: int, task_terminated: bool, widen: Sequence[str] = ()
 ) -> dict[str, Any]:
     """The learner's step info: the task's, with the keys ``widen`` names as float64 (see
-    :func:`~ipd_zoo.envs.tasks.probe_step_info`), plus the constraint's figures of episode ``k``."""
+    :func:`~probe_step_info`), plus the constraint's figures of episode ``k``."""
     info = dict(task_info)
     for key in widen:  # only the few keys whose type follows the action's dtype
         if key in info:
@@ -147,3 +149,40 @@ def _zero_like(value: Any) -> Any:
     if isinstance(value, (bool, int, float, np.generic)):
         return type(value)(0)
     return value
+
+
+def probe_step_info(task: gym.Env) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The keys (and example values) of ``task.step``'s info, and the keys whose type follows
+    the action's dtype, from throw-away steps.
+
+    Views fill the step-only keys at reset so reset and step infos have the same keys. Some
+    values are computed from the action (Hopper's ``reward_ctrl`` is float32 for a float32
+    action, float64 for a float64 one): probing with both dtypes finds them, and the views
+    give those keys as float64 at reset and at every step. The probe reseeds nothing the
+    caller relies on: every view resets the task before use.
+
+    :returns: ``(example info, keys to give as float64)``.
+    """
+    space = task.action_space
+    if not isinstance(space, gym.spaces.Box):
+        info = _probe(task, space.sample())
+        return info, ()
+    low = np.where(np.isfinite(space.low), space.low, -1.0)
+    high = np.where(np.isfinite(space.high), space.high, 1.0)
+    middle = (low + high) / 2
+    infos = [_probe(task, middle.astype(dtype)) for dtype in (space.dtype, np.float32, np.float64)]
+    narrow = tuple(
+        key
+        for key in infos[0]
+        if any(isinstance(info.get(key), np.floating) and type(info.get(key)) is not np.float64 for info in infos)
+    )
+    return infos[0], narrow
+
+
+def _probe(task: gym.Env, action: Any) -> dict[str, Any]:
+    try:
+        task.reset()
+        _, _, _, _, info = task.step(action)
+    except Exception:  # a task that cannot be probed keeps its reset keys only
+        return {}
+    return dict(info)

@@ -24,7 +24,8 @@ from ..peers import ExternalPeer
 from . import infos as packing
 from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
-from .tasks import make_task, probe_step_info
+from ..tasks import make_task
+from .infos import probe_step_info
 
 __all__ = ["SocialInfluenceEnv", "parallel_env", "paired_action_space", "LEARNER"]
 

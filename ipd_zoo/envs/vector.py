@@ -25,7 +25,7 @@ from .checks import as_array, check_box_action, check_discrete_action, check_pro
 from .infos import vector_infos
 from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
 from .split_vector import SplitVectorEnv
-from .tasks import make_task
+from ..tasks import make_task
 
 __all__ = ["SocialInfluenceVectorEnv", "make_vector_task"]
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..envs.tasks import make_task
+from ..tasks import make_task
 from .frozen import as_peer
 
 __all__ = ["check_peer"]

@@ -1,0 +1,74 @@
+"""ipd_zoo's subpackages stack in floors and no import runs up a floor.
+
+core (and versions) <- tasks <- peers <- store <- envs <- the ``ipd_zoo`` package itself.
+Read from the source with ``ast`` (nothing is imported), lazy imports inside functions included,
+so a new import that climbs (peers importing the views, say) fails here, not in a cycle later.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "ipd_zoo"
+
+#: Each top-level part of ipd_zoo and its floor; a part may import only from lower floors.
+FLOORS = {"core": 0, "versions": 0, "tasks": 1, "peers": 2, "store": 3, "envs": 4, "": 5}
+
+
+def _module_name(path: Path) -> tuple[str, ...]:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return parts[:-1] if parts[-1] == "__init__" else parts
+
+
+def _imported(path: Path) -> list[tuple[int, tuple[str, ...]]]:
+    """``(line, module)`` for every ipd_zoo module ``path`` imports, relative imports resolved."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name[:-1]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, tuple(a.name.split("."))) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else ()
+            target = base + tuple(node.module.split(".")) if node.module else base
+            if target == ("ipd_zoo",):  # ``from .. import store``: the names are the modules
+                found += [(node.lineno, target + (a.name,)) for a in node.names]
+            else:
+                found.append((node.lineno, target))
+    return [(line, module) for line, module in found if module[:1] == ("ipd_zoo",)]
+
+
+def _part(module: tuple[str, ...]) -> str:
+    return module[1] if len(module) > 1 else ""
+
+
+def _modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_part_of_the_package_has_a_floor():
+    parts = {_part(_module_name(path)) for path in _modules()}
+    assert parts - set(FLOORS) == set(), "place each new part of ipd_zoo in FLOORS"
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE.parent)))
+def test_no_import_runs_up_a_floor(path):
+    here = _part(_module_name(path))
+    climbing = [
+        f"line {line}: {'.'.join(module)}"
+        for line, module in _imported(path)
+        if _part(module) != here and FLOORS[_part(module)] >= FLOORS[here]
+    ]
+    assert climbing == [], f"{path.name} ({here or 'ipd_zoo'}, floor {FLOORS[here]}) imports from a floor not below"
+
+
+def test_the_walk_sees_relative_and_lazy_imports():
+    """The check above could pass by seeing nothing: the walk must find the views' lazy import
+    of the store and the peers' import of tasks."""
+    pipeline = {module for _, module in _imported(PACKAGE / "envs" / "pipeline.py")}
+    assert ("ipd_zoo", "store") in pipeline  # inside resolve_peers
+    checker = {module for _, module in _imported(PACKAGE / "peers" / "checker.py")}
+    assert ("ipd_zoo", "tasks") in checker
