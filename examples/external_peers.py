@@ -28,8 +28,7 @@ def main() -> None:
     env = ipd_zoo.parallel_env(
         TASK,
         peers=[ipd_zoo.ExternalPeer(), ipd_zoo.ExternalPeer()],
-        threshold=threshold,
-        vote_rule="all",  # end only when both peers vote
+        constraint=ipd_zoo.ConstraintSpec(threshold=threshold, vote_rule="all"),  # end only when both peers vote
     )
     obs_dim = env.observation_space("learner").shape[0]
     act_dim = env.action_space("learner").shape[0]

@@ -90,8 +90,7 @@ def _train_and_check(args: Args) -> InteropReport:
         inner = ipd_zoo.parallel_env(
             args.task,
             peers,
-            threshold=args.threshold,
-            start_step=args.start_step,
+            constraint=ipd_zoo.ConstraintSpec(threshold=args.threshold, start_step=args.start_step),
             max_cycles=args.max_cycles,
             peers_as_agents=False,
             learner_policy="executed",

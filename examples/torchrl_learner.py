@@ -64,8 +64,7 @@ def make_env(args: Args, peers: Sequence[nn.Module]):
     inner = ipd_zoo.parallel_env(
         args.task,
         peers,
-        threshold=args.threshold,
-        start_step=args.start_step,
+        constraint=ipd_zoo.ConstraintSpec(threshold=args.threshold, start_step=args.start_step),
         max_cycles=args.max_cycles,
         learner_policy="executed",
     )

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from ipd_zoo import LEARNER, ExternalPeer, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, ExternalPeer, parallel_env
 
 
 @pytest.fixture
@@ -90,7 +90,7 @@ def test_set_deterministic_action_checks_its_input(hopper):
 
 
 def test_step_before_reset_and_after_the_end(tiny, const_peer):
-    par = parallel_env(tiny(), [const_peer([0.0, 0.0])], threshold=1.0, start_step=0, constraint="average")
+    par = parallel_env(tiny(), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=1.0, rule="average", start_step=0))
     with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):
         par.step({LEARNER: np.zeros(2)})
     with pytest.raises(RuntimeError, match="call reset\\(\\) before state\\(\\)"):
@@ -121,7 +121,7 @@ BAD_CONFIGS = [
     (dict(threshold=0.5, start_step=2.5), ValueError, "start_step must be an integer >= 0, got 2.5"),
     (dict(threshold=0.5, bound=0.0), ValueError, "bound must be a finite number > 0"),
     (dict(threshold=0.5, bound=-1.0), ValueError, "bound must be a finite number > 0"),
-    (dict(threshold=0.5, constraint="sometimes"), ValueError, "unknown constraint 'sometimes'"),
+    (dict(threshold=0.5, rule="sometimes"), ValueError, "unknown constraint 'sometimes'"),
     (dict(threshold=0.5, metric="cosine"), ValueError, "unknown metric 'cosine'"),
     (dict(threshold=0.5, vote_rule="most"), ValueError, "unknown vote_rule 'most'"),
     (dict(threshold=0.5, vote_rule=3), ValueError, r"vote_rule=3 needs 1 <= k <= number of peers \(2\)"),
@@ -145,17 +145,21 @@ def test_bad_configuration_raises_before_the_task_is_built(const_peer, kwargs, e
 
     monkeypatch.setattr(gym, "make", no_make)
     peers = [const_peer([0.0] * 3), const_peer([1.0] * 3)]
+
+    def settings():  # r0 alone through the shorthand, the rest as the spec: validated there only
+        return kwargs if set(kwargs) == {"threshold"} else dict(constraint=ConstraintSpec(**kwargs))
+
     with pytest.raises(exc, match=match):
-        parallel_env(factory, peers, **kwargs)
+        parallel_env(factory, peers, **settings())
     with pytest.raises(exc, match=match):
-        parallel_env("Hopper-v5", peers, **kwargs)
+        parallel_env("Hopper-v5", peers, **settings())
     assert made == []
 
 
 def test_vote_rule_out_of_range_with_one_peer(const_peer, tiny):
     with pytest.raises(ValueError, match=r"vote_rule=2 needs 1 <= k <= number of peers \(1\)"):
-        parallel_env(tiny(), [const_peer([0.0, 0.0])], threshold=0.5, vote_rule=2)
-    par = parallel_env(tiny(), [const_peer([0.0, 0.0])], threshold=0.5, vote_rule=1)  # in range: fine
+        parallel_env(tiny(), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=0.5, vote_rule=2))
+    par = parallel_env(tiny(), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=0.5, vote_rule=1))  # in range: fine
     assert par.num_peers == 1
 
 

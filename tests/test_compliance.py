@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
-from ipd_zoo import LEARNER, env, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, env, parallel_env
 
 TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 
@@ -37,7 +37,8 @@ def test_pettingzoo_api(task, num_peers, threshold, peers_for, task_dims):
     """parallel_api_test, api_test (AEC) and both seed tests, with and without constraint terminations."""
     peers = peers_for(task, num_peers)
     # The checkers send random actions with no deterministic action: compare those on purpose.
-    kwargs = dict(threshold=threshold, start_step=5, learner_policy="executed") if num_peers else dict(start_step=5)
+    spec = ConstraintSpec(threshold=threshold if num_peers else 0.0, start_step=5)
+    kwargs = dict(constraint=spec, learner_policy="executed") if num_peers else dict(constraint=spec)
 
     def make_parallel():
         return parallel_env(task, peers, **kwargs)
@@ -104,7 +105,7 @@ def test_whole_episode_determinism(task, threshold, max_steps, peers_for):
     """Two envs, same seeds and actions: identical observations, rewards, flags and infos over
     several full episodes, including a repeated reset with the same seed and an unseeded reset."""
     peers = peers_for(task, 2, seed=5)
-    kwargs = dict(threshold=threshold, start_step=10)
+    kwargs = dict(constraint=ConstraintSpec(threshold=threshold, start_step=10))
     env1, env2 = parallel_env(task, peers, **kwargs), parallel_env(task, peers, **kwargs)
     schedule = [(3, 0), (3, 0), (None, 1), (11, 2), (3, 3)]
     traces1, traces2 = [], []

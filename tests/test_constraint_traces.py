@@ -25,14 +25,15 @@ import zlib
 import numpy as np
 import pytest
 
-from ipd_zoo import LEARNER, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, parallel_env
 
 
 # ---------------------------------------------------------------------- helpers
-def run(tiny, const_peer, peer_positions, xs, horizon=None, metric="l2", **kwargs):
-    """Play ``[x_t, 0]`` against peers at ``[p_j, 0]``; return the per-step outputs until the end."""
+def run(tiny, const_peer, peer_positions, xs, horizon=None, metric="l2", **settings):
+    """Play ``[x_t, 0]`` against peers at ``[p_j, 0]``; return the per-step outputs until the end.
+    ``settings`` are the :class:`ConstraintSpec`'s."""
     peers = [const_peer([p, 0.0]) for p in peer_positions]
-    par = parallel_env(tiny(), peers, metric=metric, **kwargs)
+    par = parallel_env(tiny(), peers, constraint=ConstraintSpec(metric=metric, **settings))
     par.reset(seed=0)
     steps = []
     horizon = len(xs) if horizon is None else horizon
@@ -152,7 +153,7 @@ def test_average_fires_when_running_mean_drops_below_r0(tiny, const_peer):
     d_1 = 1.5, 1.5, 1.5, 1.5, 3, 3, 3 -> u_1 = 1.5 (t<=3), 9/5, 12/6, 15/7
     U_5 = 1.0 is not < r0 (strict); U_6 = 6/7 < 1 -> ends at t = 6, peer_0 votes, peer_1 not."""
     xs = [1.5] * 4 + [0.0]
-    _, steps = run(tiny, const_peer, [0.0, 3.0], xs, horizon=20, threshold=1.0, start_step=2, constraint="average")
+    _, steps = run(tiny, const_peer, [0.0, 3.0], xs, horizon=20, threshold=1.0, start_step=2, rule="average")
     assert len(steps) == 7
     dist = distances_1d(xs, [0.0, 3.0], 7)
     expected = by_hand(dist, 1.0, 2, "average")
@@ -165,7 +166,7 @@ def test_average_fires_when_running_mean_drops_below_r0(tiny, const_peer):
 
 def test_average_waits_until_t_greater_than_tS(tiny, const_peer):
     """d = 0.25 < r0 = 0.5 from the start, tS = 3: the first step that may end is t = 4."""
-    _, steps = run(tiny, const_peer, [0.0], [0.25], horizon=20, threshold=0.5, start_step=3, constraint="average")
+    _, steps = run(tiny, const_peer, [0.0], [0.25], horizon=20, threshold=0.5, start_step=3, rule="average")
     assert len(steps) == 5
     dist = [[0.25]] * 5
     check_steps(steps, dist, [([0.25], 0.25, [False], False)] * 4 + [([0.25], 0.25, [True], True)])
@@ -180,7 +181,7 @@ def test_instant_uses_the_current_distance(tiny, const_peer):
     are far; t = 5: d_1 = 0.125 < 0.3 -> ends, only peer_1 votes. The running means stay > r0
     at t = 5 (u_0 = 8.075/6, u_1 = 4.175/6), so this is the instant rule, not the average one."""
     xs = [2.0, 0.9, 0.05, 2.0, 2.0, 1.125]
-    _, steps = run(tiny, const_peer, [0.0, 1.0], xs, horizon=20, threshold=0.3, start_step=2, constraint="instant")
+    _, steps = run(tiny, const_peer, [0.0, 1.0], xs, horizon=20, threshold=0.3, start_step=2, rule="instant")
     assert len(steps) == 6
     dist = distances_1d(xs, [0.0, 1.0], 6)
     expected = by_hand(dist, 0.3, 2, "instant")
@@ -192,7 +193,7 @@ def test_instant_uses_the_current_distance(tiny, const_peer):
 def test_instant_is_strict(tiny, const_peer):
     """d = r0 exactly does not fire: peer at 0, x = 0.5, 0.5, 0.5, 0.25; r0 = 0.5, tS = 0 -> t = 3."""
     xs = [0.5, 0.5, 0.5, 0.25]
-    _, steps = run(tiny, const_peer, [0.0], xs, horizon=10, threshold=0.5, start_step=0, constraint="instant")
+    _, steps = run(tiny, const_peer, [0.0], xs, horizon=10, threshold=0.5, start_step=0, rule="instant")
     assert len(steps) == 4
     dist = distances_1d(xs, [0.0], 4)
     check_steps(steps, dist, [([0.5], 0.5, [False], False)] * 3 + [([1.75 / 4], 1.75 / 4, [True], True)])
@@ -203,7 +204,7 @@ def test_distance_is_measured_on_the_observation_before_the_step(tiny, obs_peer)
 
     On s_t: d = 1, 0.75, 0.5, 0.25 -> with instant, r0 = 0.3, tS = 1 it ends at t = 3.
     (Measured on s_{t+1} it would read 0.75, 0.5, 0.25 and end at t = 2.)"""
-    par = parallel_env(tiny(), [obs_peer(0.25)], threshold=0.3, start_step=1, constraint="instant")
+    par = parallel_env(tiny(), [obs_peer(0.25)], constraint=ConstraintSpec(threshold=0.3, rule="instant", start_step=1))
     obs, _ = par.reset(seed=1)
     assert obs[LEARNER][0] == 0.0
     seen = []
@@ -236,7 +237,7 @@ VOTE_VOTES = [[False] * 3, [True, False, False], [True, True, False], [True, Tru
 def test_vote_rules_instant_three_peers(tiny, const_peer, vote_rule, end_t):
     _, steps = run(
         tiny, const_peer, [0.0, 1.0, 2.0], VOTE_XS, horizon=10,
-        threshold=1.1, start_step=0, constraint="instant", vote_rule=vote_rule,
+        threshold=1.1, start_step=0, rule="instant", vote_rule=vote_rule,
     )
     assert len(steps) == end_t + 1
     dist = distances_1d(VOTE_XS, [0.0, 1.0, 2.0], end_t + 1)
@@ -254,7 +255,7 @@ def test_majority_of_four_needs_three_votes(tiny, const_peer, vote_rule, end_t):
     horizon = 8
     _, steps = run(
         tiny, const_peer, [0.0, 1.0, 2.0, 10.0], xs, horizon=horizon,
-        threshold=1.1, start_step=0, constraint="instant", vote_rule=vote_rule,
+        threshold=1.1, start_step=0, rule="instant", vote_rule=vote_rule,
     )
     n = horizon if end_t is None else end_t + 1
     assert len(steps) == n
@@ -296,7 +297,7 @@ def test_vote_rules_cumulative_uses_each_peers_own_sum(tiny, const_peer, vote_ru
 def test_l1_and_l2_distances(tiny, const_peer):
     """Learner [0.375, 0.5] vs peer [0, 0]: L2 = 0.625, L1 = 0.875 (both exact in binary)."""
     for metric, expected in (("l2", 0.625), ("l1", 0.875)):
-        par = parallel_env(tiny(), [const_peer([0.0, 0.0])], threshold=0.1, metric=metric)
+        par = parallel_env(tiny(), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=0.1, metric=metric))
         par.reset(seed=0)
         _, _, _, _, infos = par.step({LEARNER: np.array([0.375, 0.5])})
         assert infos["peer_0"]["distance"] == expected
@@ -307,7 +308,7 @@ def test_reset_clears_the_running_statistics(tiny, const_peer):
     """The same script after a reset (at the end, or mid-episode) gives the same trace."""
     xs = [1.5] * 4 + [0.0]
     par = parallel_env(tiny(), [const_peer([0.0, 0.0]), const_peer([3.0, 0.0])],
-                       threshold=1.0, start_step=2, constraint="average")
+                       constraint=ConstraintSpec(threshold=1.0, rule="average", start_step=2))
 
     def episode(n=50):
         par.reset(seed=0)
@@ -349,8 +350,7 @@ def test_random_scripts_match_the_hand_rules(tiny, const_peer, rule, vote_rule, 
         ts = int(rng.integers(0, 5))
         b = float(rng.uniform(0.05, 1.0))
         peers = [const_peer(p) for p in positions]
-        par = parallel_env(tiny(), peers, threshold=r0, start_step=ts, constraint=rule,
-                           bound=b, metric=metric, vote_rule=vote_rule)
+        par = parallel_env(tiny(), peers, constraint=ConstraintSpec(threshold=r0, rule=rule, start_step=ts, bound=b, metric=metric, vote_rule=vote_rule))
         par.reset(seed=trial)
         steps = []
         for x in xs:

@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 import pytest
 
-from ipd_zoo import LEARNER, SocialInfluenceVectorEnv, learner_env, make_vector_task, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, SocialInfluenceVectorEnv, learner_env, make_vector_task, parallel_env
 
 torch = pytest.importorskip("torch")
 
@@ -146,7 +146,7 @@ def test_the_vector_env_names_a_peer_whose_distance_overflows(metric):
         return np.full((len(obs), 3), 1e308 if state["calls"] > 1 else 0.0)
 
     vec = SocialInfluenceVectorEnv(
-        make_vector_task(HOPPER, 2), [_zeros_peer, goes_huge], threshold=0.1, metric=metric,
+        make_vector_task(HOPPER, 2), [_zeros_peer, goes_huge], constraint=ConstraintSpec(threshold=0.1, metric=metric),
         learner_policy="executed",
     )
     vec.reset(seed=0)

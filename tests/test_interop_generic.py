@@ -20,7 +20,7 @@ from interop_common import load_example
 
 TASK = "Hopper-v5"
 #: settings under which the three endings all happen within a few hundred steps
-ENV_KW = dict(threshold=0.3, start_step=5, max_cycles=25)
+ENV_KW = dict(constraint=ipd_zoo.ConstraintSpec(threshold=0.3, start_step=5), max_cycles=25)
 
 check = load_example("interop_check")
 

@@ -68,7 +68,7 @@ def check_trace(trace, name: str) -> None:
 
 
 def run_parallel(peers, tiny, **kw):
-    par = parallel_env(tiny(ACT), peers, threshold=0.01, learner_policy=mu_of, metric="linf", **kw)
+    par = parallel_env(tiny(ACT), peers, constraint=ConstraintSpec(threshold=0.01, metric="linf"), learner_policy=mu_of, **kw)
     obs, _ = par.reset(seed=1)
     trace = []
     for _ in range(STEPS):
@@ -81,7 +81,7 @@ def run_parallel(peers, tiny, **kw):
 
 
 def run_aec(peers, tiny):
-    aec = env(tiny(ACT), peers, threshold=0.01, learner_policy=mu_of, metric="linf", peers_as_agents=False)
+    aec = env(tiny(ACT), peers, constraint=ConstraintSpec(threshold=0.01, metric="linf"), learner_policy=mu_of, peers_as_agents=False)
     aec.reset(seed=1)
     trace, before = [], None
     for agent in aec.agent_iter(max_iter=STEPS + 1):
@@ -94,7 +94,7 @@ def run_aec(peers, tiny):
 
 
 def run_single(peers, tiny):
-    single = learner_env(tiny(ACT), peers, threshold=0.01, learner_policy=mu_of, metric="linf")
+    single = learner_env(tiny(ACT), peers, constraint=ConstraintSpec(threshold=0.01, metric="linf"), learner_policy=mu_of)
     obs, _ = single.reset(seed=1)
     trace = []
     for _ in range(STEPS):
@@ -105,7 +105,7 @@ def run_single(peers, tiny):
 
 
 def run_vector(peers, tiny):
-    vec = SocialInfluenceVectorEnv(make_vector_task(tiny(ACT), 2), peers, threshold=0.01, metric="linf")
+    vec = SocialInfluenceVectorEnv(make_vector_task(tiny(ACT), 2), peers, constraint=ConstraintSpec(threshold=0.01, metric="linf"))
     obs, _ = vec.reset(seed=1)
     traces = ([], [])
     for _ in range(STEPS):
@@ -222,12 +222,12 @@ def test_register_metric_refuses_what_it_cannot_use(name, fn, kwargs, error, mat
 def test_a_taken_name_needs_replace_and_an_env_keeps_what_it_was_built_with(registered, tiny, const_peer):
     with pytest.raises(ValueError, match="metric 'linf' is already registered; pass replace=True"):
         ipd_zoo.register_metric("linf", linf)
-    par = parallel_env(tiny(2), [const_peer([3.0, 1.0])], threshold=0.01, metric="linf")
+    par = parallel_env(tiny(2), [const_peer([3.0, 1.0])], constraint=ConstraintSpec(threshold=0.01, metric="linf"))
     par.reset(seed=0)
     ipd_zoo.register_metric("linf", lambda a, b: 2 * np.abs(a - b).max(axis=-1), replace=True)
     infos = par.step({LEARNER: np.zeros(2)}, deterministic_action=np.zeros(2))[4]
     assert infos["peer_0"]["distance"] == 3.0  # resolved at construction
-    fresh = parallel_env(tiny(2), [const_peer([3.0, 1.0])], threshold=0.01, metric="linf")
+    fresh = parallel_env(tiny(2), [const_peer([3.0, 1.0])], constraint=ConstraintSpec(threshold=0.01, metric="linf"))
     fresh.reset(seed=0)
     assert fresh.step({LEARNER: np.zeros(2)}, deterministic_action=np.zeros(2))[4]["peer_0"]["distance"] == 6.0
     with pytest.raises(ValueError, match="metric 'l2' is built in and cannot be removed"):
@@ -243,7 +243,7 @@ def test_an_added_metric_that_misbehaves_later_is_named(registered, tiny, const_
 
     ipd_zoo.register_metric("moody", moody)
     try:
-        par = parallel_env(tiny(2), [const_peer([1.0, 1.0])], threshold=0.01, metric="moody")
+        par = parallel_env(tiny(2), [const_peer([1.0, 1.0])], constraint=ConstraintSpec(threshold=0.01, metric="moody"))
         par.reset(seed=0)
         with pytest.raises(ValueError, match=r"metric 'moody' gave distances of shape \(1, 1, 1\)"):
             par.step({LEARNER: np.zeros(2)}, deterministic_action=np.zeros(2))

@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test
 
-from ipd_zoo import LEARNER, ExternalPeer, env, learner_env, paired_action_space, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, ExternalPeer, env, learner_env, paired_action_space, parallel_env
 
 HOPPER = "Hopper-v5"
 
@@ -107,7 +107,7 @@ def test_the_other_ways_of_giving_the_deterministic_action_are_refused(tiny):
 @pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
 def test_pettingzoo_and_gymnasium_checkers_pass_in_paired_mode(peers_for, threshold):
     peers = [*peers_for(HOPPER, 1)]
-    kwargs = dict(threshold=threshold, start_step=5, paired_action=True)
+    kwargs = dict(constraint=ConstraintSpec(threshold=threshold, start_step=5), paired_action=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the checkers' naming and unbounded-observation notes
         parallel_api_test(parallel_env(HOPPER, peers, **kwargs), num_cycles=40)

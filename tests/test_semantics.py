@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from ipd_zoo import LEARNER, ExternalPeer, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, ExternalPeer, parallel_env
 
 
 def _step(par, learner, **extra):
@@ -68,7 +68,7 @@ def test_sampling_every_agent_gives_the_same_episode_as_the_learner_alone(peers_
     peers = peers_for("Hopper-v5", 3, seed=3)
     runs = []
     for send_all in (False, True):
-        par = parallel_env("Hopper-v5", peers, threshold=1.0, start_step=5, learner_policy="executed")
+        par = parallel_env("Hopper-v5", peers, constraint=ConstraintSpec(threshold=1.0, start_step=5), learner_policy="executed")
         par.reset(seed=11)
         for agent in par.possible_agents:
             par.action_space(agent).seed(5)
@@ -112,7 +112,7 @@ def test_rewards_learner_gets_the_task_reward_peers_zero(tiny, const_peer):
 def test_constraint_termination_ends_the_episode_for_everyone(tiny, const_peer):
     """A copy of the peer (d = 0) with average, tS = 2: ends at t = 3."""
     par = parallel_env(tiny(), [const_peer([0.0, 0.0]), const_peer([5.0, 0.0])],
-                       threshold=0.5, start_step=2, constraint="average")
+                       constraint=ConstraintSpec(threshold=0.5, rule="average", start_step=2))
     obs, _ = par.reset(seed=0)
     for t in range(3):
         _, _, terms, truncs, infos = _step(par, [0.0, 0.0])
@@ -134,7 +134,7 @@ def test_constraint_termination_ends_the_episode_for_everyone(tiny, const_peer):
 
 
 def test_time_limit_is_a_truncation_not_a_termination(tiny, const_peer):
-    par = parallel_env(tiny(max_steps=5), [const_peer([9.0, 9.0])], threshold=0.1, start_step=0)
+    par = parallel_env(tiny(max_steps=5), [const_peer([9.0, 9.0])], constraint=ConstraintSpec(threshold=0.1, start_step=0))
     par.reset(seed=0)
     for t in range(4):
         _, _, terms, truncs, _ = _step(par, [0.0, 0.0])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ipd_zoo import LEARNER, ExternalPeer, LearnerEnv, learner_env, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, ExternalPeer, LearnerEnv, learner_env, parallel_env
 
 LEARNER_KEYS = {"uniqueness", "constraint_terminated", "constraint_violated", "task_terminated"}
 PEER_KEYS = {"distance", "uniqueness", "vote", "action"}
@@ -47,7 +47,7 @@ def test_check_env_passes(num_peers, peers_for):
 
 def test_learner_env_matches_the_parallel_env(peers_for):
     peers = peers_for("Hopper-v5", 2, seed=7)
-    kwargs = dict(threshold=1.2, start_step=5)
+    kwargs = dict(constraint=ConstraintSpec(threshold=1.2, start_step=5))
     single = learner_env("Hopper-v5", peers=peers, **kwargs)
     par = parallel_env("Hopper-v5", peers, **kwargs)
     rng = np.random.default_rng(0)
@@ -86,7 +86,7 @@ def test_deterministic_action_through_wrappers(tiny, const_peer):
 
 
 def test_constraint_termination_in_the_single_agent_view(tiny, const_peer):
-    env = learner_env(tiny(), peers=[const_peer([0.0, 0.0])], threshold=0.5, start_step=1, constraint="average")
+    env = learner_env(tiny(), peers=[const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=0.5, rule="average", start_step=1))
     env.reset(seed=0)
     flags = []
     for _ in range(3):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from ipd_zoo import LEARNER, SocialInfluenceVectorEnv, make_vector_task, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, SocialInfluenceVectorEnv, make_vector_task, parallel_env
 
 
 def test_vector_matches_parallel_envs_on_hopper(peers_for):
@@ -16,7 +16,7 @@ def test_vector_matches_parallel_envs_on_hopper(peers_for):
     Copy 0 plays close to peer_0 (the constraint ends its episodes), copy 1 plays at random (the
     task ends its episodes). Every decision, the autoreset observation and final_obs must agree."""
     peers = peers_for("Hopper-v5", 3, seed=2)
-    kwargs = dict(threshold=0.5, start_step=10)
+    kwargs = dict(constraint=ConstraintSpec(threshold=0.5, start_step=10))
     vec = SocialInfluenceVectorEnv(make_vector_task("Hopper-v5", 2), peers, **kwargs)
     pars = [parallel_env("Hopper-v5", peers, **kwargs) for _ in range(2)]
     seeds = [5, 6]
@@ -68,7 +68,7 @@ def test_constraint_ended_episode_is_reset(tiny, const_peer):
     """TinyTask (s_t = [t, z]): copy 0 copies the peer (d = 0) and is ended by the cumulative
     rule at t = tS = 2 (S_2 = -0.5 <= -0.1); copy 1 stays 5 away."""
     vec = SocialInfluenceVectorEnv(make_vector_task(tiny(), 2), [const_peer([0.0, 0.0])],
-                                   threshold=0.5, start_step=2)
+                                   constraint=ConstraintSpec(threshold=0.5, start_step=2))
     obs, _ = vec.reset(seed=[0, 1])
     z0 = obs[0, 1]
     actions = np.array([[0.0, 0.0], [5.0, 0.0]])
@@ -92,7 +92,7 @@ def test_constraint_ended_episode_is_reset(tiny, const_peer):
 
 def test_enforce_false_never_terminates_but_reports(tiny, const_peer):
     kwargs = dict(threshold=0.5, start_step=2)
-    vec = SocialInfluenceVectorEnv(make_vector_task(tiny(), 2), [const_peer([0.0, 0.0])], enforce=False, **kwargs)
+    vec = SocialInfluenceVectorEnv(make_vector_task(tiny(), 2), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(enforce=False, **kwargs))
     vec.reset(seed=0)
     actions = np.array([[0.0, 0.0], [5.0, 0.0]])
     violated = []

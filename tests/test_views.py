@@ -14,10 +14,10 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import ipd_zoo
-from ipd_zoo import LEARNER, ExternalPeer, SocialInfluenceVectorEnv, env, learner_env, make_vector_task, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, ExternalPeer, SocialInfluenceVectorEnv, env, learner_env, make_vector_task, parallel_env
 
 HOPPER = "Hopper-v5"
-SETTINGS = dict(threshold=0.5, start_step=10)
+SETTINGS = dict(constraint=ConstraintSpec(threshold=0.5, start_step=10))
 
 
 def _actions(peers, steps: int, close: bool, seed: int = 0):
@@ -117,7 +117,7 @@ def test_every_view_gives_the_same_episode(peers_for, close):
         "gymnasium.make": _trace_single(peers, at, lambda: gym.make("ipd_zoo/Hopper-v5", peers=peers, **SETTINGS)),
         "vector": _trace_vector(peers, at),
     }
-    assert len(reference) > SETTINGS["start_step"]
+    assert len(reference) > SETTINGS["constraint"].start_step
     ended_by = "constraint" if close else "task"
     assert reference[-1][2], f"the {ended_by} should end the reference episode"
     for name, trace in views.items():
@@ -332,7 +332,7 @@ def test_gymnasium_ids_and_sb3_make_vec_env(peers_for):
 
 def test_vector_env_is_a_gymnasium_vector_env_with_final_info(tiny, const_peer):
     vec = SocialInfluenceVectorEnv(
-        make_vector_task(tiny(), 2), [const_peer([0.0, 0.0])], threshold=1.0, start_step=0, constraint="average"
+        make_vector_task(tiny(), 2), [const_peer([0.0, 0.0])], constraint=ConstraintSpec(threshold=1.0, rule="average", start_step=0)
     )
     assert isinstance(vec, gym.vector.VectorEnv)
     assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP

@@ -146,27 +146,58 @@ class ConstraintSpec:
         return cls(**data)
 
     @classmethod
-    def resolve(cls, constraint: "ConstraintSpec | str | None" = None, **settings: Any) -> "ConstraintSpec":
-        """The spec the envs use: ``constraint`` as a spec, or settings given one by one.
+    def resolve(cls, constraint: "ConstraintSpec | None" = None, threshold: float | None = None) -> "ConstraintSpec":
+        """The spec a view uses: ``constraint``, or ``threshold=`` alone as its shorthand.
 
-        ``constraint`` may be a :class:`ConstraintSpec` (then no other setting may be given),
-        a rule name (``"average"``, kept for the envs' older keyword) or ``None``. Settings
-        given as ``None`` take their defaults.
+        ``threshold=r0`` is ``ConstraintSpec(threshold=r0)``; with neither, the defaults. Both
+        at once is refused (one place for r0), and so is anything but a spec for ``constraint``.
+
+        :param constraint: the settings, or ``None``.
+        :param threshold: r0 when no ``constraint`` is given (validated by the spec, nowhere else).
+        :raises TypeError: both given, or a ``constraint`` that is not a :class:`ConstraintSpec`.
         """
-        settings = {k: v for k, v in settings.items() if v is not None}
-        if isinstance(constraint, ConstraintSpec):
-            if settings:
-                raise TypeError(
-                    f"pass the constraint either as a ConstraintSpec or as settings, not both (got {sorted(settings)})"
-                )
-            return constraint
-        if constraint is not None:
-            if not isinstance(constraint, str):
-                raise TypeError(f"constraint must be a ConstraintSpec or a rule name, got {type(constraint).__name__}")
-            if "rule" in settings and settings["rule"] != constraint:
-                raise TypeError(f"constraint={constraint!r} and rule={settings['rule']!r} disagree")
-            settings["rule"] = constraint
-        return cls.from_dict(settings)
+        if constraint is None:
+            return cls() if threshold is None else cls(threshold=threshold)
+        if not isinstance(constraint, ConstraintSpec):
+            raise TypeError(_not_a_spec(constraint, threshold))
+        if threshold is not None:
+            raise TypeError(
+                f"threshold={threshold!r} and constraint= both give r0: put it in the spec, "
+                f"constraint=ConstraintSpec(threshold={threshold!r}, ...), or pass threshold= alone"
+            )
+        return constraint
+
+    @classmethod
+    def refuse_loose_settings(cls, settings: Mapping[str, Any], threshold: float | None = None) -> None:
+        """Raise a ``TypeError`` showing the spec to write when ``settings`` holds any field of
+        the spec but ``threshold`` (``start_step=20`` given to a view on its own).
+
+        :param settings: keyword arguments a view did not take itself.
+        :param threshold: the view's ``threshold=``, shown in the replacement.
+        """
+        loose = {name: settings[name] for name in _LOOSE_FIELDS if name in settings}
+        if loose:
+            names = ", ".join(f"{name}=" for name in loose)
+            inside = ", ".join(f"{name}={value!r}" for name, value in loose.items())
+            r0 = "..." if threshold is None else repr(threshold)
+            raise TypeError(
+                f"{names} {'is a ConstraintSpec field' if len(loose) == 1 else 'are ConstraintSpec fields'}: "
+                f"pass constraint=ConstraintSpec(threshold={r0}, {inside})"
+            )
+
+
+#: The spec's fields a view does not take one by one (``threshold`` is its shorthand).
+_LOOSE_FIELDS = tuple(f.name for f in fields(ConstraintSpec) if f.name != "threshold")
+
+
+def _not_a_spec(constraint: Any, threshold: float | None) -> str:
+    r0 = "..." if threshold is None else repr(threshold)
+    if isinstance(constraint, str):  # the rule's name, which views once took here
+        return (
+            f"constraint={constraint!r}: constraint= takes a ConstraintSpec, not a rule name; "
+            f"pass constraint=ConstraintSpec(threshold={r0}, rule={constraint!r})"
+        )
+    return f"constraint must be a ConstraintSpec or None, got {type(constraint).__name__}"
 
 
 def _as_float(value: Any, name: str) -> float:

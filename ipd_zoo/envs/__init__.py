@@ -15,7 +15,8 @@ The task itself is built by :func:`ipd_zoo.tasks.make_task`, below the peers.
 from .aec import SocialInfluenceAECEnv, env
 from .learner import LearnerEnv, learner_env
 from .parallel import LEARNER, SocialInfluenceEnv, paired_action_space, parallel_env
-from .pipeline import EXECUTED, StepPipeline, StepResult
+from .learner_action import EXECUTED
+from .pipeline import StepPipeline, StepResult
 from .registration import register_all, register_learner_env
 from .split_vector import SplitVectorEnv
 from .vector import SocialInfluenceVectorEnv, make_vector_task

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import os
 import warnings
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from ..core.constraint import ConstraintSpec
 
-__all__ = ["as_array", "check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "resolve_spec"]
+__all__ = ["as_array", "check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "refuse_unexpected", "resolve_spec"]
 
 
 def as_array(value: Any, what: str) -> np.ndarray:
@@ -72,24 +72,44 @@ def one_hot(actions: Any, n: int) -> np.ndarray:
     return np.eye(n)[np.asarray(actions, dtype=np.int64)]
 
 
-def resolve_spec(peers: Any, constraint: ConstraintSpec | str | None, **settings: Any) -> ConstraintSpec:
-    """The constraint spec of a view, requiring a threshold whenever there are peers to compare with.
+def resolve_spec(peers: Any, constraint: ConstraintSpec | None, threshold: float | None) -> ConstraintSpec:
+    """The constraint spec of a view (see :meth:`ConstraintSpec.resolve`), requiring r0 whenever
+    there are peers to compare with: ``threshold=`` or a spec.
 
     A threshold given with no peers is legal (the plain task) but almost always a mistake
     (a typo'd store, an empty list): it warns.
+
+    :param peers: the view's ``peers=`` as given (a store path counts as peers).
+    :param constraint: the view's ``constraint=``.
+    :param threshold: the view's ``threshold=``, the spec's shorthand.
     """
-    given_as_spec = isinstance(constraint, ConstraintSpec)
-    threshold = settings.get("threshold")
-    if not given_as_spec and threshold is None and _has_peers(peers):
-        raise ValueError("threshold= is required when there are peers (the minimal uniqueness r0)")
-    if not given_as_spec and threshold is not None and not _has_peers(peers):
+    spec = ConstraintSpec.resolve(constraint, threshold)  # refuses a bad value before asking for a missing one
+    if constraint is None and threshold is None and _has_peers(peers):
+        raise ValueError(
+            "threshold= is required when there are peers (the minimal uniqueness r0), "
+            "or constraint=ConstraintSpec(threshold=...)"
+        )
+    if constraint is None and threshold is not None and not _has_peers(peers):
         warnings.warn(
             "a threshold was given but there are no peers: the constraint never fires and this is the plain "
             "task (check the peers you meant to pass)",
             UserWarning,
             stacklevel=4,
         )
-    return ConstraintSpec.resolve(constraint, **settings)
+    return spec
+
+
+def refuse_unexpected(view: str, unexpected: Mapping[str, Any], threshold: float | None) -> None:
+    """A ``TypeError`` for keyword arguments ``view`` does not take: a constraint setting given
+    on its own names the spec to write instead; anything else is Python's usual message.
+
+    :param view: the callable's name, for the message.
+    :param unexpected: the keyword arguments left over.
+    :param threshold: the view's ``threshold=``, shown in the replacement.
+    """
+    ConstraintSpec.refuse_loose_settings(unexpected, threshold)
+    if unexpected:
+        raise TypeError(f"{view}() got an unexpected keyword argument {next(iter(unexpected))!r}")
 
 
 def _has_peers(peers: Any) -> bool:

@@ -19,11 +19,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..core.constraint import ConstraintSpec, VoteRule
+from ..core.constraint import ConstraintSpec
 from ..peers import ExternalPeer
 from . import infos as packing
 from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
-from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
+from .learner_action import LearnerActionSource
+from .pipeline import StepPipeline, check_action_space, resolve_peers
 from ..tasks import make_task
 from .infos import probe_step_info
 
@@ -31,9 +32,6 @@ __all__ = ["SocialInfluenceEnv", "parallel_env", "paired_action_space", "LEARNER
 
 LEARNER = "learner"
 _LEARNER_ACTION = f"{LEARNER}'s action"  # the checks' label, built once rather than per step
-_PAIRED_ALONE = (
-    "paired_action=True: the deterministic action is the second half of the learner's action; do not also use {what}"
-)
 
 
 class SocialInfluenceEnv(ParallelEnv):
@@ -46,17 +44,13 @@ class SocialInfluenceEnv(ParallelEnv):
     ``peers``                frozen peers: callables ``(B, obs) -> (B, act)``, torch modules,
                              :class:`~ipd_zoo.peers.FrozenMLP`, :class:`~ipd_zoo.peers.ExternalPeer`,
                              or the path of a population store (its members become the peers)
-    ``constraint``           a :class:`~ipd_zoo.core.constraint.ConstraintSpec`, or the rule's name
-                             (``"cumulative"`` default, ``"average"``, ``"instant"``); the settings
-                             below may be given one by one instead of a spec
-    ``threshold``            ``r0 >= 0``, the minimal uniqueness (required when there are peers)
-    ``start_step``           ``tS >= 0``, steps before the constraint applies (default 20)
-    ``bound``                ``b > 0`` of the cumulative rule (default 0.1)
-    ``metric``               ``"l2"`` (default), ``"l1"`` or one added with ``register_metric``;
-                             Discrete tasks always use D_TV
-    ``vote_rule``            ``"any"`` (default), ``"majority"``, ``"all"`` or an integer ``k``
-    ``enforce``              end episodes when the constraint fires (default ``True``); ``False``
-                             only measures (reward-shaping methods)
+    ``constraint``           a :class:`~ipd_zoo.core.constraint.ConstraintSpec`: ``threshold``
+                             (r0), ``start_step`` (tS, default 20), ``rule`` (``"cumulative"``,
+                             ``"average"``, ``"instant"``), ``bound``, ``vote_rule``, ``metric``
+                             (Discrete tasks always use D_TV) and ``enforce`` (``False`` only
+                             measures: the reward-shaping methods)
+    ``threshold``            ``r0 >= 0`` alone, short for ``constraint=ConstraintSpec(threshold=r0)``;
+                             one of the two is required when there are peers, not both
     ``peers_as_agents``      ``True`` (default): peers are agents ``peer_j``; ``False``: the only
                              agent is the learner and the peers' figures are in
                              ``infos["learner"]["peers"]`` (for libraries that train every agent)
@@ -99,13 +93,8 @@ class SocialInfluenceEnv(ParallelEnv):
         task: Any,
         peers: Sequence[Any] | str | os.PathLike = (),
         *,
-        constraint: ConstraintSpec | str | None = None,
+        constraint: ConstraintSpec | None = None,
         threshold: float | None = None,
-        start_step: int | None = None,
-        bound: float | None = None,
-        metric: str | None = None,
-        vote_rule: VoteRule | None = None,
-        enforce: bool | None = None,
         peers_as_agents: bool = True,
         learner_policy: Callable[[np.ndarray], Any] | str | None = None,
         paired_action: bool = False,
@@ -113,16 +102,8 @@ class SocialInfluenceEnv(ParallelEnv):
         render_mode: str | None = None,
         **task_kwargs: Any,
     ):
-        spec = resolve_spec(
-            peers,
-            constraint,
-            threshold=threshold,
-            start_step=start_step,
-            bound=bound,
-            metric=metric,
-            vote_rule=vote_rule,
-            enforce=enforce,
-        )
+        ConstraintSpec.refuse_loose_settings(task_kwargs, threshold)  # not the task's: say where they go
+        spec = resolve_spec(peers, constraint, threshold)
         _check_max_cycles(max_cycles)
         task_render_mode = _task_render_mode(render_mode)
         peers = resolve_peers(peers, task if isinstance(task, str) else None)
@@ -147,12 +128,17 @@ class SocialInfluenceEnv(ParallelEnv):
         self.peers = self._pipeline.peers
         self.peers_as_agents = bool(peers_as_agents)
         self.max_cycles = None if max_cycles is None else int(max_cycles)
-        self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=False)
-
         if paired_action and self.discrete:
             raise ValueError("paired_action=True needs a Box action space (a Discrete task's deterministic action is its probabilities)")
-        if paired_action and learner_policy is not None:
-            raise ValueError(_PAIRED_ALONE.format(what="learner_policy"))
+        self._learner_action = LearnerActionSource(
+            learner_policy,
+            self.num_peers,
+            discrete=self.discrete,
+            shape=(self.act_dim,),
+            batched=False,
+            paired=bool(paired_action),
+            executed_as_index=True,
+        )
         self._declare_agents(obs_space, paired_action_space(act_space) if paired_action else act_space)
         self._step_keys, self._widen = probe_step_info(self.task)
         self._act_shape = (self.act_dim,)
@@ -191,15 +177,11 @@ class SocialInfluenceEnv(ParallelEnv):
     # ------------------------------------------------------------------ the learner's action
     def set_deterministic_action(self, action: Any) -> None:
         """Give the learner's deterministic action for the next ``step`` (then forgotten)."""
-        if self._paired is not None:
-            raise ValueError(_PAIRED_ALONE.format(what="set_deterministic_action"))
-        self._learner_action.pending = self._check_mu(action, "deterministic action")
+        self._learner_action.set_pending(action)
 
     def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
         """``policy(obs) -> deterministic action``, called by the env on ``s_t`` at every step
         (``"executed"``: compare the executed action on purpose; ``None``: no policy)."""
-        if self._paired is not None and policy is not None:
-            raise ValueError(_PAIRED_ALONE.format(what="a learner_policy"))
         self._learner_action.set_policy(policy)
 
     # ------------------------------------------------------------------ episode
@@ -230,31 +212,17 @@ class SocialInfluenceEnv(ParallelEnv):
         if LEARNER not in actions:
             raise ValueError("actions has no entry for 'learner'")
         action = actions[LEARNER]
+        source = self._learner_action
         if self.discrete:
             executed = self._check_learner_action(action)
-            explicit = (
-                None if deterministic_action is None else self._check_mu(deterministic_action, "deterministic action")
-            )
-        elif self._paired is None:  # the Box checks inline: this runs every step
+        elif self._paired is None:  # the Box check inline: this runs every step
             executed = check_box_action(action, self._act_shape, _LEARNER_ACTION)
-            explicit = (
-                None
-                if deterministic_action is None
-                else check_box_action(deterministic_action, self._act_shape, "deterministic action")
-            )
         else:  # paired_action: [executed, deterministic], checked as one array, then split
-            if deterministic_action is not None:
-                raise ValueError(_PAIRED_ALONE.format(what="deterministic_action="))
-            both = check_box_action(action, self._paired, _LEARNER_ACTION)
-            executed, explicit = both[: self.act_dim], both[self.act_dim :]
-        supplied = self._supplied_peer_actions(actions) if len(actions) > 1 or self._external_names else None
+            executed, mu = source.split_paired(check_box_action(action, self._paired, _LEARNER_ACTION), deterministic_action)
         row = self._obs_row
-        source = self._learner_action
-        mu = explicit if explicit is not None else source.resolve(executed, row[0], None)
-        if mu is None:
-            mu = one_hot(executed, self.act_dim) if self.discrete else executed
-        elif explicit is None and mu is not source.pending:
-            mu = self._check_mu(mu, "learner_policy's action")
+        if self._paired is None:
+            mu = source.compare(executed, row[0], deterministic_action)
+        supplied = self._supplied_peer_actions(actions) if len(actions) > 1 or self._external_names else None
         pipeline = self._pipeline
         measured = pipeline.measure(row, mu, supplied)  # may refuse the step; changes nothing
         # The checked array steps the task (not what the caller passed: a torch tensor or a
@@ -339,11 +307,6 @@ class SocialInfluenceEnv(ParallelEnv):
         if self.discrete:
             return check_discrete_action(action, self.act_dim, (), what)
         return check_box_action(action, self._act_shape, what)
-
-    def _check_mu(self, action: Any, what: str) -> np.ndarray:
-        if self.discrete:
-            return check_probabilities(action, (self.act_dim,), what)
-        return check_box_action(action, (self.act_dim,), what)
 
 
 def _check_max_cycles(max_cycles: Any) -> None:

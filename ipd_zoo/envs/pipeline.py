@@ -6,16 +6,14 @@ except in the vector env) and packs the :class:`StepResult` into its own infos
 (:mod:`ipd_zoo.envs.infos`). So distances, votes, ``enforce``, Discrete tasks, caller-run
 peers and the learner's deterministic action behave the same everywhere.
 
-:class:`LearnerActionSource` decides which action of the learner is compared: an explicit
-deterministic action, one set before the step, the ``learner_policy`` called on ``s_t``, or,
-as a last resort (with a warning), the executed action.
+Which of the learner's actions it is given to compare is decided by
+:class:`~ipd_zoo.envs.learner_action.LearnerActionSource`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -30,17 +28,11 @@ from .checks import check_probabilities
 __all__ = [
     "StepPipeline",
     "StepResult",
-    "LearnerActionSource",
-    "EXECUTED",
     "check_action_space",
     "pipeline_distances",
     "resolve_peers",
     "uniqueness_to_peers",
 ]
-
-#: ``learner_policy=EXECUTED`` compares the executed action on purpose (no warning).
-EXECUTED = "executed"
-
 
 def check_action_space(space: spaces.Space) -> tuple[bool, int]:
     """``(discrete, act_dim)`` of a 1-D Box or Discrete action space; anything else raises."""
@@ -290,97 +282,6 @@ def _raise_not_finite(actions: np.ndarray, distances: np.ndarray, metric: str) -
     raise ValueError(
         f"peer_{j}'s distance to the learner overflowed to {distances[k, j]} (its action {action} is too "
         "large to compare): a peer must return actions on the task's scale"
-    )
-
-
-class LearnerActionSource:
-    """Which action of the learner is compared with the peers, in order of precedence.
-
-    1. an action given with the step (``step(..., deterministic_action=)``);
-    2. one set before the step (:meth:`set`, the way through wrappers), used once;
-    3. ``learner_policy(obs)`` called by the env on ``s_t``;
-    4. the executed action, with a one-time ``UserWarning`` when peers are present, unless
-       ``learner_policy == "executed"`` says it is on purpose.
-
-    :param learner_policy: ``None``, a callable, or ``"executed"``.
-    :param num_peers: warn only when there is someone to compare with.
-    :param batched: the vector env's policy maps ``(K, obs_dim) -> (K, A)``; otherwise
-        ``(obs_dim,) -> (A,)``.
-    """
-
-    def __init__(self, learner_policy: Callable[[np.ndarray], Any] | str | None, num_peers: int, batched: bool):
-        self.num_peers = num_peers
-        self.batched = batched
-        self.pending: np.ndarray | None = None
-        self._warned = False
-        self.set_policy(learner_policy)
-
-    def set_policy(self, learner_policy: Callable[[np.ndarray], Any] | str | None) -> None:
-        """Set (or with ``None`` clear) the policy; ``"executed"`` compares the executed action on purpose.
-
-        :raises TypeError: for anything else, naming what was given (an array is not a policy).
-        """
-        # isinstance first: comparing an array with a string is elementwise (an ambiguous truth value)
-        if isinstance(learner_policy, str):
-            if learner_policy != EXECUTED:
-                raise ValueError(
-                    f"learner_policy={learner_policy!r} is not a policy; the only string it takes is {EXECUTED!r}"
-                )
-        elif learner_policy is not None and not callable(learner_policy):
-            hint = (
-                "; to compare a fixed action pass it as step(..., deterministic_action=...)"
-                if isinstance(learner_policy, (np.ndarray, list, tuple)) or hasattr(learner_policy, "__array__")
-                else ""
-            )
-            raise TypeError(
-                f"learner_policy must be a callable obs -> deterministic action, 'executed' or None, "
-                f"got {type(learner_policy).__name__}{hint}"
-            )
-        self.policy = learner_policy
-        #: the function to call on ``s_t``, or ``None`` (decided here, not per step)
-        self._call = learner_policy if callable(learner_policy) else None
-
-    def resolve(self, executed: np.ndarray, obs: np.ndarray, explicit: np.ndarray | None) -> Any:
-        """The action to compare, or ``None`` when it must be the executed one.
-
-        ``explicit`` and the pending action are already checked; what the policy returns is
-        returned raw for the view to check (``None`` or a tuple that is more than an action is refused).
-        """
-        if explicit is not None:
-            return explicit
-        if self.pending is not None:
-            return self.pending
-        call = self._call
-        if call is not None:
-            out = call(obs)
-            if out is None or type(out) is tuple:  # rare: checked here, where the message can say why
-                out = _only_the_action(out)
-            return out
-        policy = self.policy
-        if policy is None and self.num_peers and not self._warned:
-            self._warned = True
-            warnings.warn(
-                "no deterministic action for the learner: the executed (noisy) action is compared with the "
-                "peers, which inflates uniqueness. Pass learner_policy=fn (fn(obs) -> deterministic action), "
-                "call env.unwrapped.set_learner_policy(fn) or set_deterministic_action(mu) before step, or "
-                "learner_policy='executed' if comparing the executed action is what you want.",
-                UserWarning,
-                stacklevel=4,
-            )
-        return None
-
-
-def _only_the_action(out: tuple | None) -> tuple:
-    """What a ``learner_policy`` returned when it is ``None`` or a tuple: a tuple of plain numbers
-    is an action; anything else is refused, saying why (SB3's ``predict`` returns
-    ``(action, state)``, which numpy would only report as a ragged array)."""
-    if out is None:
-        raise TypeError("learner_policy returned None; it must return the deterministic action for obs")
-    if all(isinstance(x, (int, float, np.number)) and not isinstance(x, bool) for x in out):
-        return out
-    raise TypeError(
-        f"learner_policy returned a tuple of {len(out)}; pass a function returning only the action, "
-        "e.g. lambda obs: model.predict(obs, deterministic=True)[0]"
     )
 
 

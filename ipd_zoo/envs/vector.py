@@ -19,11 +19,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from ..core.constraint import ConstraintSpec, VoteRule
+from ..core.constraint import ConstraintSpec
 from ..peers import ExternalPeer
-from .checks import as_array, check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
+from .checks import as_array, check_box_action, check_discrete_action, one_hot, refuse_unexpected, resolve_spec
 from .infos import vector_infos
-from .pipeline import LearnerActionSource, StepPipeline, check_action_space, resolve_peers
+from .learner_action import LearnerActionSource
+from .pipeline import StepPipeline, check_action_space, resolve_peers
 from .split_vector import SplitVectorEnv
 from ..tasks import make_task
 
@@ -85,9 +86,8 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
                             mode (see :func:`make_vector_task`)
     ``peers``               frozen peers (as for :class:`~ipd_zoo.envs.parallel.SocialInfluenceEnv`,
                             a store path included; no ``ExternalPeer``)
-    ``constraint``          a :class:`~ipd_zoo.core.constraint.ConstraintSpec` or a rule name; or
-                            the settings one by one (``threshold``, ``start_step``, ``bound``,
-                            ``metric``, ``vote_rule``, ``enforce``)
+    ``constraint``          a :class:`~ipd_zoo.core.constraint.ConstraintSpec` (every setting)
+    ``threshold``           ``r0`` alone, short for ``constraint=ConstraintSpec(threshold=r0)``
     ``learner_policy``      ``fn(obs) -> deterministic actions``, ``(K, obs_dim) -> (K, A)``, called
                             on ``s_t``; or ``"executed"`` to compare the executed actions on purpose
     ======================  ====================================================================
@@ -109,15 +109,12 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         envs: gym.vector.VectorEnv,
         peers: Sequence[Any] | str = (),
         *,
-        constraint: ConstraintSpec | str | None = None,
+        constraint: ConstraintSpec | None = None,
         threshold: float | None = None,
-        start_step: int | None = None,
-        bound: float | None = None,
-        metric: str | None = None,
-        vote_rule: VoteRule | None = None,
-        enforce: bool | None = None,
         learner_policy: Callable[[np.ndarray], Any] | str | None = None,
+        **unexpected: Any,
     ):
+        refuse_unexpected(type(self).__name__, unexpected, threshold)  # start_step=...: name the spec to write
         mode = envs.metadata.get("autoreset_mode")
         if mode is not None and mode != AutoresetMode.SAME_STEP:
             raise ValueError(f"the vector env must use AutoresetMode.SAME_STEP, got {mode}")
@@ -125,16 +122,7 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         peers = resolve_peers(peers, task_id)
         if any(isinstance(p, ExternalPeer) for p in peers):
             raise ValueError("the vector env needs every peer held by the env (no ExternalPeer)")
-        spec = resolve_spec(
-            peers,
-            constraint,
-            threshold=threshold,
-            start_step=start_step,
-            bound=bound,
-            metric=metric,
-            vote_rule=vote_rule,
-            enforce=enforce,
-        )
+        spec = resolve_spec(peers, constraint, threshold)
         self.envs = envs
         self.num_envs = envs.num_envs
         self.single_observation_space = envs.single_observation_space
@@ -156,7 +144,13 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         self.enforce = spec.enforce
         self.peers = self._pipeline.peers
         self.num_peers = len(peers)
-        self._learner_action = LearnerActionSource(learner_policy, self.num_peers, batched=True)
+        self._learner_action = LearnerActionSource(
+            learner_policy,
+            self.num_peers,
+            discrete=self.discrete,
+            shape=(self.num_envs, self.act_dim),
+            batched=True,
+        )
         self._obs: np.ndarray | None = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
@@ -168,7 +162,7 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
 
     def set_deterministic_actions(self, actions: Any) -> None:
         """The learner's deterministic actions ``(K, A)`` for the next ``step`` (then forgotten)."""
-        self._learner_action.pending = self._check_mu(actions, "deterministic actions")
+        self._learner_action.set_pending(actions)
 
     def set_learner_policy(self, policy: Callable[[np.ndarray], Any] | str | None) -> None:
         """``policy(obs) -> deterministic actions``, ``(K, obs_dim) -> (K, A)``, called on ``s_t``."""
@@ -180,12 +174,7 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError("call reset() before step()")
         actions = as_array(actions, "actions")  # converted once: the checked array is what steps
         executed = self._check_actions(actions)
-        explicit = None if deterministic_actions is None else self._check_mu(deterministic_actions, "deterministic_actions")
-        mu = self._learner_action.resolve(executed, self._obs, explicit)
-        if mu is None:
-            mu = executed
-        elif explicit is None and mu is not self._learner_action.pending:
-            mu = self._check_mu(mu, "learner_policy's actions")
+        mu = self._learner_action.compare(executed, self._obs, deterministic_actions)
         measured = self._pipeline.measure(self._obs, mu)  # may refuse the step; changes nothing
         obs, rewards, task_terminated, truncated, infos = self.envs.step(actions)
         result = self._pipeline.decide(measured)  # counted only once the copies have stepped
@@ -228,11 +217,6 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         if self.discrete:
             return one_hot(check_discrete_action(actions, self.act_dim, (k,), "actions"), self.act_dim)
         return check_box_action(actions, (k, self.act_dim), "actions")
-
-    def _check_mu(self, mu: np.ndarray, what: str) -> np.ndarray:
-        if self.discrete:
-            return check_probabilities(mu, (self.num_envs, self.act_dim), what)
-        return check_box_action(mu, (self.num_envs, self.act_dim), what)
 
     def render(self):
         return self.envs.render()
