@@ -115,10 +115,12 @@ def check_same(old, task: str, obs_dim: int, act_dim: int, steps: int) -> int:
         envs = {}
         for name, pkg in (("old", old), ("new", ipd_zoo)):
             peers = [random_actor(pkg, obs_dim, act_dim, seed, clip) for seed in range(9)]
+            settings = {("rule" if k == "constraint" else k): v for k, v in spec.items()}
+            as_spec = dict(constraint=pkg.ConstraintSpec(**settings))  # both packages take a spec
             envs[name] = (
-                pkg.parallel_env(task, peers, **spec),
-                pkg.parallel_env(task, peers[:3], peers_as_agents=False, **spec),
-                pkg.SocialInfluenceVectorEnv(pkg.make_vector_task(task, 8), peers, **spec),
+                pkg.parallel_env(task, peers, **as_spec),
+                pkg.parallel_env(task, peers[:3], peers_as_agents=False, **as_spec),
+                pkg.SocialInfluenceVectorEnv(pkg.make_vector_task(task, 8), peers, **as_spec),
             )
         for view in range(3):
             outputs = {}
