@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import sys
+import sysconfig
 from importlib import metadata
 from pathlib import Path
 
@@ -82,7 +83,10 @@ def test_the_holds_agree_with_the_lock():
 def test_the_project_environment_is_exactly_the_lock():
     pins = _pins(LOCK)
     wrong = []
-    for dist in metadata.distributions():
+    # The environment's own site-packages only: ray, once imported, puts its bundled copies of
+    # psutil and colorama (ray/thirdparty_files) on sys.path, and those are ray's, not pip's.
+    site = {sysconfig.get_paths()[key] for key in ("purelib", "platlib")}
+    for dist in metadata.distributions(path=sorted(site)):
         name = canonicalize_name(dist.metadata["Name"])
         if name in NOT_LOCKED:
             continue
