@@ -111,6 +111,21 @@ def bootstrap_interval(
     return Interval(estimate, low, high, level, int(x.size))
 
 
+def _resampled_means(
+    a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, level: float, resamples: int, seed: int,
+    caller: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Both samples checked, and ``resamples`` bootstrap means of each, resampled on its own."""
+    _check_level(level)
+    x, y = _sample(a, "the first sample"), _sample(b, "the second sample")
+    if x.size == 0 or y.size == 0:
+        raise ValueError(f"{caller} needs at least one value in each sample")
+    rng = np.random.default_rng(seed)
+    mean_x = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
+    mean_y = y[rng.integers(0, y.size, size=(resamples, y.size))].mean(axis=1)
+    return x, y, mean_x, mean_y
+
+
 def bootstrap_ratio_interval(
     a: Sequence[float] | np.ndarray,
     b: Sequence[float] | np.ndarray,
@@ -124,19 +139,12 @@ def bootstrap_ratio_interval(
     :param a: the method's members (e.g. their uniqueness).
     :param b: the reference members (e.g. plain PPO's), with a mean that is not zero.
     """
-    _check_level(level)
-    x, y = _sample(a, "the first sample"), _sample(b, "the second sample")
-    if x.size == 0 or y.size == 0:
-        raise ValueError("bootstrap_ratio_interval needs at least one value in each sample")
+    x, y, mean_x, mean_y = _resampled_means(a, b, level, resamples, seed, "bootstrap_ratio_interval")
     if y.mean() == 0:
         raise ValueError("the reference sample's mean is 0: the ratio is undefined")
-    estimate = float(x.mean() / y.mean())
-    rng = np.random.default_rng(seed)
-    num = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
-    den = y[rng.integers(0, y.size, size=(resamples, y.size))].mean(axis=1)
-    keep = den != 0
-    low, high = _percentiles(num[keep] / den[keep], level)
-    return Interval(estimate, low, high, level, int(x.size))
+    keep = mean_y != 0
+    low, high = _percentiles(mean_x[keep] / mean_y[keep], level)
+    return Interval(float(x.mean() / y.mean()), low, high, level, int(x.size))
 
 
 def bootstrap_difference_interval(
@@ -152,14 +160,8 @@ def bootstrap_difference_interval(
     :param a: the method's members (e.g. their returns).
     :param b: the reference members (e.g. plain PPO's).
     """
-    _check_level(level)
-    x, y = _sample(a, "the first sample"), _sample(b, "the second sample")
-    if x.size == 0 or y.size == 0:
-        raise ValueError("bootstrap_difference_interval needs at least one value in each sample")
-    rng = np.random.default_rng(seed)
-    num = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
-    den = y[rng.integers(0, y.size, size=(resamples, y.size))].mean(axis=1)
-    low, high = _percentiles(num - den, level)
+    x, y, mean_x, mean_y = _resampled_means(a, b, level, resamples, seed, "bootstrap_difference_interval")
+    low, high = _percentiles(mean_x - mean_y, level)
     return Interval(float(x.mean() - y.mean()), low, high, level, int(x.size))
 
 
