@@ -5,9 +5,11 @@
 
 For each member: one deterministic episode rendered off-screen, written as a video
 (``member_NNN.mp4`` or ``.gif``), and one motion strip of all the filmed members
-(``motion_strip.png``). Against ``--peers`` (default: the other members of the store) the
-uniqueness constraint is measured at the store's threshold, and the strip marks where it
-would have ended the episode. For a MuJoCo walker each member's gait descriptors (foot contacts,
+(``motion_strip.png``). Against ``--peers`` (default: the peers each member trained against,
+as its ``trained_against`` record names them, seeded peers included) the uniqueness constraint
+is measured at the store's threshold, and the strip marks where it would have ended the
+episode. A member frozen before that record is measured against the members before it, and a
+line says so. For a MuJoCo walker each member's gait descriptors (foot contacts,
 torso height and pitch, forward velocity, stride frequency) are printed from the same episode
 run once more without rendering, with its state uniqueness (min and mean) when the run's
 ``summary.json`` records it. Errors are one line on stderr and exit status 2.
@@ -28,7 +30,7 @@ from .reporting.outputs import OutputError, check_output_folder
 __all__ = ["build_parser", "main"]
 
 PROG = "ipd-watch"
-PEER_CHOICES = ("others", "earlier", "none")
+PEER_CHOICES = ("trained", "others", "earlier", "none")
 
 
 def _size(text: str) -> int:
@@ -49,9 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("store", type=Path, help="population store directory (a run's DIR/population)")
     p.add_argument("--member", action="append", default=None,
                    help="member to film, by index or name (repeat for several; default: all)")
-    p.add_argument("--peers", default="others",
-                   help="what each member is measured against: 'others' (the other members), "
-                   "'earlier' (members before it, as in training), 'none', or another store's directory")
+    p.add_argument("--peers", default="trained",
+                   help="what each member is measured against: 'trained' (the peers it trained against, "
+                   "from its record), 'others' (the other members), 'earlier' (members before it), 'none', "
+                   "or another store's directory")
     p.add_argument("--threshold", type=float, default=None,
                    help="r0 of the constraint (default: the threshold the members were trained with, "
                    "else the task's default)")
@@ -121,6 +124,21 @@ def _constraint_settings(member) -> dict:
     if not isinstance(recorded, dict):
         return {}
     return {key: recorded[key] for key in _SPEC_KEYS if key in recorded}
+
+
+def _trained_peers(member, store, everyone: list) -> list:
+    """The peers ``member`` trained against, from its record; without one, the members before it."""
+    from .reporting.trained_against import TRAINED_AGAINST, PeerRecordError, recorded_peers
+
+    try:
+        peers = recorded_peers(member, store)
+    except PeerRecordError as exc:
+        _fail(str(exc))
+    if peers is None:
+        print(f"{member.name}: no {TRAINED_AGAINST} record (frozen by an older version): "
+              "measured against the members before it", flush=True)
+        peers = [m.policy for m in everyone if m.index < member.index]
+    return peers
 
 
 def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None:
@@ -216,6 +234,8 @@ def _watch(args: argparse.Namespace) -> None:
     for member in chosen:
         if external is not None:
             peers = external.peers()
+        elif args.peers == "trained":
+            peers = _trained_peers(member, store, everyone)
         elif args.peers == "others":
             peers = [m.policy for m in everyone if m.name != member.name]
         elif args.peers == "earlier":

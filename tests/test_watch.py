@@ -70,7 +70,7 @@ def _one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
 @needs_gl
 def test_watch_writes_a_video_and_a_strip(store):
     out = store.path.parent / "watch"
-    done = _watch(str(store.path), "--member", "0", "--member", "2", "--max-steps", "30")
+    done = _watch(str(store.path), "--member", "0", "--member", "2", "--max-steps", "30", "--peers", "others")
     assert done.returncode == 0, done.stderr
     # member 0 has an identical twin among its peers: d = 0 < r0, the cumulative rule fires at tS.
     first = next(line for line in done.stdout.splitlines() if line.startswith("member_000: "))
@@ -113,6 +113,18 @@ def test_episode_frames_positions_and_gif(store, tmp_path):
     strip = rendering.motion_strip([episode, alone], tmp_path / "strip.png", labels=["a", "b"], snapshots=3)
     assert strip.read_bytes()[:8] == PNG_SIGNATURE
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]  # atomic writes left nothing
+
+
+@needs_gl
+def test_a_member_without_a_record_falls_back_to_the_earlier_members_and_says_so(store, capsys):
+    from agents.watch_cli import main
+
+    main([str(store.path), "--member", "1", "--max-steps", "4", "--width", "64", "--height", "48",
+          "--snapshots", "2"])
+    out = capsys.readouterr().out
+    assert "member_001: no trained_against record (frozen by an older version): measured against the members " \
+           "before it" in out
+    assert "(r0 = 0.6, 1 peer)" in out
 
 
 def test_missing_store_is_one_line_and_creates_nothing(tmp_path):

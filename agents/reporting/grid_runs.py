@@ -92,14 +92,21 @@ class PopulationRuns:
         """The members' frozen policies, from the population store, in index order."""
         return [m.policy for m in self.store_members()]
 
-    def store_members(self) -> list[Any]:
-        """The store's members (:class:`ipd_zoo.Member`), in index order."""
+    def store(self) -> Any:
+        """The run's population store (:class:`ipd_zoo.Population`), opened to read."""
         from ipd_zoo import Population, PopulationError
 
         try:
-            store = Population(self.path / "population", create=False)
+            return Population(self.path / "population", create=False)
         except PopulationError as exc:
             raise GridError(str(exc)) from None
+
+    def store_members(self, store: Any = None) -> list[Any]:
+        """The store's members (:class:`ipd_zoo.Member`), in index order.
+
+        :param store: the run's store if already open (else it is opened).
+        """
+        store = self.store() if store is None else store
         members = sorted(store.members(), key=lambda m: m.index)
         wanted = [m["name"] for m in self.members]
         if [m.name for m in members] != wanted:

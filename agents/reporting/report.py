@@ -52,6 +52,7 @@ from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
 from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
 from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
 from .outputs import OutputError, check_output_folder
+from .trained_against import TRAINED_AGAINST, PeerRecordError, recorded_peers
 from .table1 import (
     WINDOW,
     TableRow,
@@ -193,12 +194,20 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
     from . import figures
     from .rendering import motion_strip, record_episode, write_video
 
-    members = pop.store_members()
+    store = pop.store()
+    members = pop.store_members(store)
     has_peers = METHODS[pop.method].has_peers
-    episodes, videos = [], []
+    episodes, videos, derived = [], [], []
     for member in members:
-        # Against the earlier members, as in training: the strip marks where the constraint would fire.
-        peers = [m.policy for m in members if m.index < member.index] if has_peers else []
+        # Against the peers it trained with (seeded ones included): the strip marks where its
+        # constraint would have fired. Members frozen before that record: the earlier members.
+        try:
+            peers = recorded_peers(member, store) if has_peers else []
+        except PeerRecordError as exc:
+            raise GridError(str(exc)) from None
+        if peers is None:
+            derived.append(member.name)
+            peers = [m.policy for m in members if m.index < member.index]
         spec = member.metadata.get("constraint_spec") or {}
         episode = record_episode(
             member.policy, pop.task, seed=evaluation_seed(member.metadata.get("seed", member.index)),
@@ -212,6 +221,9 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
             videos.append(write_video(episode.frames, out / "videos" / pop.task / pop.method /
                                       f"{member.name}.{settings.video_format}", fps=episode.fps))
         log(f"rendered {pop.label} {member.name}: return {episode.episode_return:.0f}, {episode.length} steps")
+    if derived:
+        log(f"{pop.label}: {', '.join(derived)} record no {TRAINED_AGAINST} (frozen by an older version): "
+            "measured against the earlier members of their store")
     strip = motion_strip(episodes, out / f"motion_{pop.task}_{pop.method}.png",
                          labels=[f"m{m.index}" for m in members], snapshots=settings.snapshots, max_width=2000,
                          title=f"{pop.task}, {pop.method.upper()}: one episode per member")

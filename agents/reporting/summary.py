@@ -9,6 +9,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from ipd_zoo.store.population import Member, Population
+from ipd_zoo.versions import installed_versions
 
 from .evaluation import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
 from .state_distance import StateSpace, nearest_and_mean, state_distance_matrix
@@ -79,6 +80,8 @@ def summarise(
         "state_distance_matrix": state.tolist() if state is not None else None,
         "state_space": "this population" if state is not None else None,
         "config": dict(config),
+        # what computed these figures: a seed repeats a run only on the same physics and numerics
+        "versions": installed_versions(),
     }
 
 

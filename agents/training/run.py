@@ -30,10 +30,12 @@ from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Member, Population
+from ipd_zoo.versions import installed_versions
 
 from ..ppo import PPO
 from ..reporting.evaluation import evaluate_policy, evaluation_seed
 from ..reporting.summary import summarise
+from ..reporting.trained_against import TRAINED_AGAINST, peer_entries
 from .checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
                           save_evaluation)
 from .config import PopulationConfig
@@ -70,7 +72,7 @@ class PopulationRun:
         self.log = log
         self.method = config.method_spec
         self.dir = RunDirectory(config.out)
-        self.seed_peers = self._seed_peers()
+        self.seed_peers, self._seed_record = self._seed_peers()
         self._check_vote_rule()
         #: what an interruption leaves of the member in training: (name, iteration kept, of total)
         self.in_progress: tuple[str, int, int] | None = None
@@ -104,16 +106,18 @@ class PopulationRun:
             self._lock.release()
 
     # ------------------------------------------------------------------ checks and set-up
-    def _seed_peers(self) -> list[FrozenMLP]:
+    def _seed_peers(self) -> tuple[list[FrozenMLP], list[dict[str, str]]]:
+        """The ``--peers-from`` peers and their ``trained_against`` entries."""
         cfg = self.cfg
         if not cfg.peers_from:
-            return []
+            return [], []
         source = Population(cfg.peers_from, create=False)
         if source.task is not None and source.task != cfg.env:
             raise ValueError(f"--peers-from {cfg.peers_from!r} holds a population of {source.task}, not {cfg.env}")
         if cfg.threshold == "auto" and len(source) < 2 and not self.dir.auto_threshold.exists():
             raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}, found {len(source)}")
-        return source.peers()
+        promoted = [m.name for m in source.members() if m.promoted]
+        return source.peers(), peer_entries(source, promoted, cfg.peers_from)
 
     def _check_vote_rule(self) -> None:
         """An integer vote rule k needs k peers for every member that has peers."""
@@ -194,8 +198,17 @@ class PopulationRun:
         """The seeded peers and the promoted members before ``index`` (none for methods without peers)."""
         if not self.method.has_peers:
             return []
-        earlier = [m.policy for m in self.store.members() if m.index < index and m.promoted]
-        return self.seed_peers + earlier
+        return self.seed_peers + [m.policy for m in self._earlier(index)]
+
+    def trained_against(self, index: int) -> list[dict[str, str]]:
+        """The ``trained_against`` record of member ``index``: one entry per peer of :meth:`peers_for`."""
+        if not self.method.has_peers:
+            return []
+        earlier = [m.name for m in self._earlier(index)]
+        return self._seed_record + peer_entries(self.store, earlier, self.dir.store)
+
+    def _earlier(self, index: int) -> list[Member]:
+        return [m for m in self.store.members() if m.index < index and m.promoted]
 
     def make_envs(self, peers: list[FrozenMLP]) -> SocialInfluenceVectorEnv:
         """The member's training envs: the task's copies, the peers and the run's constraint."""
@@ -358,7 +371,10 @@ class PopulationRun:
             # measured by the envs' pipeline (so under the run's metric).
             "uniqueness_to_peers": uniqueness_to_peers(policy, peers, evaluation.states, spec) if peers else None,
             "num_peers": len(peers),
+            TRAINED_AGAINST: self.trained_against(index),
+            "method_settings": cfg.to_dict()["method_settings"],
             "hidden": list(cfg.hidden),
+            "versions": installed_versions(),
         }
         method_state = ppo.hooks.metadata()
         if method_state:  # the method's own state at the end of training (Lagrangian IPD: its multiplier)

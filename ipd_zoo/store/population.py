@@ -215,6 +215,18 @@ class Population:
         """The promoted members' policies, in index order: the peer set for the next learner."""
         return [m.policy for m in self._members.values() if m.promoted]
 
+    def weights_sha256(self, name: str) -> str:
+        """The sha256 of member ``name``'s ``weights.npz`` (verified against the file when read).
+
+        What a member records of each peer it trained against (``trained_against``), so that a
+        peer later replaced under the same name is noticed.
+
+        :param name: the member's name.
+        :raises KeyError: no member of that name.
+        """
+        self._get(name)
+        return self._records[name]["weights_sha256"]
+
     def __len__(self) -> int:
         return len(self._members)
 

@@ -1,0 +1,81 @@
+"""What a member trained against: the ``trained_against`` entry of its metadata, written at
+freeze and read back by the report, ``ipd-watch`` and anything else that measures a member
+against "its" peers.
+
+Each entry names one peer: ``{"name": ..., "store": ..., "weights_sha256": ...}``, the store's
+path as the run was given it (``--peers-from`` for seeded peers, the run's own
+``population/`` for the earlier members). Reading back, a peer is looked up first in the
+member's own store (by name and weights hash, so a run directory that was moved still
+resolves), then at the recorded path; a peer whose weights changed since is an error, never
+silently another policy.
+
+Members frozen before the record existed have no entry: :func:`recorded_peers` returns
+``None`` and the caller falls back to deriving the peers (and says so).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+from ipd_zoo.peers import FrozenMLP
+from ipd_zoo.store.population import Member, Population, PopulationError
+
+__all__ = ["TRAINED_AGAINST", "PeerRecordError", "peer_entries", "recorded_peers"]
+
+#: The metadata key of the record.
+TRAINED_AGAINST = "trained_against"
+_FIELDS = ("name", "store", "weights_sha256")
+
+
+class PeerRecordError(ValueError):
+    """A member's ``trained_against`` record is malformed or names a peer that cannot be found."""
+
+
+def peer_entries(store: Population, names: Sequence[str], given_path: str | Path) -> list[dict[str, str]]:
+    """The record of the peers ``names`` of ``store``, in order.
+
+    :param store: the store that holds them.
+    :param names: the peers' member names.
+    :param given_path: the store's path as the run was given it (recorded verbatim).
+    """
+    return [{"name": name, "store": str(given_path), "weights_sha256": store.weights_sha256(name)} for name in names]
+
+
+def recorded_peers(member: Member, store: Population) -> list[FrozenMLP] | None:
+    """The policies ``member`` trained against, from its record; ``None`` for a member without one.
+
+    :param member: a member of ``store``.
+    :param store: the member's own store.
+    :raises PeerRecordError: the record is malformed, or a peer is missing or has changed.
+    """
+    entries = member.metadata.get(TRAINED_AGAINST)
+    if entries is None:
+        return None
+    if not isinstance(entries, list) or not all(_well_formed(e) for e in entries):
+        raise PeerRecordError(f"{member.name} in {store.path}: {TRAINED_AGAINST} must be a list of "
+                              f"{{{', '.join(_FIELDS)}}} entries, got {entries!r:.200}")
+    opened: dict[str, Population] = {}
+    return [_peer(member, entry, store, opened) for entry in entries]
+
+
+def _well_formed(entry: Any) -> bool:
+    return isinstance(entry, dict) and all(isinstance(entry.get(key), str) for key in _FIELDS)
+
+
+def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population]) -> FrozenMLP:
+    name, digest = entry["name"], entry["weights_sha256"]
+    if name in own and own.weights_sha256(name) == digest:
+        return own[name].policy
+    where = f"{member.name} in {own.path} trained against {name} of {entry['store']}"
+    if entry["store"] not in opened:
+        try:
+            opened[entry["store"]] = Population(entry["store"])
+        except (PopulationError, OSError) as exc:
+            raise PeerRecordError(f"{where}, which cannot be read: {exc}") from None
+    source = opened[entry["store"]]
+    if name not in source:
+        raise PeerRecordError(f"{where}, which that store no longer holds")
+    if source.weights_sha256(name) != digest:
+        raise PeerRecordError(f"{where}, whose weights have changed since (sha256 {digest[:12]}... recorded)")
+    return source[name].policy

@@ -1,0 +1,163 @@
+"""Each member records what it trained against (``trained_against``: seeded peers included, with
+their weights' sha256) and the versions that trained it; the report's motion strip and
+``ipd-watch`` read that record back instead of re-deriving the peers."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.reporting import rendering, report
+from agents.reporting.grid_runs import load_grid
+from ipd_zoo import FrozenMLP, Population
+from ipd_zoo.versions import installed_versions
+
+from cli_helpers import assert_one_line_error
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = "Hopper-v5"
+TINY = ["--timesteps", "768", "--num-envs", "2", "--num-steps", "128", "--eval-episodes", "1", "--members", "2",
+        "--ppo", '{"num_minibatches":2,"update_epochs":2}', "--no-progress"]
+RECORDED = ("mujoco", "gymnasium", "numpy", "torch")
+
+
+def _train(out: Path, method: str, *extra: str) -> None:
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_population.py"), "--env", TASK,
+                           "--method", method, "--out", str(out), *TINY, *extra],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def _gl_works() -> bool:
+    try:
+        rendering.check_gl()
+    except rendering.RenderError:
+        return False
+    return True
+
+
+needs_gl = pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory) -> Path:
+    """``grid/Hopper-v5/ppo`` and ``grid/Hopper-v5/ipd``, the IPD run seeded with the PPO members."""
+    root = tmp_path_factory.mktemp("trained_against") / "grid"
+    _train(root / TASK / "ppo", "ppo")
+    _train(root / TASK / "ipd", "ipd", "--peers-from", str(root / TASK / "ppo" / "population"))
+    return root
+
+
+def _record(store: Path, name: str) -> dict:
+    return json.loads((store / "members" / name / "member.json").read_text())["metadata"]
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _weights(policy: FrozenMLP) -> bytes:
+    return b"".join(np.ascontiguousarray(a).tobytes() for a in policy.to_arrays().values())
+
+
+@pytest.mark.slow  # two tiny training runs (~20 s), shared by the tests below
+def test_members_record_the_seeded_and_earlier_peers_with_matching_hashes(grid):
+    seeded = grid / TASK / "ppo" / "population"
+    own = grid / TASK / "ipd" / "population"
+    first, second = _record(own, "member_000"), _record(own, "member_001")
+    expected = [{"name": n, "store": str(seeded), "weights_sha256": _sha256(seeded / "members" / n / "weights.npz")}
+                for n in ("member_000", "member_001")]
+    assert first["trained_against"] == expected
+    assert second["trained_against"] == expected + [
+        {"name": "member_000", "store": str(own), "weights_sha256": _sha256(own / "members" / "member_000" / "weights.npz")}
+    ]
+    assert second["num_peers"] == 3
+    # the full constraint, the method's settings and what computed them
+    assert second["constraint_spec"]["rule"] == "cumulative" and second["constraint_spec"]["threshold"] > 0
+    assert isinstance(second["method_settings"], dict)
+    for name in RECORDED:
+        assert second["versions"][name] == installed_versions()[name]
+    # a method without peers records that it had none
+    assert _record(seeded, "member_001")["trained_against"] == []
+
+
+@pytest.mark.slow
+def test_summary_records_the_versions(grid):
+    summary = json.loads((grid / TASK / "ppo" / "summary.json").read_text())
+    assert {k: summary["versions"][k] for k in RECORDED} == {k: installed_versions()[k] for k in RECORDED}
+    assert all(summary["versions"][k] for k in RECORDED)
+
+
+@pytest.mark.slow
+def test_the_same_seed_gives_the_same_metrics(grid, tmp_path):
+    again = tmp_path / "ppo_again"
+    _train(again, "ppo")
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_metrics.py"),
+                           str(grid / TASK / "ppo" / "metrics.csv"), str(again / "metrics.csv")],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+@pytest.mark.slow
+@needs_gl
+def test_the_report_strip_measures_each_member_against_its_recorded_peers(grid, tmp_path, monkeypatch):
+    seen: dict[str, list[bytes]] = {}
+    original = rendering.record_episode
+
+    def spy(policy, task, **kwargs):
+        seen[_weights(policy)] = [_weights(p) for p in kwargs["peers"]]
+        return original(policy, task, **kwargs)
+
+    monkeypatch.setattr(rendering, "record_episode", spy)
+    pop = load_grid(grid).populations[TASK]["ipd"]
+    lines: list[str] = []
+    settings = report.RenderSettings(snapshots=2, width=64, height=48, max_steps=4, strip_every=2)
+    report._strip(pop, tmp_path, settings, lines.append)
+    seeded = [m.policy for m in Population(grid / TASK / "ppo" / "population")]
+    own = [m.policy for m in Population(grid / TASK / "ipd" / "population")]
+    assert seen[_weights(own[0])] == [_weights(p) for p in seeded]
+    assert seen[_weights(own[1])] == [_weights(p) for p in seeded + own[:1]]
+    assert not any("trained_against" in line for line in lines)
+
+
+def _watch(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "watch.py"), *args, "--max-steps", "4",
+                           "--width", "64", "--height", "48", "--snapshots", "2"],
+                          capture_output=True, text=True, timeout=300, env={**os.environ})
+
+
+@pytest.mark.slow
+@needs_gl
+def test_watch_defaults_to_the_recorded_peers(grid, tmp_path):
+    done = _watch(str(grid / TASK / "ipd" / "population"), "--out", str(tmp_path / "watch"))
+    assert done.returncode == 0, done.stderr
+    lines = {line.split(":")[0]: line for line in done.stdout.splitlines() if line.startswith("member_")}
+    assert "2 peers)" in lines["member_000"] and "3 peers)" in lines["member_001"]
+
+
+@pytest.mark.slow
+@needs_gl
+def test_a_recorded_peer_that_changed_is_one_line(grid, tmp_path):
+    copy = tmp_path / "grid"
+    shutil.copytree(grid, copy)
+    seeded = grid / TASK / "ppo" / "population"  # the record names the original path: replace what is there
+    backup = tmp_path / "ppo_backup"
+    shutil.move(str(seeded), backup)
+    try:
+        other = Population(seeded, task=TASK, create=True)
+        for _ in range(2):
+            other.freeze(FrozenMLP((np.zeros((11, 3)),), (np.zeros(3),), ("tanh",)))
+        other.close()
+        done = _watch(str(copy / TASK / "ipd" / "population"), "--member", "0", "--out", str(tmp_path / "w"))
+        assert_one_line_error(done, "member_000", "trained against member_000 of", "weights have changed")
+    finally:
+        shutil.rmtree(seeded)
+        shutil.move(str(backup), seeded)
