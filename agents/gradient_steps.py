@@ -19,7 +19,7 @@ import numpy as np
 from .ppo_loss import MinibatchLoss, output_gradients
 
 if TYPE_CHECKING:
-    from .ppo import ActorCritic, Forward
+    from .ppo import ActorCritic, LayerOutputs
 
 __all__ = ["LossSettings", "GradientStep", "ppo_gradient", "bisector_gradient", "bisector", "tnb_step"]
 
@@ -34,10 +34,10 @@ class LossSettings(NamedTuple):
 
 
 #: ``(agent, forward pass, loss parts, settings) -> None``, with ``agent.grads`` filled.
-GradientStep = Callable[["ActorCritic", "Forward", MinibatchLoss, LossSettings], None]
+GradientStep = Callable[["ActorCritic", "LayerOutputs", MinibatchLoss, LossSettings], None]
 
 
-def ppo_gradient(agent: "ActorCritic", forward: "Forward", loss: MinibatchLoss, settings: LossSettings) -> None:
+def ppo_gradient(agent: "ActorCritic", forward: "LayerOutputs", loss: MinibatchLoss, settings: LossSettings) -> None:
     """The gradient of the PPO loss: the first stream's surrogate, the entropy bonus and
     every value head's loss.
 
@@ -51,7 +51,7 @@ def ppo_gradient(agent: "ActorCritic", forward: "Forward", loss: MinibatchLoss, 
     agent.backward_pass(forward, *output_gradients(loss, weights, [settings.vf_coef] * streams, settings.ent_coef))
 
 
-def bisector_gradient(agent: "ActorCritic", forward: "Forward", loss: MinibatchLoss, settings: LossSettings) -> None:
+def bisector_gradient(agent: "ActorCritic", forward: "LayerOutputs", loss: MinibatchLoss, settings: LossSettings) -> None:
     """TNB: every parameter moves along the bisector of the task and novelty gradients.
 
     As in the official implementation, each objective is a whole PPO loss of its own stream

@@ -53,7 +53,7 @@ from .normalization import RewardScaler, RunningMeanStd
 from .ppo_config import PPOConfig
 from .ppo_loss import gaussian_entropy, normalise_advantages, ppo_loss
 
-__all__ = ["PPOConfig", "ActorCritic", "Forward", "PPO", "Rollout", "bisector", "task_reward"]
+__all__ = ["PPOConfig", "ActorCritic", "LayerOutputs", "PPO", "Rollout", "bisector"]
 
 
 def _layer(n_in: int, n_out: int, std: float) -> nn.Linear:
@@ -74,7 +74,7 @@ def _mlp(n_in: int, hidden: Sequence[int], n_out: int, out_std: float, squash: b
     return nn.Sequential(*layers)
 
 
-class Forward(NamedTuple):
+class LayerOutputs(NamedTuple):
     """One forward pass of both networks: every layer's output, for the backward pass."""
 
     actor: list[np.ndarray]
@@ -123,28 +123,20 @@ class ActorCritic(nn.Module):
         """The flat gradient vector, laid out like the parameters (:meth:`backward_pass` writes it)."""
         return self.flat.grads
 
-    def forward_pass(self, obs: np.ndarray) -> Forward:
+    def forward_pass(self, obs: np.ndarray) -> LayerOutputs:
         """Both networks on ``(B, obs_dim)`` float32 observations, in numpy."""
-        return Forward(self.actor_np.forward(obs), self.critic_np.forward(obs))
+        return LayerOutputs(self.actor_np.forward(obs), self.critic_np.forward(obs))
 
-    def backward_pass(self, forward: Forward, g_mean: np.ndarray, g_log_std: np.ndarray, g_value: np.ndarray) -> None:
+    def backward_pass(self, forward: LayerOutputs, g_mean: np.ndarray, g_log_std: np.ndarray, g_value: np.ndarray) -> None:
         """Write the gradient of a loss into :attr:`grads`, from its gradients with respect to
         the action mean ``(B, A)``, the log-std ``(A,)`` and the values ``(B, V)``."""
         self.actor_np.backward(forward.actor, g_mean)
         self.critic_np.backward(forward.critic, g_value)
         self._log_std_grad[:] = g_log_std
 
-    def actor_parameters(self) -> list[nn.Parameter]:
-        return [*self.actor.parameters(), self.log_std]
-
     def entropy(self) -> float:
         """Entropy of the policy; the std is state-independent, so it is the same for every state."""
         return gaussian_entropy(self.log_std_np)
-
-
-def task_reward(reward: np.ndarray, uniqueness: np.ndarray) -> list[np.ndarray]:
-    """The default reward-stream hook: learn from the task reward alone."""
-    return [reward]
 
 
 class _FunctionHooks(MethodHooks):
@@ -228,7 +220,7 @@ class PPO:
         seed: int = 0,
         *,
         hooks: MethodHooks | None = None,
-        reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]] = task_reward,
+        reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]] | None = None,
         num_values: int = 1,
         gradient_step: GradientStep = ppo_gradient,
     ):
@@ -245,7 +237,10 @@ class PPO:
         self.obs_dim = int(envs.single_observation_space.shape[0])
         self.act_dim = int(envs.single_action_space.shape[0])
         self.num_iterations = total_timesteps // config.batch_size
-        self.hooks = hooks if hooks is not None else _FunctionHooks(reward_streams, num_values, gradient_step)
+        if hooks is None:  # the older keywords; no reward_streams: the task reward alone (plain PPO)
+            hooks = (MethodHooks(num_values, gradient_step) if reward_streams is None
+                     else _FunctionHooks(reward_streams, num_values, gradient_step))
+        self.hooks = hooks
         self.num_values = num_values = self.hooks.num_values
         self.gradient_step = self.hooks.gradient_step
         self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values)

@@ -114,21 +114,9 @@ def _threshold(args: argparse.Namespace, store) -> float:
     return default_threshold(store.task)
 
 
-#: ConstraintSpec settings a member's recorded ``constraint_spec`` may pass on (r0 is chosen apart).
-_SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
-
-
-def _constraint_settings(member) -> dict:
-    """The constraint the member was trained under (rule, tS, b, votes, metric), if recorded."""
-    recorded = member.metadata.get("constraint_spec")
-    if not isinstance(recorded, dict):
-        return {}
-    return {key: recorded[key] for key in _SPEC_KEYS if key in recorded}
-
-
 def _trained_peers(member, store, everyone: list) -> list:
     """The peers ``member`` trained against, from its record; without one, the members before it."""
-    from .reporting.trained_against import TRAINED_AGAINST, PeerRecordError, recorded_peers
+    from .reporting.member_record import TRAINED_AGAINST, PeerRecordError, recorded_peers
 
     try:
         peers = recorded_peers(member, store)
@@ -195,6 +183,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 def _watch(args: argparse.Namespace) -> None:
     from ipd_zoo import Population, PopulationError
 
+    from .reporting.member_record import recorded_constraint
     from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
 
     try:
@@ -246,7 +235,7 @@ def _watch(args: argparse.Namespace) -> None:
             episode = record_episode(
                 member.policy, store.task, seed=args.seed, max_steps=args.max_steps, width=args.width,
                 height=args.height, every=args.every, peers=peers, threshold=threshold if peers else None,
-                constraint=_constraint_settings(member), shadows=args.shadows,
+                constraint=recorded_constraint(member), shadows=args.shadows,
             )
             video = write_video(episode.frames, out / f"{member.name}.{args.format}", fps=episode.fps)
         except (RenderError, ValueError) as exc:

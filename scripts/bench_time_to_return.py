@@ -442,8 +442,8 @@ def load_runs(path: Path) -> list[dict[str, Any]]:
 
 def write_runs(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
     """Atomically, one run per line (its curve included), so the file stays small and diffable."""
-    from ipd_zoo.store.atomic import atomic_write_bytes
-    from ipd_zoo.store.jsonio import to_jsonable
+    from ipd_zoo.fileio.atomic import atomic_write_bytes
+    from ipd_zoo.fileio.jsonio import to_jsonable
 
     head = {"benchmark": PROG, "iteration_steps": ITERATION_STEPS,
             "doc": "scripts/bench_time_to_return.py's docstring defines every field"}

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ipd_zoo.store.atomic import TMP_PREFIX
+from ipd_zoo.fileio.atomic import TMP_PREFIX
 
 
 def assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str, status: int = 2) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ipd_zoo.store.jsonio import dumps, to_jsonable
+from ipd_zoo.fileio.jsonio import dumps, to_jsonable
 
 
 def test_numpy_tuples_paths_and_non_finite_floats():

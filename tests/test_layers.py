@@ -1,6 +1,6 @@
 """ipd_zoo's subpackages stack in floors and no import runs up a floor.
 
-core (and versions) <- tasks <- peers <- store <- envs <- the ``ipd_zoo`` package itself.
+fileio, core (and versions) <- tasks <- peers <- store <- envs <- the ``ipd_zoo`` package itself.
 Read from the source with ``ast`` (nothing is imported), lazy imports inside functions included,
 so a new import that climbs (peers importing the views, say) fails here, not in a cycle later.
 """
@@ -15,7 +15,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "ipd_zoo"
 
 #: Each top-level part of ipd_zoo and its floor; a part may import only from lower floors.
-FLOORS = {"core": 0, "versions": 0, "tasks": 1, "peers": 2, "store": 3, "envs": 4, "": 5}
+FLOORS = {"fileio": 0, "core": 0, "versions": 0, "tasks": 1, "peers": 2, "store": 3, "envs": 4, "": 5}
 
 
 def _module_name(path: Path) -> tuple[str, ...]:

@@ -478,3 +478,55 @@ def test_a_full_disk_is_one_line(grid, tmp_path, monkeypatch, capsys):
     assert exit_info.value.code == 2 and len(err) == 1, err
     assert "table1.csv: no space left on the device" in err[0]
     assert not leftovers(tmp_path) and not (tmp_path / "report" / "table1.csv").exists()
+
+
+def _as_lagrangian(grid: Path, root: Path) -> Path:
+    """The grid's PPO and IPD runs, and its IPD run once more as a Lagrangian-IPD population whose
+    metrics.csv logs a multiplier (member i's last value: 0.25 + i)."""
+    for method in ("ppo", "ipd"):
+        shutil.copytree(grid / TASK / method, root / TASK / method, ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    run = root / TASK / "lagrangian"
+    shutil.copytree(grid / TASK / "ipd", run, ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    for name in ("summary.json", "run_config.json"):
+        data = json.loads((run / name).read_text())
+        data["method"] = "lagrangian"
+        if name == "summary.json":
+            data["config"]["method"] = "lagrangian"
+        (run / name).write_text(json.dumps(data))
+    with open(run / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(run / "metrics.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, [*rows[0], "lagrange_multiplier"])
+        writer.writeheader()
+        # earlier iterations of each member log 9.0: the report takes the last iteration's value
+        last = {r["member"]: i for i, r in enumerate(rows)}
+        writer.writerows({**r, "lagrange_multiplier": repr(0.25 + int(r["member"])) if last[r["member"]] == i else "9.0"}
+                         for i, r in enumerate(rows))
+    return root
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_the_multiplier_and_the_roles_are_in_the_report(grid, tmp_path):
+    copy = _as_lagrangian(grid, tmp_path / "grid")
+    write_report(copy, tmp_path / "out", render=None, gait_episodes=0, log=lambda line: None)
+    members = _members_csv(tmp_path / "out")
+    assert [r["lagrange_multiplier"] for r in members if r["method"] == "lagrangian"] == ["0.25", "1.25"]
+    assert {r["lagrange_multiplier"] for r in members if r["method"] != "lagrangian"} == {""}
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "LAGRANGIAN: `lagrange_multiplier` at the end of training: m0 0.25, m1 1.25 (mean 0.75)" in text
+    # Named by role, not by a list of names: IPD enforces the constraint, the multiplier method only measures it.
+    assert "threshold r0 = 0.6 (IPD's constraint; measured only by LAGRANGIAN)" in text
+
+
+def test_figures_colour_methods_by_role(monkeypatch):
+    from agents.methods import METHODS, get_method
+    from agents.reporting.roles import ROLE_COLOURS, measures_only, novelty_term
+
+    assert figures.method_color("lagrangian") == ROLE_COLOURS["multiplier"]
+    assert figures.method_color("ppo") == ROLE_COLOURS["baseline"]
+    # A new method is coloured and worded by its role, with no change to the report.
+    monkeypatch.setitem(METHODS, "wsr2", replace(get_method("wsr"), name="wsr2"))
+    assert figures.method_color("wsr2") == ROLE_COLOURS["shaping"] and novelty_term("wsr2") and measures_only("wsr2")
+    monkeypatch.setitem(METHODS, "mine", replace(get_method("wsr"), name="mine", colour="#123456"))
+    assert figures.method_color("mine") == "#123456"
+    assert figures.method_color("unknown") == "black"

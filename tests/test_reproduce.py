@@ -23,7 +23,7 @@ from agents.reproduction.grid import (
     write_grid_file,
 )
 from agents.reproduction.locks import DirectoryLock, LockedError
-from agents.reproduction.progress import PopulationStatus, last_row
+from agents.reproduction.status_board import PopulationStatus, last_row
 from agents.reproduction.runner import population_finished, train_one
 from agents.training.metrics_log import METRIC_FIELDS
 

@@ -4,7 +4,9 @@
 
 For each member: deterministic return over ``--episodes`` episodes, its uniqueness to the other
 members (``D^rho`` on its own evaluation states, min and mean), and with ``--reference`` its
-uniqueness to the nearest member of the reference population (e.g. plain PPO).
+uniqueness to the nearest member of the reference population (e.g. plain PPO). Distances use
+the action metric the members trained with (their recorded ``constraint_spec``; ``--metric``
+to choose another).
 ``--json FILE`` writes the figures too (checked before the evaluation, written atomically).
 Bad input is one line on stderr and exit status 2; Ctrl-C exits with status 130 and writes nothing.
 """
@@ -19,7 +21,8 @@ from typing import Any, NoReturn, Sequence
 import numpy as np
 
 from ipd_zoo import Population, PopulationError, population_distance
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.core.distances import METRICS
+from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..arguments import positive_int
 from .command import OneLineParser, fail, guarded
@@ -52,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--reference", type=Path, help="a second store to measure uniqueness against (e.g. plain PPO)")
     parser.add_argument("--episodes", type=positive_int, default=10, help="deterministic episodes per member (default 10)")
     parser.add_argument("--seed", type=int, default=12345, help="seed of member i's episodes is SEED + i (default 12345)")
+    parser.add_argument("--metric", choices=METRICS, default=None,
+                        help="action distance of the uniqueness figures (default: the one the members trained with, "
+                        "else l2)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file (its folder must exist)")
     return parser
 
@@ -74,17 +80,33 @@ def main(argv: Sequence[str] | None = None) -> None:
         if ref.task != store.task:
             _fail(f"the reference population is of {ref.task}, not {store.task}")
         reference = [m.policy for m in ref.members()]
+    metric = args.metric if args.metric is not None else _recorded_metric(store)
     with guarded(PROG):
-        _evaluate(store, reference, args)
+        _evaluate(store, reference, args, metric)
 
 
-def _evaluate(store: Population, reference: list, args: argparse.Namespace) -> None:
+def _recorded_metric(store: Population) -> str:
+    """The action metric the members trained under (``l2`` when none records one)."""
+    found = {m.metadata["constraint_spec"].get("metric") for m in store.members()
+             if isinstance(m.metadata.get("constraint_spec"), dict)} - {None}
+    if len(found) > 1:
+        _fail(f"the members of {store.path} trained under different metrics ({', '.join(sorted(map(str, found)))}): "
+              "choose one with --metric")
+    metric = found.pop() if found else "l2"
+    if metric not in METRICS:
+        _fail(f"the members of {store.path} record metric {metric!r}, which is not registered here; "
+              f"choose one of {', '.join(METRICS)} with --metric")
+    return metric
+
+
+def _evaluate(store: Population, reference: list, args: argparse.Namespace, metric: str) -> None:
     from .evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
 
     members = store.members()
-    print(f"{store.task}: {len(members)} members, {args.episodes} deterministic episodes each", flush=True)
+    print(f"{store.task}: {len(members)} members, {args.episodes} deterministic episodes each, metric {metric}",
+          flush=True)
     evals = [evaluate_policy(m.policy, store.task, args.episodes, seed=args.seed + i) for i, m in enumerate(members)]
-    matrix = population_uniqueness([m.policy for m in members], [e.states for e in evals])
+    matrix = population_uniqueness([m.policy for m in members], [e.states for e in evals], metric)
 
     rows: list[dict[str, Any]] = []
     header = f"{'member':<12} {'return':>18} {'U min':>8} {'U mean':>8}"
@@ -99,7 +121,7 @@ def _evaluate(store: Population, reference: list, args: argparse.Namespace) -> N
             "uniqueness_mean": float(matrix[i, others].mean()) if others else None,
         }
         if reference:
-            row["uniqueness_to_reference"] = min(population_distance(m.policy, r, e.states) for r in reference)
+            row["uniqueness_to_reference"] = min(population_distance(m.policy, r, e.states, metric) for r in reference)
         rows.append(row)
         line = f"{m.name:<12} {row['return_mean']:>10.1f} ± {row['return_std']:<6.1f}"
         line += f" {row['uniqueness_min'] or float('nan'):>8.3f} {row['uniqueness_mean'] or float('nan'):>8.3f}"
@@ -110,7 +132,7 @@ def _evaluate(store: Population, reference: list, args: argparse.Namespace) -> N
     print(f"population: return {returns.mean():.1f} ± {returns.std():.1f}, "
           f"mean pairwise uniqueness {mean_pairwise_uniqueness(matrix):.3f}")
     if args.json:
-        payload = json.dumps({"task": store.task, "members": rows}, indent=2) + "\n"
+        payload = json.dumps({"task": store.task, "metric": metric, "members": rows}, indent=2) + "\n"
         atomic_write_bytes(args.json, payload.encode())
         print(f"written {args.json}")
 

@@ -69,9 +69,14 @@ def evaluate_policy(
     return Evaluation(returns, lengths, visited)
 
 
-def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray]) -> np.ndarray:
-    """``(N, N)`` matrix: entry ``[i, j]`` is ``D^rho_i(policy_i, policy_j)`` on member i's states."""
-    return uniqueness_matrix(list(policies), list(states))
+def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray], metric: str = "l2") -> np.ndarray:
+    """``(N, N)`` matrix: entry ``[i, j]`` is ``D^rho_i(policy_i, policy_j)`` on member i's states.
+
+    :param policies: the members' policies.
+    :param states: each member's own evaluation states.
+    :param metric: the action distance, the run's ``--metric`` (a registered metric's name).
+    """
+    return uniqueness_matrix(list(policies), list(states), metric=metric)
 
 
 def mean_pairwise_uniqueness(matrix: np.ndarray) -> float:

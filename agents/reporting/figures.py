@@ -4,7 +4,9 @@
 * :func:`return_boxes` - paper Fig. 5: the members' returns per method, a box each;
 * :func:`learning_curves` - training return (rolling mean) with the early-termination ratio;
 * :func:`uniqueness_heatmap` - ``D^rho`` between every pair of members of a task;
-* :func:`behaviour_map` - every member of every method in gait-descriptor space.
+* :func:`behaviour_map` - every member of every method in gait-descriptor space;
+* :func:`population_overview` - ``ipd-plot``'s figure of a few runs: each member at (uniqueness,
+  return) and its learning curve, a colour per member.
 
 Every figure is one PNG written atomically, drawn with the Agg backend (no display needed), at
 a resolution that keeps it small (about 100 KB).
@@ -24,12 +26,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ipd_zoo.store.atomic import atomic_write_bytes  # noqa: E402
+from ipd_zoo.fileio.atomic import atomic_write_bytes  # noqa: E402
+
+from .roles import method_colour, role  # noqa: E402
 
 __all__ = [
     "DPI",
-    "METHOD_COLORS",
     "MemberCurve",
+    "RunPoints",
+    "population_overview",
     "method_color",
     "uniqueness_vs_return",
     "return_boxes",
@@ -41,8 +46,6 @@ __all__ = [
     "compact_png",
 ]
 
-#: One colour per method, the same in every figure (PPO, the baseline, in grey).
-METHOD_COLORS = {"ppo": "#7f7f7f", "ipd": "#d62728", "wsr": "#1f77b4", "tnb": "#2ca02c"}
 #: Pixels per inch of every figure (a panel of 5 x 4 inches is 400 x 320 pixels).
 DPI = 80
 #: Pixels per inch of the figures meant for print (Fig. 3): 7 x 5.5 inches is 1050 x 825 pixels.
@@ -50,11 +53,11 @@ PRINT_DPI = 150
 
 
 def method_color(method: str) -> str:
-    """The method's colour (a fixed one for the known methods, black otherwise).
+    """The method's colour, the same in every figure: by its role (:func:`agents.reporting.roles.method_colour`).
 
     :param method: the method's name.
     """
-    return METHOD_COLORS.get(method, "black")
+    return method_colour(method)
 
 
 def compact_png(data: bytes) -> bytes:
@@ -73,18 +76,20 @@ def compact_png(data: bytes) -> bytes:
     return smaller if len(smaller) < len(data) else data
 
 
-def save_figure(fig: plt.Figure, path: Path | str, dpi: int = DPI) -> Path:
+def save_figure(fig: plt.Figure, path: Path | str, dpi: int = DPI, close: bool = True) -> Path:
     """Save ``fig`` as PNG at ``path`` (atomically) and close it.
 
     :param fig: the figure.
     :param path: the file to write; its folder is created.
     :param dpi: pixels per inch.
+    :param close: close the figure (a command line's only figure may stay open, for its caller to inspect).
     :returns: the path written.
     """
     path = Path(path)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, compact_png(buffer.getvalue()))
     return path
@@ -137,7 +142,7 @@ def _fig3_panel(ax, task: str, by_method, note: str | None, intervals) -> None:
         if not pairs:
             continue
         x, y = zip(*pairs)
-        if method == "ppo" and len(pairs) > 1:
+        if role(method) == "baseline" and len(pairs) > 1:
             ax.axvspan(min(x), max(x), color=method_color(method), alpha=0.15, lw=0, label="PPO members' range")
             ax.axhspan(min(y), max(y), color=method_color(method), alpha=0.10, lw=0)
         ax.scatter(x, y, s=60, color=method_color(method), edgecolors="black", linewidths=0.6,
@@ -346,3 +351,63 @@ def behaviour_map(
                      fontsize=12, wrap=True)
         fig.tight_layout()
     return save_figure(fig, path)
+
+
+#: ``ipd-plot``: one marker shape and line style per run (colours belong to members).
+RUN_MARKERS = "osD^vP*X"
+RUN_LINESTYLES = ("-", "--", ":", "-.")
+
+
+@dataclass
+class RunPoints:
+    """One run of :func:`population_overview`: its members' points and training curves."""
+
+    label: str  #: e.g. ``"IPD (hopper-ipd)"``
+    threshold: float | None  #: r0, drawn as a vertical line (``None``: a method without one)
+    indices: Sequence[int]  #: the members' indices
+    uniqueness: Sequence[float | None]  #: x of each member (``None``: not drawn)
+    returns: Sequence[float | None]  #: y of each member (``None``: not drawn)
+    curves: Mapping[int, MemberCurve]  #: each member's training return per iteration, by member index
+
+
+def population_overview(runs: Sequence[RunPoints], path: Path | str, *, task: str, uniqueness: str) -> Path:
+    """Left: every member at (uniqueness, evaluation return), labelled, with each run's r0; right:
+    each member's training return. A colour per member index (the same in both panels), a
+    marker shape and line style per run.
+
+    :param runs: the runs, in the order given on the command line.
+    :param path: the PNG to write.
+    :param task: the runs' task (for the title).
+    :param uniqueness: ``"min"`` or ``"mean"``: which uniqueness the x axis is (for its label).
+    """
+    fig, (scatter, curves) = plt.subplots(1, 2, figsize=(13, 4.8))
+    member_colour = plt.get_cmap("tab10")
+    drawn: set[float] = set()
+    for n, run in enumerate(runs):
+        marker, style = RUN_MARKERS[n % len(RUN_MARKERS)], RUN_LINESTYLES[n % len(RUN_LINESTYLES)]
+        # The legend shows the run's marker in grey: colours belong to members.
+        scatter.scatter([], [], color="lightgrey", marker=marker, s=55, edgecolors="black", linewidths=0.5,
+                        label=run.label)
+        for index, x, y in zip(run.indices, run.uniqueness, run.returns):
+            if x is None or y is None:
+                continue
+            colour = member_colour(int(index) % 10)
+            scatter.scatter([x], [y], color=colour, marker=marker, s=55, edgecolors="black", linewidths=0.5)
+            scatter.annotate(f"m{index}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8, color=colour)
+        if run.threshold is not None and run.threshold not in drawn:
+            drawn.add(run.threshold)
+            scatter.axvline(run.threshold, color="grey", ls=style, lw=1, label=f"r0 = {run.threshold:g} ({run.label})")
+        for index, curve in run.curves.items():
+            curves.plot(curve.steps, curve.returns, color=member_colour(int(index) % 10), ls=style, lw=1.2,
+                        label=curve.label)
+    scatter.set_xlabel(f"uniqueness ({uniqueness} D^rho to the other members)")
+    scatter.set_ylabel("evaluation return (deterministic episodes)")
+    scatter.set_title(f"{task}: performance vs uniqueness")
+    scatter.legend(fontsize=8)
+    curves.set_xlabel("environment steps (per member)")
+    curves.set_ylabel("training episode return")
+    curves.set_title("learning curves (colour: member, line style: run)")
+    if curves.get_lines():
+        curves.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=120, close=False)

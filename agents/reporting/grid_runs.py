@@ -20,11 +20,9 @@ from typing import Any
 import numpy as np
 
 from ..methods import METHODS
+from .roles import BASELINE
 
 __all__ = ["GridError", "PopulationRuns", "Grid", "load_grid", "BASELINE", "finite"]
-
-#: The method whose population of a task is the baseline of the others.
-BASELINE = "ppo"
 
 #: A directory is a population run when it holds one of these.
 _RUN_MARKERS = ("summary.json", "run_config.json")

@@ -47,6 +47,7 @@ __all__ = [
     "official_success",
     "training_early_ratio_would_be",
     "early_column",
+    "final_value",
 ]
 
 #: Finished training episodes behind a member's final training performance (the official scripts' 100).
@@ -287,3 +288,18 @@ def training_early_ratio_would_be(rows: Sequence[Mapping[str, Any]]) -> float | 
         return None
     kept = [{**r, "early_ratio": r[column]} for r in rows if math.isfinite(_number(r.get(column)))]
     return training_early_ratio(kept)
+
+
+def final_value(rows: Sequence[Mapping[str, Any]], column: str) -> float | None:
+    """The column's value at the member's last iteration that logged one (a method's own column,
+    e.g. Lagrangian IPD's ``lagrange_multiplier``); ``None`` where no row has it.
+
+    :param rows: the member's ``metrics.csv`` rows, in order.
+    :param column: the column.
+    """
+    for row in reversed(rows):
+        value = row.get(column)
+        if value not in (None, ""):
+            number = _number(value)
+            return number if math.isfinite(number) else None
+    return None

@@ -13,6 +13,8 @@ forms of every figure:
   task's PPO-standardised state space, to the same members);
 * early-termination ratios: over all training episodes, the would-be ratio WSR and TNB measure
   (when ``metrics.csv`` logs it), and over the episodes behind the kept checkpoint's score;
+* each method's own columns of ``metrics.csv`` at the member's last iteration (:data:`METHOD_FIELDS`:
+  Lagrangian IPD's multiplier), empty for other methods;
 * the gait descriptors (:mod:`agents.reporting.gait`).
 """
 
@@ -25,10 +27,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..methods import METHODS
 from .behaviour import TaskBehaviour
 from .grid_runs import Grid, finite
 from .measures import (
     final_training_performance,
+    final_value,
     last_iteration,
     official_success,
     success_rate,
@@ -37,7 +41,11 @@ from .measures import (
 )
 from .table1 import WINDOW
 
-__all__ = ["MEMBER_FIELDS", "member_records", "members_csv", "distances_npz"]
+__all__ = ["MEMBER_FIELDS", "METHOD_FIELDS", "member_records", "members_csv", "distances_npz"]
+
+#: Every method's own ``metrics.csv`` columns (Lagrangian IPD: ``lagrange_multiplier``), as of the
+#: member's last iteration; empty for the members of other methods.
+METHOD_FIELDS = tuple(dict.fromkeys(column for method in METHODS.values() for column in method.metrics))
 
 #: The fixed columns of ``members.csv``; the descriptor columns follow them.
 MEMBER_FIELDS = (
@@ -47,6 +55,7 @@ MEMBER_FIELDS = (
     "action_uniqueness_min", "action_uniqueness_mean", "state_uniqueness_min", "state_uniqueness_mean",
     "state_noise_floor",
     "early_ratio_training", "early_ratio_would_be", "early_ratio_selection",
+    *METHOD_FIELDS,
 )
 
 
@@ -111,6 +120,8 @@ def member_records(grid: Grid, behaviours: Sequence[TaskBehaviour]) -> list[dict
                 "early_ratio_would_be": _number(training_early_ratio_would_be(metrics)),
                 "early_ratio_selection": _number(member.get("early_ratio")),
             }
+            own = METHODS[method].metrics if method in METHODS else ()
+            record.update({column: final_value(metrics, column) if column in own else None for column in METHOD_FIELDS})
             record.update(b.descriptors[row] or {})
             records.append(record)
     return records

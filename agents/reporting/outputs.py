@@ -16,7 +16,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from ipd_zoo.store.atomic import TMP_PREFIX
+from ipd_zoo.fileio.atomic import TMP_PREFIX
 
 __all__ = ["OutputError", "check_output_file", "check_output_folder", "describe_os_error"]
 

@@ -16,24 +16,19 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import json
 import math
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
-from ipd_zoo.store.atomic import atomic_write_bytes
-
 from ..extras import require
 from .command import OneLineParser, fail, guarded
 from .outputs import OutputError, check_output_file
+from .roles import role
 
 __all__ = ["build_parser", "main"]
 
 PROG = "ipd-plot"
-
-MARKERS = "osD^vP*X"
-LINESTYLES = ("-", "--", ":", "-.")
 
 
 def _fail(message: str) -> NoReturn:
@@ -104,58 +99,33 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 
 def _plot(runs: list, env: str, uniqueness: str, out: Path) -> None:
-    """Draw the two panels and write them to ``out`` as PNG."""
-    import matplotlib
+    """The runs' numbers as :func:`~agents.reporting.figures.population_overview` draws them, written to ``out``."""
+    import numpy as np
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from . import figures  # matplotlib: only when drawing (--help needs none)
 
-    fig, (scatter, curves) = plt.subplots(1, 2, figsize=(13, 4.8))
-    member_colors = plt.get_cmap("tab10")
-    thresholds_drawn: set[float] = set()
-    for n, (run, summary, rows) in enumerate(runs):
-        marker, style = MARKERS[n % len(MARKERS)], LINESTYLES[n % len(LINESTYLES)]
-        method = str(summary["method"]).upper()
-        run_label = f"{method} ({run.name})"
-        # The legend shows the run's marker in grey: colours belong to members.
-        scatter.scatter([], [], color="lightgrey", marker=marker, s=55, edgecolors="black", linewidths=0.5,
-                        label=run_label)
-        for m in summary["members"]:
-            x, y = m.get(f"uniqueness_{uniqueness}"), m.get("eval_return_mean")
-            if x is None or y is None:
-                continue
-            color = member_colors(int(m["index"]) % 10)
-            scatter.scatter([x], [y], color=color, marker=marker, s=55, edgecolors="black", linewidths=0.5)
-            scatter.annotate(f"m{m['index']}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8,
-                             color=color)
+    drawn = []
+    for run, summary, rows in runs:
+        method = str(summary["method"])
+        members = summary["members"]
         threshold = summary.get("threshold")
-        if summary["method"] != "ppo" and isinstance(threshold, (int, float)) and threshold not in thresholds_drawn:
-            thresholds_drawn.add(threshold)
-            scatter.axvline(threshold, color="grey", ls=style, lw=1, label=f"r0 = {threshold:g} ({method})")
-        for member in sorted({r["member"] for r in rows}, key=int):
-            mine = [r for r in rows if r["member"] == member and math.isfinite(_float(r["episode_return_mean"]))]
-            curves.plot(
-                [int(r["global_step"]) for r in mine],
-                [_float(r["episode_return_mean"]) for r in mine],
-                color=member_colors(int(member) % 10),
-                ls=style,
-                lw=1.2,
-                label=f"m{member} {method}",
-            )
-    scatter.set_xlabel(f"uniqueness ({uniqueness} D^rho to the other members)")
-    scatter.set_ylabel("evaluation return (deterministic episodes)")
-    scatter.set_title(f"{env}: performance vs uniqueness")
-    scatter.legend(fontsize=8)
-    curves.set_xlabel("environment steps (per member)")
-    curves.set_ylabel("training episode return")
-    curves.set_title("learning curves (colour: member, line style: run)")
-    if curves.get_lines():
-        curves.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
+        curves = {}
+        for index in sorted({int(r["member"]) for r in rows}):
+            mine = [r for r in rows if int(r["member"]) == index and math.isfinite(_float(r["episode_return_mean"]))]
+            steps = np.array([int(r["global_step"]) for r in mine], dtype=float)
+            curves[index] = figures.MemberCurve(label=f"m{index} {method.upper()}", steps=steps,
+                                                returns=np.array([_float(r["episode_return_mean"]) for r in mine]),
+                                                early_ratio=np.full(len(mine), np.nan))
+        drawn.append(figures.RunPoints(
+            label=f"{method.upper()} ({run.name})",
+            threshold=float(threshold) if role(method) != "baseline" and isinstance(threshold, (int, float)) else None,
+            indices=[int(m["index"]) for m in members],
+            uniqueness=[m.get(f"uniqueness_{uniqueness}") for m in members],
+            returns=[m.get("eval_return_mean") for m in members],
+            curves=curves,
+        ))
     out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out, buffer.getvalue())
+    figures.population_overview(drawn, out, task=env, uniqueness=uniqueness)
 
 
 if __name__ == "__main__":

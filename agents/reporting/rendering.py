@@ -427,7 +427,7 @@ def _film(env: Any, camera: _Camera, policy: Policy, watch: Any, *, task: str, s
 
 def _replace_atomically(path: Path, write: Callable[[Path], None]) -> None:
     """``write`` a temporary file next to ``path``, then move it into place."""
-    from ipd_zoo.store.atomic import TMP_PREFIX, fsync_dir
+    from ipd_zoo.fileio.atomic import TMP_PREFIX, fsync_dir
 
     tmp = path.parent / f"{TMP_PREFIX}{uuid.uuid4().hex[:12]}-{path.name}"
     try:
@@ -578,7 +578,7 @@ def motion_strip(
     rows = [_strip_row(e, _snapshot_picks(e, snapshots, layout.gap), crop, layout.left, layout.scale, layout.width)
             for e in episodes]
     png = _draw_strip(rows, episodes, labels, layout, crop, title)
-    from ipd_zoo.store.atomic import atomic_write_bytes
+    from ipd_zoo.fileio.atomic import atomic_write_bytes
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

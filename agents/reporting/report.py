@@ -40,7 +40,7 @@ from typing import NoReturn, Sequence
 
 import numpy as np
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..arguments import positive_int
 from ..extras import require
@@ -52,7 +52,7 @@ from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
 from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
 from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
 from .outputs import OutputError, check_output_folder
-from .trained_against import TRAINED_AGAINST, PeerRecordError, recorded_peers
+from .member_record import TRAINED_AGAINST, PeerRecordError, recorded_constraint, recorded_peers
 from .table1 import (
     WINDOW,
     TableRow,
@@ -110,7 +110,7 @@ def _curves(grid: Grid, task: str, out: Path) -> Path:
                 label=f"m{m['index']}",
                 steps=np.array([float(r["global_step"]) for r in rows]),
                 returns=rolling_mean([r["episode_return_mean"] for r in rows], WINDOW),
-                # WSR and TNB end no episode: their would-be ratio, where logged, is the one to see
+                # a method that only measures the constraint ends no episode: its would-be ratio is the one to see
                 early_ratio=rolling_mean([r.get(early_column(rows)) for r in rows], WINDOW),
             ))
         panels[f"{task} / {method.upper()}"] = curves
@@ -185,10 +185,6 @@ class RenderSettings:
     strip_every: int = 10
 
 
-#: Constraint settings recorded in a member's metadata that the rendered episode reuses.
-_SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
-
-
 def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tuple[Path, list[Path]]:
     """One episode per member (its first evaluation episode), a motion strip of them, videos if asked."""
     from . import figures
@@ -208,13 +204,12 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
         if peers is None:
             derived.append(member.name)
             peers = [m.policy for m in members if m.index < member.index]
-        spec = member.metadata.get("constraint_spec") or {}
         episode = record_episode(
             member.policy, pop.task, seed=evaluation_seed(member.metadata.get("seed", member.index)),
             max_steps=settings.max_steps, width=settings.width, height=settings.height,
             every=1 if settings.videos else settings.strip_every, peers=peers,
             threshold=pop.summary.get("threshold") if peers else None,
-            constraint={k: spec[k] for k in _SPEC_KEYS if k in spec} if peers else None,
+            constraint=recorded_constraint(member) if peers else None,
         )
         episodes.append(episode)
         if settings.videos:
@@ -247,7 +242,7 @@ def _definitions() -> list[str]:
         "point, the mean final rolling training return of the task's PPO members. **Success, official rule**: its "
         f"last iteration's training return beats the mean over PPO members of their final training return (last "
         f"{FINAL_EPISODES} episodes) and that iteration's early-termination ratio is below {OFFICIAL_EARLY_LIMIT:g} "
-        "(WSR's and TNB's would-be ratio where metrics.csv logs it).",
+        "(the would-be ratio of the methods that only measure the constraint, where metrics.csv logs it).",
         "- Cells are the mean over members with a percentile-bootstrap 95 % interval over members "
         "(10,000 resamples, seed 0); a method's uniqueness cell is the ratio to PPO's with its interval, both "
         "populations resampled. Table 1's ± is the population std over members (ddof 0), not an interval.",

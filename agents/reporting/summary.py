@@ -31,6 +31,7 @@ def summarise(
     eval_episodes: int,
     default_seed: Callable[[int], int],
     gait_episodes: int = SUMMARY_GAIT_EPISODES,
+    metric: str = "l2",
 ) -> dict[str, Any]:
     """The figures written to ``summary.json``.
 
@@ -49,6 +50,7 @@ def summarise(
     :param eval_episodes: episodes of such a new evaluation.
     :param default_seed: the training seed of member ``index`` when its metadata lacks one.
     :param gait_episodes: deterministic episodes behind each member's gait descriptors (0: none).
+    :param metric: the action distance of the uniqueness figures (the run's ``--metric``).
     """
     members = store.members()
     states = []
@@ -58,7 +60,7 @@ def summarise(
             seed = evaluation_seed(m.metadata.get("seed", default_seed(m.index)))
             saved = evaluate_policy(m.policy, env, eval_episodes, seed=seed).states
         states.append(saved)
-    matrix = population_uniqueness([m.policy for m in members], states) if members else np.zeros((0, 0))
+    matrix = population_uniqueness([m.policy for m in members], states, metric) if members else np.zeros((0, 0))
     state = state_distance_matrix(states, StateSpace.fit(states)) if len(members) > 1 else None
     rows = [_member_row(m, i, matrix) for i, m in enumerate(members)]
     for i, (row, m) in enumerate(zip(rows, members)):

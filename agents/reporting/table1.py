@@ -15,7 +15,9 @@ from typing import Sequence
 import numpy as np
 
 from .grid_runs import BASELINE, Grid, PopulationRuns, finite
-from .measures import relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
+from ..methods import METHODS
+from .measures import final_value, relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
+from .roles import enforces, measures_only, method_names, novelty_term
 
 __all__ = [
     "WINDOW",
@@ -25,6 +27,7 @@ __all__ = [
     "selection_rule",
     "novelty_offset",
     "settings_lines",
+    "method_state_lines",
     "table_notes",
     "table_markdown",
     "table_csv",
@@ -171,6 +174,23 @@ def _return_cell(row: TableRow) -> str:
     return f"{row.return_mean:.1f} ± {row.return_std:.1f}"
 
 
+def method_state_lines(pop: PopulationRuns) -> list[str]:
+    """A line per column of the method's own ``metrics.csv`` columns (Lagrangian IPD: its multiplier):
+    each member's value at its last iteration and their mean.
+
+    :param pop: the population.
+    """
+    entry = METHODS.get(pop.method)
+    lines = []
+    for column in entry.metrics if entry is not None else ():
+        values = [(m["index"], final_value(pop.member_rows(m["index"]), column)) for m in pop.members]
+        known = [v for _, v in values if v is not None]
+        cells = ", ".join(f"m{i} {_fmt(v)}" for i, v in values)
+        mean = f" (mean {np.mean(known):.3g})" if known else ""
+        lines.append(f"  - {pop.method.upper()}: `{column}` at the end of training: {cells}{mean}")
+    return lines
+
+
 def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
     """The header: budgets, thresholds and the checkpoint selection rule, from the runs' settings."""
     lines = []
@@ -190,11 +210,15 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
             budget += " environment steps per member"
         bars = {r.success_bar for r in mine if r.success_bar is not None}
         bar = f"; success bar (PPO's mean final training return) {bars.pop():.1f}" if len(bars) == 1 else ""
-        shaped = [p for m, p in grid.populations[task].items() if m in ("wsr", "tnb")]
+        shaped = [p for m, p in grid.populations[task].items() if novelty_term(m)]
         offsets = "; novelty term U − offset with offset " + ", ".join(
             f"{p.method.upper()} {novelty_offset(p)}" for p in shaped) if shaped else ""
-        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} (IPD's constraint; measured only by WSR and "
-                     f"TNB){offsets}{bar}")
+        enforcing = [m for m in grid.populations[task] if enforces(m)]
+        measuring = [m for m in grid.populations[task] if measures_only(m)]
+        whose = f"{method_names(enforcing)}'s constraint" if enforcing else "the constraint"
+        measured = f"; measured only by {method_names(measuring)}" if measuring else ""
+        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} ({whose}{measured}){offsets}{bar}")
+        lines += [line for pop in grid.populations[task].values() for line in method_state_lines(pop)]
     rules = sorted({r.select for r in rows if r.select})
     explained = "; ".join(f"{k.split(' ')[0]}: {_SELECTION_RULES.get(k.split(' ')[0], k)}" for k in
                           dict.fromkeys(sorted(rules, key=lambda k: k.split(' ')[0])))
@@ -206,8 +230,8 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
                  f"population std, ddof 0: the members' spread, not an interval; intervals are below). "
                  f"Success: a member's {WINDOW}-iteration rolling training return reaches the PPO population's "
                  f"mean final training return. Relative uniqueness: the population's mean pairwise uniqueness "
-                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint (WSR and TNB: that it "
-                 f"would have ended, where metrics.csv logs it), mean over members.")
+                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint (methods that only "
+                 f"measure it: that it would have ended, where metrics.csv logs it), mean over members.")
     if grid.spec:
         shown = {k: v for k, v in grid.spec.items() if isinstance(v, (str, int, float, bool)) or (
             isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (str, int, float)) for x in v))}

@@ -3,7 +3,7 @@
 * :mod:`.grid` - tasks x methods (x sweep cells), budgets and presets, ``grid.json``;
 * :mod:`.runner` - one Ray task per population, resumable and retried;
 * :mod:`.locks` - one writer per population directory (``flock``);
-* :mod:`.progress` - status lines read from each population's ``metrics.csv``;
+* :mod:`.status_board` - status lines read from each population's ``metrics.csv``;
 * :mod:`.cli` - the command line.
 
 The names below are imported on first use (the runner brings in torch, Ray only when a grid

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..methods import METHODS
 from ..training.config import PopulationConfig

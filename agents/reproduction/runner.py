@@ -22,14 +22,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..training.config import PopulationConfig
 from ..training.run import train_population
 from ..training.run_dir import RunDirectory
 from .grid import BASELINE, Grid, Population, adopt_seed_rule, check_grid_file, write_grid_file
 from .locks import DirectoryLock, LockedError
-from .progress import PopulationStatus, StatusBoard
+from .status_board import PopulationStatus, StatusBoard
 
 __all__ = [
     "GridRun",

@@ -8,7 +8,7 @@ task's default) or ``"auto"``, and ``enforce`` is not a setting: the method deci
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, Field, asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -16,6 +16,7 @@ import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
+from ..arguments import field_default
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
 from ..ppo_config import PPOConfig, check_ppo_settings
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
@@ -302,7 +303,7 @@ class PopulationConfig:
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "threshold_seed"):
-                data[f.name] = _default(f)
+                data[f.name] = field_default(f)
         return data
 
 
@@ -321,10 +322,6 @@ def _check_task(env_id: str) -> None:
         task.close()
     if not isinstance(space, gym.spaces.Box):
         raise ValueError(f"--env {env_id} has {space} actions; training needs a task with Box (continuous) actions")
-
-
-def _default(f: Field) -> Any:
-    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def _flag(name: str) -> str:

@@ -35,12 +35,12 @@ from ipd_zoo.versions import installed_versions
 from ..ppo import PPO
 from ..reporting.evaluation import evaluate_policy, evaluation_seed
 from ..reporting.summary import summarise
-from ..reporting.trained_against import TRAINED_AGAINST, peer_entries
+from ..reporting.member_record import TRAINED_AGAINST, peer_entries
 from .checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
                           save_evaluation)
 from .config import PopulationConfig
 from .metrics_log import MetricsLog
-from .progress import progress_bar
+from .progress_bar import progress_bar
 from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
 from .seeds import member_seed
 from .selection import BestIteration
@@ -171,7 +171,7 @@ class PopulationRun:
             return float(cached["threshold"])
         checksum = store_checksum(cfg.peers_from)
         seed = cfg.seed if cfg.threshold_seed is None else cfg.threshold_seed
-        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed)
+        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed, metric=cfg.metric)
         write_json(
             self.dir.auto_threshold,
             {"threshold": value, "peers_from": cfg.peers_from, "peers_checksum": checksum, "quantile": AUTO_QUANTILE},
@@ -397,6 +397,7 @@ class PopulationRun:
             visited_states=self._visited_states,
             eval_episodes=cfg.eval_episodes,
             default_seed=self.member_seed,
+            metric=cfg.metric,
         )
 
 

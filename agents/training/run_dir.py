@@ -26,8 +26,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ipd_zoo.store.atomic import TMP_PREFIX, atomic_write_bytes
-from ipd_zoo.store.jsonio import dumps
+from ipd_zoo.fileio.atomic import TMP_PREFIX, atomic_write_bytes
+from ipd_zoo.fileio.jsonio import dumps
 
 from .config import PopulationConfig
 
@@ -139,7 +139,7 @@ def write_json(path: Path, value: Any) -> None:
     """Write ``value`` as strict JSON, atomically (:func:`write_file`).
 
     :param path: the file.
-    :param value: anything :func:`ipd_zoo.store.jsonio.to_jsonable` accepts.
+    :param value: anything :func:`ipd_zoo.fileio.jsonio.to_jsonable` accepts.
     """
     write_file(path, dumps(value, path.name))
 

@@ -9,7 +9,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ipd_zoo.store.jsonio import dumps
+from ipd_zoo.fileio.jsonio import dumps
 from ipd_zoo.store.population import Population
 
 from ..reporting.evaluation import evaluate_policy, population_uniqueness
@@ -43,7 +43,8 @@ AUTO_QUANTILE = 0.25
 
 
 def auto_threshold(
-    peers_store: Population, env_id: str, episodes: int = 3, seed: int = 0, quantile: float = AUTO_QUANTILE
+    peers_store: Population, env_id: str, episodes: int = 3, seed: int = 0, quantile: float = AUTO_QUANTILE,
+    metric: str = "l2",
 ) -> float:
     """r0 measured on a (plain-PPO) reference population: feasible by construction.
 
@@ -59,6 +60,7 @@ def auto_threshold(
     :param episodes: deterministic episodes per member to collect its states.
     :param seed: member ``i`` is evaluated with ``seed + i``.
     :param quantile: in ``[0, 1]``; 0 is the closest pair, 0.5 the median member.
+    :param metric: the action distance the run's constraint uses (its ``--metric``).
     """
     if not 0.0 <= quantile <= 1.0:
         raise ValueError(f"quantile must be in [0, 1], got {quantile}")
@@ -67,7 +69,7 @@ def auto_threshold(
         raise ValueError(f"--threshold auto needs at least 2 members in {peers_store.path}, found {len(members)}")
     policies = [m.policy for m in members]
     states = [evaluate_policy(p, env_id, episodes, seed=seed + i).states for i, p in enumerate(policies)]
-    return nearest_neighbour_quantile(population_uniqueness(policies, states), quantile)
+    return nearest_neighbour_quantile(population_uniqueness(policies, states, metric), quantile)
 
 
 def nearest_neighbour_quantile(matrix: np.ndarray, quantile: float = AUTO_QUANTILE) -> float:

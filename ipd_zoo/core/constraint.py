@@ -255,13 +255,14 @@ class UniquenessConstraint:
         # Every buffer is allocated once: at K=1 each numpy call costs more than its arithmetic.
         self._count = np.zeros((k, 1))  # steps taken in the episode, a float column to divide by
         self._dist_sum = np.zeros((k, m))
-        # Column m holds the learner's U, so one set of array ops serves peers and learner.
-        self._ext = np.zeros((k, m + 1))
+        # Columns 0..m-1: the running uniqueness to each peer; column m: the learner's U, so one set
+        # of array ops serves peers and learner.
+        self._uniqueness_columns = np.zeros((k, m + 1))
         self._margin = np.empty((k, m + 1))
         self._margin_sum = np.zeros((k, m + 1))
         self._fired = np.zeros((k, m + 1), dtype=bool)
         self._active = np.zeros((k, 1), dtype=bool)
-        self._warm = False  # every episode is past the start step: no masking needed
+        self._all_past_start = False  # every episode is past the start step: no masking needed
         if isinstance(self.vote_rule, int):
             self._min_votes = self.vote_rule
         elif self.vote_rule == "majority":
@@ -269,12 +270,12 @@ class UniquenessConstraint:
         elif self.vote_rule == "all":
             self._min_votes = m
         else:
-            self._min_votes = 0  # "any": decided on U
-        self._terminated = self._fired[:, m] if self._min_votes == 0 else np.zeros(k, dtype=bool)
+            self._min_votes = None  # "any": decided on U, not by counting votes
+        self._terminated = self._fired[:, m] if self._min_votes is None else np.zeros(k, dtype=bool)
         # "average" and "instant" apply from t > tS, "cumulative" from t >= tS.
         self._first_count = self.start_step + (1 if self.rule == "cumulative" else 2)
         # The result is a set of views into the buffers, refreshed by every step.
-        self._result = ConstraintStep(self._ext[:, :m], self._ext[:, m], self._fired[:, :m], self._terminated)
+        self._result = ConstraintStep(self._uniqueness_columns[:, :m], self._uniqueness_columns[:, m], self._fired[:, :m], self._terminated)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start new episodes: all of them, or those where ``mask`` is true."""
@@ -283,7 +284,7 @@ class UniquenessConstraint:
         self._count[mask] = 0.0
         self._dist_sum[mask] = 0.0
         self._margin_sum[mask] = 0.0
-        self._warm = False
+        self._all_past_start = False
 
     def step(self, distances: np.ndarray | None) -> ConstraintStep:
         """Account for the distances ``(K, M)`` of the current step and decide termination.
@@ -302,14 +303,14 @@ class UniquenessConstraint:
         self._dist_sum += distances
         np.divide(self._dist_sum, count, out=result.peer_uniqueness)
         np.minimum.reduce(result.peer_uniqueness, axis=1, out=result.uniqueness)
-        if self._warm:
+        if self._all_past_start:
             active = None
         else:
             active = np.greater_equal(count, self._first_count, out=self._active)
-            self._warm = bool(active.all())
-        r0, ext, fired = self.threshold, self._ext, self._fired
+            self._all_past_start = bool(active.all())
+        r0, columns, fired = self.threshold, self._uniqueness_columns, self._fired
         if self.rule == "cumulative":
-            margin = np.subtract(ext, r0, out=self._margin)
+            margin = np.subtract(columns, r0, out=self._margin)
             if active is None:
                 self._margin_sum += margin
             else:
@@ -322,9 +323,9 @@ class UniquenessConstraint:
                 np.minimum.reduce(distances, axis=1, out=now[:, m])
                 np.less(now, r0, out=fired)
             else:
-                np.less(ext, r0, out=fired)
+                np.less(columns, r0, out=fired)
             if active is not None:
                 fired &= active
-        if self._min_votes:
+        if self._min_votes is not None:
             np.greater_equal(result.votes.sum(axis=1), self._min_votes, out=self._terminated)
         return result

@@ -21,7 +21,7 @@ from pettingzoo import ParallelEnv
 
 from ..core.constraint import ConstraintSpec
 from ..peers import ExternalPeer
-from . import infos as packing
+from . import infos as info_dicts
 from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .learner_action import LearnerActionSource
 from .pipeline import StepPipeline, check_action_space, resolve_peers
@@ -193,13 +193,13 @@ class SocialInfluenceEnv(ParallelEnv):
         self._t = 0
         self.agents = self.possible_agents[:]
         observations = dict.fromkeys(self.agents, obs)
-        learner = packing.reset_learner_info(task_info, self._step_keys, self._widen)
+        learner = info_dicts.reset_learner_info(task_info, self._step_keys, self._widen)
         supplied = {j: np.full((1, self.act_dim), np.nan) for j in self._external_names.values()}
         peer_actions = self._pipeline.peer_actions(self._obs_row, supplied)[:, 0]
         if self.peers_as_agents:
-            infos = packing.reset_peer_infos(self.peer_agents, peer_actions)
+            infos = info_dicts.reset_peer_infos(self.peer_agents, peer_actions)
         else:
-            learner["peers"] = packing.reset_peers_summary(peer_actions)
+            learner["peers"] = info_dicts.reset_peers_summary(peer_actions)
             infos = {}
         infos[LEARNER] = learner
         return observations, infos
@@ -247,11 +247,11 @@ class SocialInfluenceEnv(ParallelEnv):
         rewards[LEARNER] = reward
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        learner = packing.learner_info(task_info, result, 0, task_terminated, self._widen)
+        learner = info_dicts.learner_info(task_info, result, 0, task_terminated, self._widen)
         if self.peers_as_agents:
-            infos = packing.peer_infos(self.peer_agents, result, 0) if self.num_peers else {}
+            infos = info_dicts.peer_infos(self.peer_agents, result, 0) if self.num_peers else {}
         else:
-            learner["peers"] = packing.peers_summary(result, 0)
+            learner["peers"] = info_dicts.peers_summary(result, 0)
             infos = {}
         infos[LEARNER] = learner
         if terminated or truncated:

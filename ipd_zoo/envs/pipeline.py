@@ -115,15 +115,15 @@ class StepPipeline:
         self._forward = self._group.evaluate if self._all_held_box else None
         self._enforce = bool(spec.enforce)
         self._actions = np.zeros((m, k, self.act_dim))
-        self._never = np.zeros(k, dtype=bool)
+        self._no_terminations = np.zeros(k, dtype=bool)
         self._no_peers = StepResult(
             np.zeros((0, k, self.act_dim)),
             np.zeros((k, 0)),
             np.zeros((k, 0)),
             np.full(k, math.inf),
             np.zeros((k, 0), dtype=bool),
-            self._never,
-            self._never,
+            self._no_terminations,
+            self._no_terminations,
         )
 
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -202,7 +202,7 @@ class StepPipeline:
             return self._no_peers
         actions, distances = measured
         decided = self.constraint.step(distances)
-        terminated = decided.terminated if self._enforce else self._never
+        terminated = decided.terminated if self._enforce else self._no_terminations
         return StepResult(
             actions,
             distances,

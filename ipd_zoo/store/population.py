@@ -77,9 +77,9 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from ..peers.frozen import FrozenMLP
-from .atomic import TMP_PREFIX as _TMP
-from .atomic import atomic_write_bytes
-from .atomic import fsync_dir as _fsync_dir
+from ..fileio.atomic import TMP_PREFIX as _TMP
+from ..fileio.atomic import atomic_write_bytes
+from ..fileio.atomic import fsync_dir as _fsync_dir
 from .errors import (
     MissingPopulationError,
     OldFormatError,
@@ -89,7 +89,7 @@ from .errors import (
     migrate_command,
 )
 from .files import MAX_JSON_BYTES, MAX_WEIGHTS_BYTES, UnsafeFileError, entry_problem, read_regular_file
-from .jsonio import dumps, to_jsonable
+from ..fileio.jsonio import dumps, to_jsonable
 from .lock import LOCK_FILE, LockedError, SharedDirectoryLock
 from .members import MEMBER_JSON, WEIGHTS, member_record, npz_bytes, read_member
 
@@ -690,7 +690,7 @@ def _public(member: Member) -> Member:
 
 
 def _jsonable(value: Any, where: str) -> Any:
-    """Plain JSON types (the project's one rule, :mod:`~ipd_zoo.store.jsonio`), or a PopulationError."""
+    """Plain JSON types (the project's one rule, :mod:`~ipd_zoo.fileio.jsonio`), or a PopulationError."""
     try:
         return to_jsonable(value, where)
     except TypeError as exc:

@@ -1,6 +1,7 @@
-"""What a member trained against: the ``trained_against`` entry of its metadata, written at
-freeze and read back by the report, ``ipd-watch`` and anything else that measures a member
-against "its" peers.
+"""What a member's metadata records of its training, read back one way everywhere: the peers
+it trained against (``trained_against``, written at freeze) and the constraint it trained under
+(``constraint_spec``). The report, ``ipd-watch`` and anything else that measures a member
+against "its" peers use these.
 
 Each entry names one peer: ``{"name": ..., "store": ..., "weights_sha256": ...}``, the store's
 path as the run was given it (``--peers-from`` for seeded peers, the run's own
@@ -15,17 +16,23 @@ Members frozen before the record existed have no entry: :func:`recorded_peers` r
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Sequence
+
+from ipd_zoo import ConstraintSpec
 
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Member, Population, PopulationError
 
-__all__ = ["TRAINED_AGAINST", "PeerRecordError", "peer_entries", "recorded_peers"]
+__all__ = ["TRAINED_AGAINST", "PeerRecordError", "peer_entries", "recorded_peers", "recorded_constraint"]
 
 #: The metadata key of the record.
 TRAINED_AGAINST = "trained_against"
 _FIELDS = ("name", "store", "weights_sha256")
+#: The settings of a recorded constraint that a re-measurement reuses: r0 is chosen apart (a flag,
+#: the store's threshold) and a re-measurement never ends an episode.
+_REUSED = tuple(f.name for f in dataclasses.fields(ConstraintSpec) if f.name not in ("threshold", "enforce"))
 
 
 class PeerRecordError(ValueError):
@@ -57,6 +64,18 @@ def recorded_peers(member: Member, store: Population) -> list[FrozenMLP] | None:
                               f"{{{', '.join(_FIELDS)}}} entries, got {entries!r:.200}")
     opened: dict[str, Population] = {}
     return [_peer(member, entry, store, opened) for entry in entries]
+
+
+def recorded_constraint(member: Member) -> dict[str, Any]:
+    """The constraint settings the member trained under (rule, tS, b, votes, metric), as
+    :class:`~ipd_zoo.ConstraintSpec` keywords; ``{}`` where none is recorded.
+
+    :param member: a member of a store.
+    """
+    recorded = member.metadata.get("constraint_spec")
+    if not isinstance(recorded, dict):
+        return {}
+    return {key: recorded[key] for key in _REUSED if key in recorded}
 
 
 def _well_formed(entry: Any) -> bool:
