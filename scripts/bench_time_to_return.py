@@ -66,7 +66,8 @@ from typing import Any, Callable, Mapping, Sequence
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
 
-from agents.arguments import argparse_type, field_default, positive_int  # noqa: E402  (light: loads no torch)
+from agents.apps.arguments import argparse_type, positive_int  # noqa: E402  (light: loads no torch)
+from agents.learn.settings import field_default  # noqa: E402
 
 PROG = "bench_time_to_return"
 LEARNERS = ("ours", "sb3", "cleanrl")

@@ -4,7 +4,7 @@
         --reference runs/hopper-ppo/population --episodes 10
 
 The same program is installed as ``ipd-evaluate``; ``--help`` lists the flags. The work is done
-by :mod:`agents.reporting.evaluate_cli`.
+by :mod:`agents.apps.evaluate`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.reporting.evaluate_cli import main  # noqa: E402
+from agents.apps.evaluate import main  # noqa: E402
 
 if __name__ == "__main__":
     main()

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/plot_population.py runs/hopper-ppo runs/hopper-ipd
 
 The same program is installed as ``ipd-plot``; ``--help`` lists the flags. The work is done by
-:mod:`agents.reporting.plot_cli`.
+:mod:`agents.apps.plot`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.reporting.plot_cli import main  # noqa: E402
+from agents.apps.plot import main  # noqa: E402
 
 if __name__ == "__main__":
     main()

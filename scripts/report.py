@@ -8,7 +8,7 @@ by :mod:`agents.reporting.report` (numbers and text) and :mod:`agents.reporting.
 
 from __future__ import annotations
 
-from agents.reporting.report import main
+from agents.apps.report import main
 
 if __name__ == "__main__":
     main()

@@ -5,7 +5,7 @@ Example: python scripts/reproduce.py --tasks Hopper-v5 --methods ppo,ipd --membe
 
 import sys
 
-from agents.reproduction.cli import main
+from agents.apps.reproduce import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/summarise_runs.py runs/quality/hopper runs/quality/walker ...
 
 The same program is installed as ``ipd-summarise``; ``--help`` lists the flags. The work is
-done by :mod:`agents.reporting.summarise_cli`.
+done by :mod:`agents.apps.summarise`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.reporting.summarise_cli import main  # noqa: E402
+from agents.apps.summarise import main  # noqa: E402
 
 if __name__ == "__main__":
     main()

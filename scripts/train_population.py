@@ -5,7 +5,7 @@ Example: python scripts/train_population.py --env Hopper-v5 --method ipd --membe
 
 import sys
 
-from agents.cli import main
+from agents.apps.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

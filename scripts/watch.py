@@ -3,7 +3,7 @@
     .venv/bin/python scripts/watch.py runs/hopper-ipd/population --member 2
 
 The same program is installed as ``ipd-watch``; ``--help`` lists the flags. The work is done
-by :mod:`agents.watch_cli` and :mod:`agents.reporting.rendering`.
+by :mod:`agents.apps.watch` and :mod:`agents.reporting.rendering`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.watch_cli import main  # noqa: E402
+from agents.apps.watch import main  # noqa: E402
 
 if __name__ == "__main__":
     main()

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.cli import build_parser, main
+from agents.apps.train import build_parser, main
 from agents.training import PopulationConfig, PopulationRun
 from helpers import small_population_config
 from ipd_zoo import FrozenMLP, Population

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.extras import EXTRAS, missing, requirement_message
+from agents.apps.extras import EXTRAS, missing, requirement_message
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.reporting.gait import GaitTrace, descriptor_names, descriptors, feet_of, gait_descriptors
+from agents.evaluation.gait import GaitTrace, descriptor_names, descriptors, feet_of, gait_descriptors
 
 GRAVITY = 9.81
 

@@ -72,3 +72,98 @@ def test_the_walk_sees_relative_and_lazy_imports():
     assert ("ipd_zoo", "store") in pipeline  # inside resolve_peers
     checker = {module for _, module in _imported(PACKAGE / "peers" / "checker.py")}
     assert ("ipd_zoo", "tasks") in checker
+
+
+# ---------------------------------------------------------------------- agents
+AGENTS = PACKAGE.parent / "agents"
+
+#: agents' floors: learn <- methods <- evaluation <- runs <- training <- reporting, reproduction
+#: <- apps <- the ``agents`` package itself. A part may import only from lower floors.
+AGENT_FLOORS = {"learn": 0, "methods": 1, "evaluation": 2, "runs": 3, "training": 4, "reporting": 5,
+                "reproduction": 5, "apps": 6, "": 7}
+
+
+def _agents_module(path: Path) -> tuple[str, ...]:
+    parts = path.relative_to(AGENTS.parent).with_suffix("").parts
+    return parts[:-1] if parts[-1] == "__init__" else parts
+
+
+def _agents_imports(path: Path) -> list[tuple[int, tuple[str, ...]]]:
+    """``(line, module)`` for every agents module ``path`` imports (``from . import x``: the module x)."""
+    name = _agents_module(path)
+    package = name if path.name == "__init__.py" else name[:-1]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, tuple(a.name.split("."))) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else ()
+            target = base + tuple(node.module.split(".")) if node.module else base
+            modules = [target + (a.name,) for a in node.names if _agents_file(target + (a.name,))]
+            found += [(node.lineno, m) for m in modules] or [(node.lineno, target)]
+    return [(line, module) for line, module in found if module[:1] == ("agents",)]
+
+
+def _agents_file(module: tuple[str, ...]) -> Path | None:
+    base = AGENTS.parent.joinpath(*module)
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _agents_part(module: tuple[str, ...]) -> str:
+    return module[1] if len(module) > 2 or (len(module) == 2 and (AGENTS / module[1]).is_dir()) else ""
+
+
+def _agents_modules() -> list[Path]:
+    return sorted(AGENTS.rglob("*.py"))
+
+
+def test_every_part_of_agents_has_a_floor_and_no_loose_files():
+    parts = {_agents_part(_agents_module(path)) for path in _agents_modules()}
+    assert parts - set(AGENT_FLOORS) == set(), "place each new part of agents in AGENT_FLOORS"
+    loose = [p.name for p in AGENTS.glob("*.py") if p.name != "__init__.py"]
+    assert loose == [], f"modules at the top of agents/ (put each in its floor's folder): {loose}"
+
+
+@pytest.mark.parametrize("path", _agents_modules(), ids=lambda p: str(p.relative_to(AGENTS.parent)))
+def test_no_agents_import_runs_up_a_floor(path):
+    here = _agents_part(_agents_module(path))
+    climbing = [
+        f"line {line}: {'.'.join(module)}"
+        for line, module in _agents_imports(path)
+        if _agents_part(module) != here and AGENT_FLOORS[_agents_part(module)] >= AGENT_FLOORS[here]
+    ]
+    assert climbing == [], f"{path.name} ({here or 'agents'}, floor {AGENT_FLOORS[here]}) imports from a floor not below"
+
+
+def test_no_agents_modules_import_each_other_in_a_circle():
+    """Within a floor too (lazy and type-checking imports included): no module reaches itself."""
+    graph = {}
+    for path in _agents_modules():
+        me = _agents_module(path)
+        graph[me] = {m for _, m in _agents_imports(path) if _agents_file(m) and m != me and m != me[:len(m)]}
+    state: dict[tuple, int] = {}
+
+    def visit(node, trail):
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return trail + [nxt]
+            if nxt not in state and (found := visit(nxt, trail + [nxt])):
+                return found
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state and (cycle := visit(start, [start])):
+            pytest.fail("import circle: " + " -> ".join(".".join(m) for m in cycle))
+
+
+def test_the_agents_walk_sees_relative_lazy_and_module_imports():
+    """The checks above could pass by seeing nothing."""
+    run = {m for _, m in _agents_imports(AGENTS / "training" / "run.py")}
+    assert ("agents", "learn", "ppo") in run and ("agents", "runs", "locks") in run
+    plot = {m for _, m in _agents_imports(AGENTS / "apps" / "plot.py")}
+    assert ("agents", "reporting", "figures") in plot  # ``from ..reporting import figures``, inside a function

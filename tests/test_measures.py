@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.reporting.measures import (
+from agents.evaluation.measures import (
     final_training_return,
     reached,
     relative_uniqueness,
@@ -78,7 +78,7 @@ def test_relative_uniqueness_and_training_early_ratio():
 
 
 def test_a_partial_window_covers_what_there_is():
-    from agents.reporting.measures import window_score
+    from agents.evaluation.measures import window_score
 
     metrics = rows((2, 100.0, 50.0, 0.5), (0, "", "", ""), (1, 400.0, 100.0, 0.0))
     assert window_score(metrics, 2) is None  # 3 episodes, 200 steps: not enough
@@ -90,7 +90,7 @@ def test_a_partial_window_covers_what_there_is():
 
 # ---------------------------------------------------------------------------------------- issue 16: both forms
 def test_final_training_performance_is_the_last_hundred_episodes_episode_weighted():
-    from agents.reporting.measures import final_training_performance
+    from agents.evaluation.measures import final_training_performance
 
     member = rows((50, 10.0, 10, 0), (60, 100.0, 10, 0), (0, "", "", ""), (70, 200.0, 10, 0))
     # Trailing whole iterations until 100 episodes: 70 at 200 and 60 at 100 (130 episodes); not the 50 at 10.
@@ -102,7 +102,7 @@ def test_final_training_performance_is_the_last_hundred_episodes_episode_weighte
 
 
 def test_official_success_needs_the_bar_and_an_early_ratio_below_a_tenth():
-    from agents.reporting.measures import last_iteration, official_success
+    from agents.evaluation.measures import last_iteration, official_success
 
     ppo = [rows((100, 100.0, 10, 0)), rows((100, 300.0, 10, 0))]  # bar: (100 + 300) / 2 = 200
     above = rows((10, 0.0, 10, 0.0), (10, 250.0, 10, 0.05))
@@ -114,7 +114,7 @@ def test_official_success_needs_the_bar_and_an_early_ratio_below_a_tenth():
 
 
 def test_a_logged_would_be_early_ratio_replaces_wsr_and_tnbs_zero():
-    from agents.reporting.measures import last_iteration, official_success, training_early_ratio_would_be
+    from agents.evaluation.measures import last_iteration, official_success, training_early_ratio_would_be
 
     member = rows((10, 250.0, 10, 0.0), (10, 250.0, 10, 0.0))
     member[0]["would_be_early_ratio"], member[1]["would_be_early_ratio"] = 0.5, 0.3

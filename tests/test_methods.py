@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from agents import METHODS, PPOConfig, get_method
-from agents.gradient_steps import LossSettings, bisector_gradient, ppo_gradient
+from agents.learn.gradient_steps import LossSettings, bisector_gradient, ppo_gradient
 from agents.methods import PAPER_METHODS, Method, MethodHooks, ShapingSettings, StepSignals, novelty
-from agents.ppo import ActorCritic
+from agents.learn.actor_critic import ActorCritic
 from helpers import small_population_config
 
 REWARD = np.array([1.0, -2.0, 0.5])
@@ -83,7 +83,7 @@ def test_novelty_offset_is_zero_as_in_the_official_runs_or_r0_on_request(tmp_pat
 def test_tnb_step_on_hand_computed_gradients():
     """|g_f| = 3, |g_g| = 4: the stride is (3 + 4) / 2 = 3.5, along the bisector (cos > 0) or along
     the task gradient with its component against the novelty gradient removed (cos <= 0)."""
-    from agents.gradient_steps import tnb_step
+    from agents.learn.gradient_steps import tnb_step
 
     close = np.testing.assert_allclose
     f = np.array([3.0, 0.0])
@@ -101,8 +101,8 @@ def test_tnb_step_on_hand_computed_gradients():
 
 def test_bisector_gradient_moves_every_parameter_by_the_tnb_step():
     """The TNB step over all parameters, against torch autograd of the two PPO losses."""
-    from agents.gradient_steps import tnb_step
-    from agents.ppo_loss import ppo_loss
+    from agents.learn.gradient_steps import tnb_step
+    from agents.learn.ppo_loss import ppo_loss
     from torch_reference import reference_ppo_loss, value_losses
 
     torch.manual_seed(0)

@@ -257,7 +257,7 @@ SCRIPT = textwrap.dedent(
     import numpy as np
     import ipd_zoo
     ipd_zoo.register_metric("linf", lambda a, b: np.abs(a - b).max(axis=-1))
-    from agents.cli import main
+    from agents.apps.train import main
     sys.exit(main(sys.argv[1:]))
     """
 )
@@ -277,7 +277,7 @@ def test_the_command_line_accepts_a_registered_metric(tmp_path):
 @pytest.mark.slow
 def test_the_command_line_refuses_tv_and_unregistered_metrics(tmp_path):
     for bad in ("tv", "linf"):  # linf: not registered in this process
-        done = subprocess.run([PYTHON, "-m", "agents.cli", "--metric", bad, "--out", str(tmp_path / "run")],
+        done = subprocess.run([PYTHON, "-m", "agents.apps.train", "--metric", bad, "--out", str(tmp_path / "run")],
                               capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and "Traceback" not in done.stderr
         assert f"argument --metric: invalid choice: '{bad}'" in done.stderr and "'l2', 'l1'" in done.stderr

@@ -10,10 +10,11 @@ import pytest
 import torch
 
 from agents import PPOConfig
-from agents.adam import FlatAdam
-from agents.gradient_steps import LossSettings, ppo_gradient
-from agents.ppo import ActorCritic, _clip_grad_norm
-from agents.ppo_loss import normalise_advantages, ppo_loss
+from agents.learn.adam import FlatAdam
+from agents.learn.gradient_steps import LossSettings, ppo_gradient
+from agents.learn.actor_critic import ActorCritic
+from agents.learn.ppo import _clip_grad_norm
+from agents.learn.ppo_loss import normalise_advantages, ppo_loss
 from torch_reference import reference_ppo_loss
 
 CFG = PPOConfig(actor_hidden=(16, 8), critic_hidden=(12,))

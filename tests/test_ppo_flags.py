@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.cli import build_parser, config_from_args
-from agents.ppo_config import PPOConfig
+from agents.apps.train import build_parser, config_from_args
+from agents.learn.ppo_config import PPOConfig
 from agents.training.config import RUN_PPO_FLAGS
 from cli_helpers import assert_one_line_error
 from ipd_zoo import Population

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.ppo_loss import normalise_advantages, output_gradients, ppo_loss
+from agents.learn.ppo_loss import normalise_advantages, output_gradients, ppo_loss
 from torch_reference import reference_ppo_loss
 
 

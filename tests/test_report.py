@@ -28,9 +28,9 @@ from helpers import small_population_config
 
 from agents import train_population
 from agents.reporting import figures
-from agents.reporting.grid_runs import GridError, load_grid
+from agents.runs.grid_results import GridResultsError, load_grid
 from agents.reporting.report import RenderSettings, pooled_uniqueness, write_report
-from agents.reporting.state_distance import StateSpace, mmd
+from agents.evaluation.state_distance import StateSpace, mmd
 from agents.reporting.verdicts import comparisons, verdict_paragraphs
 from ipd_zoo import Population, uniqueness_matrix
 
@@ -312,7 +312,7 @@ def test_bad_grids_are_one_line_errors(grid, tmp_path):
     os.symlink(grid / TASK / "ipd", unknown / TASK / "ipd_v2")
     _one_line_error(_report(str(unknown), "--no-render"), "unknown method directory 'ipd_v2'", "ppo, ipd, wsr, tnb")
     # One population's run directory instead of the grid (in-process: the same main()).
-    with pytest.raises(GridError, match="one population's run directory; pass the grid directory"):
+    with pytest.raises(GridResultsError, match="one population's run directory; pass the grid directory"):
         load_grid(grid / TASK / "ipd")
 
 
@@ -441,7 +441,7 @@ def test_load_grid_skips_unfinished_populations(tmp_path):
     run = tmp_path / "grid" / TASK / "ipd"
     run.mkdir(parents=True)
     (run / "run_config.json").write_text("{}")
-    with pytest.raises(GridError, match="no finished populations"):
+    with pytest.raises(GridResultsError, match="no finished populations"):
         load_grid(tmp_path / "grid")
 
 
@@ -466,7 +466,7 @@ def test_out_where_nothing_can_be_written(tmp_path):
 
 @pytest.mark.slow  # shares the module's grid
 def test_a_full_disk_is_one_line(grid, tmp_path, monkeypatch, capsys):
-    from agents.reporting.report import main
+    from agents.apps.report import main
 
     def full(src, dst):
         raise OSError(errno.ENOSPC, "No space left on device", str(dst))
@@ -520,7 +520,7 @@ def test_the_multiplier_and_the_roles_are_in_the_report(grid, tmp_path):
 
 def test_figures_colour_methods_by_role(monkeypatch):
     from agents.methods import METHODS, get_method
-    from agents.reporting.roles import ROLE_COLOURS, measures_only, novelty_term
+    from agents.methods.roles import ROLE_COLOURS, measures_only, novelty_term
 
     assert figures.method_color("lagrangian") == ROLE_COLOURS["multiplier"]
     assert figures.method_color("ppo") == ROLE_COLOURS["baseline"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.reproduction import cli
+from agents.apps import reproduce as cli
 from agents.reproduction.grid import (
     GridError,
     check_grid_file,
@@ -22,10 +22,10 @@ from agents.reproduction.grid import (
     resolve_grid,
     write_grid_file,
 )
-from agents.reproduction.locks import DirectoryLock, LockedError
+from agents.runs.locks import DirectoryLock, LockedError
 from agents.reproduction.status_board import PopulationStatus, last_row
 from agents.reproduction.runner import population_finished, train_one
-from agents.training.metrics_log import METRIC_FIELDS
+from agents.runs.metrics_log import METRIC_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(num_envs=4, num_steps=256, eval_episodes=2, ppo={"num_minibatches": 4, "update_epochs": 2})

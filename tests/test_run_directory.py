@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 import torch
 
-from agents.cli import main
-from agents.ppo import PPO
-from agents.reproduction.locks import DirectoryLock
-from agents.training.checkpoints import load_visited_states
-from agents.training.run_dir import RunDirectoryError
+from agents.apps.train import main
+from agents.learn.ppo import PPO
+from agents.runs.locks import DirectoryLock
+from agents.runs.checkpoints import load_visited_states
+from agents.runs.run_dir import RunDirectoryError
 from ipd_zoo import Population
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -279,11 +279,11 @@ def test_peers_from_a_run_directory_points_at_its_store(finished, tmp_path, caps
 
 
 def test_the_report_names_a_truncated_evaluation_file(finished, tmp_path):
-    from agents.reporting.grid_runs import GridError, PopulationRuns
+    from agents.runs.grid_results import GridResultsError, PopulationRuns
 
     out = _copy(finished, tmp_path)
     path = out / "eval" / "member_000.npz"
     _truncate(path)
     runs = PopulationRuns("Hopper-v5", "ipd", out, summary={}, config={})
-    with pytest.raises(GridError, match=f"cannot read the evaluation states of member_000 from {path} "):
+    with pytest.raises(GridResultsError, match=f"cannot read the evaluation states of member_000 from {path} "):
         runs.states("member_000")

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.reporting import summarise
-from agents.reporting.evaluation import evaluate_policy
-from agents.reporting.member_record import recorded_constraint
+from agents.evaluation import summarise
+from agents.evaluation.rollouts import evaluate_policy
+from agents.runs.member_record import recorded_constraint
 from agents.training.thresholds import auto_threshold, nearest_neighbour_quantile
 from ipd_zoo import ConstraintSpec, Population, uniqueness_matrix
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents import train_population
-from agents.reporting.measures import training_early_ratio
+from agents.evaluation.measures import training_early_ratio
 from agents.training.selection import BestIteration
 from agents.training.thresholds import nearest_neighbour_quantile
 from helpers import small_population_config
@@ -78,7 +78,7 @@ def test_summary_reports_the_selection_window_and_the_training_early_ratio(tmp_p
 def test_a_checkpoint_keeps_the_best_policy_a_policy(tmp_path, make_mlp):
     """The selection's best policy survives save and load as a FrozenMLP (a resume that has no
     iteration left to train freezes it straight away)."""
-    from agents.training.checkpoints import MemberState, load_checkpoint, save_checkpoint
+    from agents.runs.checkpoints import MemberState, load_checkpoint, save_checkpoint
     from ipd_zoo import FrozenMLP, make_vector_task
     from agents import PPO, PPOConfig
 
@@ -103,7 +103,7 @@ def test_a_checkpoint_with_the_policy_flattened_to_a_dict_is_repaired(tmp_path, 
 
     import torch
 
-    from agents.training.checkpoints import load_checkpoint
+    from agents.runs.checkpoints import load_checkpoint
     from ipd_zoo import FrozenMLP, make_vector_task
     from agents import PPO, PPOConfig
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.reporting.state_distance import StateSpace, mmd, nearest_and_mean, noise_floor, state_distance_matrix, thin
+from agents.evaluation.state_distance import StateSpace, mmd, nearest_and_mean, noise_floor, state_distance_matrix, thin
 
 
 def test_two_single_points_give_the_closed_form():

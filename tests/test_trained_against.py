@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from agents.reporting import rendering, report
-from agents.reporting.grid_runs import load_grid
+from agents.runs.grid_results import load_grid
 from ipd_zoo import FrozenMLP, Population
 from ipd_zoo.versions import installed_versions
 

@@ -117,7 +117,7 @@ def test_episode_frames_positions_and_gif(store, tmp_path):
 
 @needs_gl
 def test_a_member_without_a_record_falls_back_to_the_earlier_members_and_says_so(store, capsys):
-    from agents.watch_cli import main
+    from agents.apps.watch import main
 
     main([str(store.path), "--member", "1", "--max-steps", "4", "--width", "64", "--height", "48",
           "--snapshots", "2"])
@@ -147,7 +147,7 @@ def test_unknown_member(store, capsys):
 
 def _in_process_error(capsys, argv: list[str], fragment: str) -> None:
     """The same command line through ``main`` in this process (no interpreter start-up)."""
-    from agents.watch_cli import main
+    from agents.apps.watch import main
 
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
@@ -176,7 +176,7 @@ def test_missing_gl_library_is_one_line(store):
 
 
 def test_every_flag_has_help():
-    from agents.watch_cli import build_parser
+    from agents.apps.watch import build_parser
 
     for action in build_parser()._actions:
         assert action.help, action.option_strings or action.dest
@@ -275,7 +275,7 @@ def test_ctrl_c_is_one_line_and_leaves_no_half_file(store):
 
 @needs_gl
 def test_a_full_disk_is_one_line(store, monkeypatch, capsys):
-    from agents.watch_cli import main
+    from agents.apps.watch import main
 
     def full(src, dst):
         raise OSError(errno.ENOSPC, "No space left on device", str(dst))

@@ -1,6 +1,6 @@
 """The population methods, one module each, found by the registry: adding a method is one new file.
 
-Each module in this package (other than :mod:`~agents.methods.base`) declares ``METHODS``, a
+Each module in this package (other than :mod:`~agents.methods.base` and :mod:`~agents.methods.roles`) declares ``METHODS``, a
 tuple of :class:`~agents.methods.base.Method` entries; :data:`METHODS` collects them, the
 paper's (:mod:`~agents.methods.builtin`: ppo, ipd, wsr, tnb) first, then the others by module
 name (:mod:`~agents.methods.lagrangian`). An entry owns everything the method changes: its
@@ -31,8 +31,12 @@ __all__ = [
 ]
 
 
+#: Modules of this package that declare no methods: the entries' types, and the roles the report reads.
+_NOT_METHODS = ("base", "roles")
+
+
 def _discover() -> dict[str, Method]:
-    names = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name != "base")
+    names = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in _NOT_METHODS)
     found: dict[str, Method] = {}
     for module in sorted(names, key=lambda n: (n != "builtin", n)):
         for method in getattr(importlib.import_module(f".{module}", __name__), "METHODS", ()):

@@ -1,4 +1,5 @@
-"""What a population method is: the step signals it sees, the hooks it plugs into PPO, its entry.
+"""What a population method is: its entry, its settings and context; the step signals it sees and
+the hooks it plugs into PPO are the learner's (:mod:`agents.learn.hooks`), named here too.
 
 A method changes PPO through one :class:`MethodHooks` object per member, built by its
 :class:`Method` entry from the run's :class:`MethodContext`:
@@ -6,7 +7,7 @@ A method changes PPO through one :class:`MethodHooks` object per member, built b
 * :meth:`MethodHooks.streams` maps each step's :class:`StepSignals` to the reward streams the
   value heads learn from (one per head);
 * :attr:`MethodHooks.gradient_step` turns a minibatch's loss into gradients
-  (:mod:`agents.gradient_steps`);
+  (:mod:`agents.learn.gradient_steps`);
 * :meth:`MethodHooks.end_iteration` runs after each PPO iteration and returns the method's
   ``metrics.csv`` columns (:attr:`Method.metrics`);
 * :meth:`MethodHooks.state_dict` / :meth:`MethodHooks.load_state_dict`: the method's own state,
@@ -20,11 +21,12 @@ once per step, and hands the hooks the result.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..gradient_steps import GradientStep, ppo_gradient
+from ..learn.gradient_steps import GradientStep, ppo_gradient
+from ..learn.hooks import MethodHooks, StepSignals
 
 __all__ = [
     "ROLES",
@@ -41,54 +43,6 @@ __all__ = [
 #: reward; ``gradient`` learns novelty as a second objective and combines the gradients;
 #: ``multiplier`` weighs the constraint's margin by a learned Lagrange multiplier.
 ROLES = ("baseline", "constraint", "shaping", "gradient", "multiplier")
-
-
-@dataclass(frozen=True)
-class StepSignals:
-    """What one vector step tells a method, ``(K,)`` arrays (K: the envs)."""
-
-    reward: np.ndarray
-    """the task reward"""
-    uniqueness: np.ndarray
-    """the learner's running uniqueness ``U_t``; not finite where unmeasured (no peers, or an env
-    that does not measure it)"""
-    constraint_terminated: np.ndarray
-    """the constraint ended the episode (an enforced rule)"""
-    would_be_terminated: np.ndarray
-    """the constraint's rule fired, enforced or only measured"""
-    done: np.ndarray
-    """the episode ended (terminated or truncated)"""
-
-    @classmethod
-    def from_step(cls, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                  infos: Mapping[str, Any]) -> "StepSignals":
-        """Read a vector step's infos (the one place that knows the social env's keys).
-
-        :param reward: ``(K,)`` task reward.
-        :param terminated: ``(K,)`` from the vector env's step.
-        :param truncated: ``(K,)`` from the vector env's step.
-        :param infos: the vector infos; an env without the social keys gives ``nan`` uniqueness
-            and no constraint events.
-        """
-        k = len(reward)
-        none = np.zeros(k, dtype=bool)
-        return cls(
-            reward=reward,
-            uniqueness=infos.get("uniqueness", np.full(k, np.nan)),
-            constraint_terminated=infos.get("constraint_terminated", none),
-            would_be_terminated=infos.get("constraint_violated", none),
-            done=terminated | truncated,
-        )
-
-    @classmethod
-    def of(cls, reward: np.ndarray, uniqueness: np.ndarray) -> "StepSignals":
-        """Signals with only a reward and a uniqueness (no episode ends): for tests and notebooks.
-
-        :param reward: ``(K,)`` task reward.
-        :param uniqueness: ``(K,)`` running uniqueness.
-        """
-        none = np.zeros(len(reward), dtype=bool)
-        return cls(reward, uniqueness, none, none, none)
 
 
 @dataclass(frozen=True)
@@ -122,43 +76,6 @@ def novelty(uniqueness: np.ndarray, offset: float) -> np.ndarray:
     return np.where(np.isfinite(uniqueness), uniqueness - offset, 0.0)
 
 
-class MethodHooks:
-    """What a method changes in one member's PPO; this base is plain PPO (override what differs).
-
-    :param num_values: value heads of the critic, one per reward stream.
-    :param gradient_step: how a minibatch's loss becomes the gradients.
-    """
-
-    def __init__(self, num_values: int = 1, gradient_step: GradientStep = ppo_gradient):
-        self.num_values = num_values
-        self.gradient_step = gradient_step
-
-    def streams(self, step: StepSignals) -> Sequence[np.ndarray]:
-        """The reward streams of one step, one ``(K,)`` array per value head.
-
-        :param step: the step's signals.
-        """
-        return [step.reward]
-
-    def end_iteration(self) -> dict[str, float]:
-        """Called after each PPO iteration's update; returns the method's metrics columns."""
-        return {}
-
-    def state_dict(self) -> dict[str, Any]:
-        """The method's own state (saved in checkpoints); plain numbers and lists."""
-        return {}
-
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict`'s output.
-
-        :param state: as saved.
-        """
-
-    def metadata(self) -> dict[str, Any]:
-        """What the member's metadata records of the method when the member is frozen."""
-        return self.state_dict()
-
-
 @dataclass(frozen=True)
 class Method:
     """One population method: how it sets up the environment and what it changes in PPO."""
@@ -177,7 +94,7 @@ class Method:
     num_values: int = 1
     """value heads of the critic, one per reward stream"""
     gradient_step: GradientStep = ppo_gradient
-    """how a minibatch's loss becomes the gradients (:mod:`agents.gradient_steps`)"""
+    """how a minibatch's loss becomes the gradients (:mod:`agents.learn.gradient_steps`)"""
     settings: type | None = None
     """a dataclass of the method's own settings; each field (with ``metadata["help"]``) is a
     ``train_population`` flag, recorded in ``run_config.json`` under ``method_settings``"""

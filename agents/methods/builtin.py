@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..gradient_steps import bisector_gradient
+from ..learn.gradient_steps import bisector_gradient
 from .base import Method, MethodContext, MethodHooks, ShapingSettings, StepSignals, novelty
 
 __all__ = ["METHODS", "StreamHooks"]

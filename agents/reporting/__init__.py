@@ -1,14 +1,4 @@
-"""What a trained population looks like: deterministic evaluation, uniqueness figures, the run's summary."""
-
-from .evaluation import Evaluation, evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
-from .summary import summarise, summary_table
-
-__all__ = [
-    "Evaluation",
-    "evaluate_policy",
-    "evaluation_seed",
-    "mean_pairwise_uniqueness",
-    "population_uniqueness",
-    "summarise",
-    "summary_table",
-]
+"""The report of a grid of population runs (``ipd-report``): Table 1, both forms of every figure
+with intervals, behaviour, the figures and the rendered motion strips. A new figure goes in
+:mod:`.figures`; the command line is :mod:`agents.apps.report`.
+"""

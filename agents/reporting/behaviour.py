@@ -1,19 +1,19 @@
 """The behaviour of every member of one task of a grid: pooled distances, state uniqueness, gaits.
 
-For a task of a grid (:mod:`agents.reporting.grid_runs`) :func:`task_behaviour` puts every
+For a task of a grid (:mod:`agents.runs.grid_results`) :func:`task_behaviour` puts every
 member of every method in one order (methods in grid order, members by index: the order of
 ``report/members.csv``) and measures, as far as the run files allow:
 
 * the **pooled action distance** ``D^rho`` between every two members, on the union of their
   evaluation states (needs the population stores);
-* the **state distance** (RBF-MMD, :mod:`agents.reporting.state_distance`) between every two
+* the **state distance** (RBF-MMD, :mod:`agents.evaluation.state_distance`) between every two
   members' evaluation state samples, in a space standardised by the task's PPO population (by
   all members when the task has none, and the result says so);
 * each member's **state uniqueness**, ``min`` (Definition 2's form) and ``mean`` over the other
   members of its own population, as the action uniqueness of ``summary.json`` is taken;
 * the **noise floor** of the state distance: the PPO members (every member without PPO)
   evaluated again under other seeds, the MMD to their saved sample;
-* each member's **gait descriptors** (:mod:`agents.reporting.gait`), from ``summary.json``
+* each member's **gait descriptors** (:mod:`agents.evaluation.gait`), from ``summary.json``
   when training wrote them, else from the simulator.
 
 Anything that cannot be measured (a store that was not kept, a task without a foot table) is
@@ -29,9 +29,10 @@ import numpy as np
 
 from ipd_zoo.core.distances import uniqueness_matrix
 
-from .evaluation import evaluate_policy, evaluation_seed
-from .grid_runs import BASELINE, Grid, PopulationRuns
-from .state_distance import StateSpace, mmd, nearest_and_mean, state_distance_matrix
+from ..evaluation.rollouts import evaluate_policy, evaluation_seed
+from ..runs.grid_results import BASELINE, GridResults, PopulationRuns
+from ..runs.run_dir import RunDirectory
+from ..evaluation.state_distance import StateSpace, mmd, nearest_and_mean, state_distance_matrix
 
 __all__ = [
     "MAX_POOLED_STATES",
@@ -123,14 +124,14 @@ def _task_metric(pops: Sequence[PopulationRuns]) -> str:
 
 
 def _policies(pop: PopulationRuns, missing: list[str]) -> list[Any] | None:
-    if not (pop.path / "population").exists():  # a grid copied without its stores (e.g. benchmarks/data)
+    if not RunDirectory(pop.path).store.exists():  # a grid copied without its stores (e.g. benchmarks/data)
         missing.append(pop.method)
         return None
     return [m.policy for m in pop.store_members()]  # a store that is there but broken is an error
 
 
 def _states(pop: PopulationRuns, member: dict[str, Any], policy: Any | None) -> np.ndarray | None:
-    if (pop.path / "eval" / f"{member['name']}.npz").is_file():
+    if RunDirectory(pop.path).evaluation(member["name"]).is_file():
         return pop.states(member["name"])
     if policy is None:
         return None
@@ -146,14 +147,14 @@ def _descriptors(pop: PopulationRuns, member: dict[str, Any], policy: Any | None
         return {k: float(v) if v is not None else float("nan") for k, v in recorded.items()}
     if policy is None or episodes < 1:
         return None
-    from .gait import gait_descriptors
+    from ..evaluation.gait import gait_descriptors
 
     seed = evaluation_seed(member.get("seed", member["index"]))
     return gait_descriptors(policy, pop.task, episodes, seed=seed)
 
 
 def task_behaviour(
-    grid: Grid, task: str, *, gait_episodes: int = GAIT_EPISODES, noise_floor: bool = True,
+    grid: GridResults, task: str, *, gait_episodes: int = GAIT_EPISODES, noise_floor: bool = True,
     log: Callable[[str], None] = lambda line: None,
 ) -> TaskBehaviour:
     """Measure the behaviour of every member of ``task`` (see the module's text).
@@ -207,7 +208,7 @@ def task_behaviour(
     return out
 
 
-def _noise_floor(grid: Grid, out: TaskBehaviour, rows: Sequence[int], policies: Sequence[Any | None],
+def _noise_floor(grid: GridResults, out: TaskBehaviour, rows: Sequence[int], policies: Sequence[Any | None],
                  states: Sequence[np.ndarray]) -> None:
     """Each reference member evaluated again under another seed; the MMD to its saved sample."""
     pops = grid.populations[out.task]

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from ipd_zoo.fileio.atomic import atomic_write_bytes  # noqa: E402
 
-from .roles import method_colour, role  # noqa: E402
+from ..methods.roles import method_colour, role  # noqa: E402
 
 __all__ = [
     "DPI",
@@ -53,7 +53,7 @@ PRINT_DPI = 150
 
 
 def method_color(method: str) -> str:
-    """The method's colour, the same in every figure: by its role (:func:`agents.reporting.roles.method_colour`).
+    """The method's colour, the same in every figure: by its role (:func:`agents.methods.roles.method_colour`).
 
     :param method: the method's name.
     """

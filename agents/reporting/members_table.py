@@ -5,7 +5,7 @@ One record per member of the grid, task by task, in the order of
 which is also the row and column order of the task's distance matrices. A record holds both
 forms of every figure:
 
-* ``final_training_return`` (the paper's Table 1 return: :func:`~agents.reporting.measures.final_training_performance`)
+* ``final_training_return`` (the paper's Table 1 return: :func:`~agents.evaluation.measures.final_training_performance`)
   and ``eval_return`` (deterministic evaluation of the kept checkpoint, from ``summary.json``);
 * ``success_project`` (the project's rule) and ``success_official`` (the official scripts');
 * ``action_uniqueness_min`` / ``_mean`` (``summary.json``: ``D^rho`` to the other members of
@@ -15,7 +15,7 @@ forms of every figure:
   (when ``metrics.csv`` logs it), and over the episodes behind the kept checkpoint's score;
 * each method's own columns of ``metrics.csv`` at the member's last iteration (:data:`METHOD_FIELDS`:
   Lagrangian IPD's multiplier), empty for other methods;
-* the gait descriptors (:mod:`agents.reporting.gait`).
+* the gait descriptors (:mod:`agents.evaluation.gait`).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import numpy as np
 
 from ..methods import METHODS
 from .behaviour import TaskBehaviour
-from .grid_runs import Grid, finite
-from .measures import (
+from ..runs.grid_results import GridResults, finite
+from ..evaluation.measures import (
     final_training_performance,
     final_value,
     last_iteration,
@@ -63,7 +63,7 @@ def _number(x: Any) -> float | None:
     return float(x) if finite(x) else None
 
 
-def _successes(grid: Grid, task: str) -> dict[str, tuple[list[bool] | None, list[bool] | None]]:
+def _successes(grid: GridResults, task: str) -> dict[str, tuple[list[bool] | None, list[bool] | None]]:
     """Per method: each member's success by the project's rule and by the official one (None: no PPO)."""
     baseline = grid.baseline(task)
     out: dict[str, tuple[list[bool] | None, list[bool] | None]] = {}
@@ -85,7 +85,7 @@ def _successes(grid: Grid, task: str) -> dict[str, tuple[list[bool] | None, list
     return out
 
 
-def member_records(grid: Grid, behaviours: Sequence[TaskBehaviour]) -> list[dict[str, Any]]:
+def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour]) -> list[dict[str, Any]]:
     """One record per member (see the module's text), task by task in behaviour order.
 
     :param grid: the grid.

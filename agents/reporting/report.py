@@ -2,7 +2,7 @@
 
     ipd-report runs/repro --out runs/repro/report
 
-reads ``RUN_DIR/<task>/<method>/`` (see :mod:`agents.reporting.grid_runs`) and writes
+reads ``RUN_DIR/<task>/<method>/`` (see :mod:`agents.runs.grid_results`) and writes
 ``report.md``, ``table1.csv``, ``members.csv``, ``comparisons.csv``,
 ``distances_<task>.npz`` and PNG figures to the report folder:
 
@@ -33,26 +33,22 @@ Bad input is one line on stderr and exit status 2.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
-from ..arguments import positive_int
-from ..extras import require
 from ..methods import METHODS
-from .command import OneLineParser, fail, guarded
 from .behaviour import GAIT_EPISODES, MAX_POOLED_STATES, TaskBehaviour, pooled_uniqueness, task_behaviour
-from .evaluation import evaluation_seed
-from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
-from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
+from ..evaluation.rollouts import evaluation_seed
+from ..runs.grid_results import BASELINE, GridResults, GridResultsError, PopulationRuns, load_grid
+from ..runs.run_dir import RunDirectory
+from ..evaluation.measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
 from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
-from .outputs import OutputError, check_output_folder
-from .member_record import TRAINED_AGAINST, PeerRecordError, recorded_constraint, recorded_peers
+from ..runs.member_record import TRAINED_AGAINST, PeerRecordError, recorded_constraint, recorded_peers
 from .table1 import (
     WINDOW,
     TableRow,
@@ -64,10 +60,10 @@ from .table1 import (
 )
 from .verdicts import Comparison, comparisons, comparisons_csv, descriptor_table, interval_table, verdict_paragraphs
 
-__all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "build_parser", "main", "MAX_POOLED_STATES"]
+__all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "MAX_POOLED_STATES"]
 
 # ---------------------------------------------------------------------------------------- figures
-def _fig3(grid: Grid, rows: Sequence[TableRow], found: Sequence[Comparison], out: Path) -> Path:
+def _fig3(grid: GridResults, rows: Sequence[TableRow], found: Sequence[Comparison], out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     points = {t: {} for t in grid.tasks}
     for r in rows:
@@ -91,7 +87,7 @@ def _fig3(grid: Grid, rows: Sequence[TableRow], found: Sequence[Comparison], out
                                         intervals=intervals)
 
 
-def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
+def _fig5(grid: GridResults, rows: Sequence[TableRow], out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     returns = {t: {} for t in grid.tasks}
     for r in rows:
@@ -99,7 +95,7 @@ def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
     return figures.return_boxes(returns, out / "fig5_return_boxes.png")
 
 
-def _curves(grid: Grid, task: str, out: Path) -> Path:
+def _curves(grid: GridResults, task: str, out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     panels = {}
     for method, pop in grid.populations[task].items():
@@ -200,7 +196,7 @@ def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tup
         try:
             peers = recorded_peers(member, store) if has_peers else []
         except PeerRecordError as exc:
-            raise GridError(str(exc)) from None
+            raise GridResultsError(str(exc)) from None
         if peers is None:
             derived.append(member.name)
             peers = [m.policy for m in members if m.index < member.index]
@@ -271,7 +267,7 @@ def write_report(
     :param gait_episodes: episodes per member for gait descriptors that ``summary.json`` lacks (0: none).
     :param log: where progress lines go.
     :returns: the path of ``report.md``.
-    :raises GridError: the run directory cannot be reported on.
+    :raises GridResultsError: the run directory cannot be reported on.
     :raises agents.reporting.rendering.RenderError: rendering was asked for and cannot work here.
     """
     grid = load_grid(run_dir)
@@ -343,7 +339,7 @@ def write_report(
         from .rendering import MIN_TRAVEL
 
         for pop in grid.all():
-            if not (pop.path / "population").exists():  # a grid copied without its stores
+            if not RunDirectory(pop.path).store.exists():  # a grid copied without its stores
                 md += [f"{pop.label}: no motion strip (no population store: population/ was not kept).", ""]
                 continue
             strip, videos = _strip(pop, out, render, log)
@@ -362,71 +358,3 @@ def write_report(
 
 
 # ---------------------------------------------------------------------------------------- command line
-PROG = "ipd-report"
-
-
-def _fail(message: str) -> NoReturn:
-    fail(PROG, message)
-
-
-def _non_negative_int(text: str) -> int:
-    """An ``argparse`` type: an integer of at least 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``ipd-report`` argument parser (every flag documented)."""
-    p = OneLineParser(
-        prog=PROG,
-        description="Write the report of a grid of population runs (RUN_DIR/<task>/<method>/): Table 1, "
-        "the paper's figures, motion strips and what the numbers show.",
-    )
-    p.add_argument("run_dir", type=Path, help="grid directory, RUN_DIR/<task>/<method>/ (as ipd-reproduce writes)")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/report)")
-    p.add_argument("--no-render", action="store_true", help="skip the motion strips (no off-screen rendering)")
-    p.add_argument("--videos", action="store_true", help="also write a video of each member's episode")
-    p.add_argument("--video-format", choices=("mp4", "gif"), default="mp4", help="format of --videos (default: mp4)")
-    p.add_argument("--snapshots", type=positive_int, default=8, help="most snapshots per member in a motion strip (default: 8)")
-    p.add_argument("--max-steps", type=positive_int, default=None,
-                   help="stop each rendered episode after this many steps (default: the task's time limit)")
-    p.add_argument("--gait-episodes", type=_non_negative_int, default=GAIT_EPISODES,
-                   help="episodes per member for gait descriptors that summary.json lacks; 0 skips them "
-                   f"(default: {GAIT_EPISODES})")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """Run ``ipd-report``; exits with status 2 and a one-line message on bad input.
-
-    :param argv: the arguments (default: ``sys.argv[1:]``).
-    """
-    args = build_parser().parse_args(argv)
-    if args.no_render and args.videos:
-        _fail("--videos needs rendering: drop --no-render")
-    render = None if args.no_render else RenderSettings(
-        snapshots=args.snapshots, max_steps=args.max_steps, videos=args.videos, video_format=args.video_format)
-    require(PROG, "report", "matplotlib")
-    if args.videos and args.video_format == "mp4":
-        require(PROG, "render", "imageio_ffmpeg")
-    out = args.out if args.out is not None else args.run_dir / "report"
-    try:  # before the grid is read and drawn: a wrong --out fails at once
-        check_output_folder(out, "--out" if args.out is not None else "report folder")
-    except OutputError as exc:
-        _fail(str(exc))
-    from .rendering import RenderError
-
-    with guarded(PROG):
-        try:
-            write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
-        except (GridError, RenderError) as exc:
-            _fail(str(exc))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,7 @@
 """Table 1 of a grid report: each population's figures against its task's plain-PPO baseline,
 the settings they were trained with, and what the numbers show, as Markdown and CSV.
 
-The measures themselves are :mod:`agents.reporting.measures`; this module picks them per
+The measures themselves are :mod:`agents.evaluation.measures`; this module picks them per
 population (:class:`TableRow`) and words them, never assuming a conclusion.
 """
 
@@ -14,10 +14,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .grid_runs import BASELINE, Grid, PopulationRuns, finite
+from ..runs.grid_results import BASELINE, GridResults, PopulationRuns, finite
 from ..methods import METHODS
-from .measures import final_value, relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
-from .roles import enforces, measures_only, method_names, novelty_term
+from ..evaluation.measures import final_value, relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
+from ..methods.roles import enforces, measures_only, method_names, novelty_term
 
 __all__ = [
     "WINDOW",
@@ -155,10 +155,10 @@ def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> Tab
     return row
 
 
-def table_rows(grid: Grid) -> list[TableRow]:
+def table_rows(grid: GridResults) -> list[TableRow]:
     """Table 1, a row per population, task by task (methods in :data:`agents.METHODS` order).
 
-    :param grid: from :func:`~agents.reporting.grid_runs.load_grid`.
+    :param grid: from :func:`~agents.runs.grid_results.load_grid`.
     """
     return [_population_row(pop, grid.baseline(pop.task)) for pop in grid.all()]
 
@@ -191,7 +191,7 @@ def method_state_lines(pop: PopulationRuns) -> list[str]:
     return lines
 
 
-def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def settings_lines(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """The header: budgets, thresholds and the checkpoint selection rule, from the runs' settings."""
     lines = []
     for task in grid.tasks:
@@ -237,11 +237,11 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
             isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (str, int, float)) for x in v))}
         if shown:
             text = {k: ", ".join(map(str, v)) if isinstance(v, list) else str(v) for k, v in shown.items()}
-            lines.append("- Grid (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
+            lines.append("- GridResults (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
     return lines
 
 
-def _fallbacks(grid: Grid) -> list[str]:
+def _fallbacks(grid: GridResults) -> list[str]:
     """A note for each population where ``best`` kept the last policy (no scoring window filled)."""
     notes = []
     for pop in grid.all():
@@ -253,7 +253,7 @@ def _fallbacks(grid: Grid) -> list[str]:
     return notes
 
 
-def table_notes(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def table_notes(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """The notes under the table: cells left empty and why, unfinished or incomplete populations,
     members whose checkpoint rule fell back to the last policy.
 
@@ -264,7 +264,7 @@ def table_notes(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
     return list(dict.fromkeys(notes))
 
 
-def _missing_members(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def _missing_members(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """A note for each population with fewer members than ``grid.json`` asks for (a run in progress)."""
     wanted = (grid.spec or {}).get("members")
     if not finite(wanted):

@@ -21,7 +21,7 @@ import io
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from .grid_runs import BASELINE, finite
+from ..runs.grid_results import BASELINE, finite
 from .intervals import (
     Interval,
     bootstrap_difference_interval,

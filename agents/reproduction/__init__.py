@@ -2,9 +2,9 @@
 
 * :mod:`.grid` - tasks x methods (x sweep cells), budgets and presets, ``grid.json``;
 * :mod:`.runner` - one Ray task per population, resumable and retried;
-* :mod:`.locks` - one writer per population directory (``flock``);
 * :mod:`.status_board` - status lines read from each population's ``metrics.csv``;
-* :mod:`.cli` - the command line.
+* :mod:`agents.apps.reproduce` - the command line; :mod:`agents.runs.locks` - one writer per
+  population directory (``flock``).
 
 The names below are imported on first use (the runner brings in torch, Ray only when a grid
 runs: the ``grid`` extra), so ``ipd-reproduce --help`` and its checks need neither.
@@ -17,14 +17,11 @@ from typing import TYPE_CHECKING, Any
 
 #: Public names and the submodule each lives in.
 _EXPORTS = {
-    "BASELINE": "grid",
     "PAPER_BUDGETS": "grid",
     "PRESETS": "grid",
-    "DirectoryLock": "locks",
     "Grid": "grid",
     "GridError": "grid",
     "GridRun": "runner",
-    "LockedError": "locks",
     "Preset": "grid",
     "RayOptions": "runner",
     "SetupError": "runner",
@@ -44,6 +41,5 @@ def __getattr__(name: str) -> Any:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly
-    from .grid import BASELINE, PAPER_BUDGETS, PRESETS, Grid, GridError, Preset, resolve_grid  # noqa: F401
-    from .locks import DirectoryLock, LockedError  # noqa: F401
+    from .grid import PAPER_BUDGETS, PRESETS, Grid, GridError, Preset, resolve_grid  # noqa: F401
     from .runner import GridRun, RayOptions, SetupError, population_finished  # noqa: F401

@@ -34,13 +34,14 @@ from typing import Any, Mapping, NamedTuple, Sequence
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..methods import METHODS
+from ..methods.roles import BASELINE
+from ..runs.run_dir import RunDirectory
 from ..training.config import PopulationConfig
 from ..training.seeds import population_seed
 from ..training.paper import PAPER, family
 from ..training.thresholds import default_threshold
 
 __all__ = [
-    "BASELINE",
     "SEED_RULES",
     "PAPER_BUDGETS",
     "Population",
@@ -58,8 +59,6 @@ __all__ = [
     "write_grid_file",
 ]
 
-#: The method every grid includes: success rate and relative uniqueness are measured against it.
-BASELINE = "ppo"
 
 #: The paper's environment steps per member, by task family.
 PAPER_BUDGETS = {name: task.budget for name, task in PAPER.items()}
@@ -272,7 +271,7 @@ class Grid:
 
     def seed_store(self, task: str, out: Path | str) -> Path:
         """The store of the task's plain-PPO population, the seed of the others' peers."""
-        return Path(out) / task / BASELINE / "population"
+        return RunDirectory(Path(out) / task / BASELINE).store
 
     def depends_on_baseline(self, method: str) -> bool:
         """Whether the population of ``method`` must wait for its task's PPO population."""

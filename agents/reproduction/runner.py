@@ -26,9 +26,9 @@ from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..training.config import PopulationConfig
 from ..training.run import train_population
-from ..training.run_dir import RunDirectory
+from ..runs.run_dir import RunDirectory
 from .grid import BASELINE, Grid, Population, adopt_seed_rule, check_grid_file, write_grid_file
-from .locks import DirectoryLock, LockedError
+from ..runs.locks import DirectoryLock, LockedError
 from .status_board import PopulationStatus, StatusBoard
 
 __all__ = [
@@ -208,7 +208,7 @@ class GridRun:
             try:
                 # unknown tasks are caught here (it makes the env); a seed store may not exist yet
                 _checkable(cfg, self.grid.depends_on_baseline(population.method)).validate()
-                RunDirectory(cfg.out).check_settings(cfg)
+                RunDirectory(cfg.out).check_settings(cfg.to_dict(), PopulationConfig.from_saved)
             except ValueError as exc:
                 raise SetupError(f"{population.label}: {exc}") from None
         try:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Iterable
 
+from ..runs.run_dir import RunDirectory
+
 __all__ = ["PopulationStatus", "last_row", "StatusBoard", "format_steps"]
 
 _TAIL_BYTES = 16384
@@ -89,7 +91,7 @@ class PopulationStatus:
 
     def refresh(self) -> None:
         """Read the population's last metrics row."""
-        row = last_row(self.directory / "metrics.csv")
+        row = last_row(RunDirectory(self.directory).metrics)
         if row is None:
             return
         member = int(_number(row.get("member")))

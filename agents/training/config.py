@@ -16,9 +16,10 @@ import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
-from ..arguments import field_default
+from ..learn.settings import field_default
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
-from ..ppo_config import PPOConfig, check_ppo_settings
+from ..learn.ppo_config import PPOConfig, check_ppo_settings
+from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
 
 __all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "RUN_PPO_FLAGS", "parse_hidden", "parse_threshold",
@@ -274,7 +275,7 @@ class PopulationConfig:
                     raise ValueError(f"--out {self.out!r}: {path} is a file, not a directory")
                 break
         if self.peers_from and not (Path(self.peers_from) / "manifest.json").exists():
-            inner = Path(self.peers_from) / "population"
+            inner = RunDirectory(self.peers_from).store
             hint = (f"did you mean {inner} (the run's store)?" if (inner / "manifest.json").exists()
                     else "point it at a run's population/ folder, or run without --peers-from")
             raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json); {hint}")

@@ -2,7 +2,7 @@
 
 Member ``i`` trains against the frozen members ``0..i-1`` (plus any seeded peers) when its
 method has peers, is frozen into the population store, and becomes a peer for member ``i+1``.
-The run directory's layout is in :mod:`agents.training.run_dir`.
+The run directory's layout is in :mod:`agents.runs.run_dir`.
 
 Resume: kill the run at any moment and start it again with the same settings. Finished
 members are kept, the member in progress continues from its last checkpoint, and
@@ -11,7 +11,7 @@ not bit-identical to an uninterrupted one. A Ctrl-C (``KeyboardInterrupt``) firs
 member's state as of its last finished iteration, so only the iteration in progress is lost;
 :meth:`PopulationRun.kept` says what the directory then holds.
 
-One writer per run directory: the run holds a :class:`~agents.reproduction.locks.DirectoryLock`
+One writer per run directory: the run holds a :class:`~agents.runs.locks.DirectoryLock`
 on it from before its first write until :meth:`PopulationRun.run` returns (or
 :meth:`PopulationRun.close`); a second run on the same directory gets :class:`LockedError`.
 """
@@ -24,7 +24,7 @@ import math
 import time
 import weakref
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
@@ -32,22 +32,20 @@ from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Member, Population
 from ipd_zoo.versions import installed_versions
 
-from ..ppo import PPO
-from ..reporting.evaluation import evaluate_policy, evaluation_seed
-from ..reporting.summary import summarise
-from ..reporting.member_record import TRAINED_AGAINST, peer_entries
-from .checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
+from ..learn.ppo import PPO
+from ..evaluation.rollouts import evaluate_policy, evaluation_seed
+from ..evaluation.summary import summarise
+from ..runs.member_record import TRAINED_AGAINST, peer_entries
+from ..runs.checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
                           save_evaluation)
 from .config import PopulationConfig
-from .metrics_log import MetricsLog
+from ..runs.metrics_log import MetricsLog
 from .progress_bar import progress_bar
-from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
+from ..runs.locks import DirectoryLock
+from ..runs.run_dir import RunDirectory, RunDirectoryError, write_file, write_json
 from .seeds import member_seed
 from .selection import BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, cache_matches, default_threshold, store_checksum
-
-if TYPE_CHECKING:
-    from ..reproduction.locks import DirectoryLock
 
 __all__ = ["PopulationRun", "train_population", "member_seed"]
 
@@ -63,7 +61,7 @@ class PopulationRun:
     :param log: where progress lines go.
     :param lock: the directory's lock, already held by the caller (``ipd-reproduce``'s task);
         ``None``: the run takes it itself.
-    :raises ~agents.reproduction.locks.LockedError: another process writes the directory.
+    :raises ~agents.runs.locks.LockedError: another process writes the directory.
     """
 
     def __init__(self, config: PopulationConfig, log: Callable[[str], None] = print,
@@ -77,21 +75,19 @@ class PopulationRun:
         #: what an interruption leaves of the member in training: (name, iteration kept, of total)
         self.in_progress: tuple[str, int, int] | None = None
         # Checked what can be checked without the directory; now one writer only.
-        from ..reproduction.locks import DirectoryLock  # here: agents.reproduction imports this module
-
         self._owns_lock = lock is None
         self._lock = lock or DirectoryLock(self.dir.path, what="run directory")
         if self._owns_lock:
             self._lock.acquire()
             weakref.finalize(self, self._lock.release)  # a run dropped unfinished frees its directory
         try:
-            self.dir.check_settings(config)
+            self.dir.check_settings(config.to_dict(), PopulationConfig.from_saved)
             self._check_members()
             # Checked: from here on the run directory is written.
             for tmp in self.dir.remove_temporaries():
                 self.log(f"removed {tmp.relative_to(self.dir.path)}, left by an interrupted write")
             self._note_growth()
-            self.dir.create(config)
+            self.dir.create(config.to_dict())
             self.store = Population(self.dir.store, task=config.env, create=True)
             self.threshold = self._resolve_threshold()
             self.metrics = MetricsLog(self.dir.metrics)
@@ -425,6 +421,6 @@ def train_population(config: PopulationConfig, log: Callable[[str], None] = prin
     :param config: the settings.
     :param log: where progress lines go.
     :param lock: the run directory's lock if the caller holds it (else the run takes it).
-    :raises ~agents.reproduction.locks.LockedError: another process writes ``config.out``.
+    :raises ~agents.runs.locks.LockedError: another process writes ``config.out``.
     """
     return PopulationRun(config, log, lock=lock).run()

@@ -2,7 +2,7 @@
 
 The official score is ``mean_return x (1 - early_ratio)``. It is taken over a trailing window
 of whole finished episodes (at least ``min_steps`` steps and ``min_episodes`` episodes, see
-:func:`~agents.reporting.measures.window_score`), not over one iteration: a PPO iteration of
+:func:`~agents.evaluation.measures.window_score`), not over one iteration: a PPO iteration of
 2048 steps often finishes one or two episodes, and a checkpoint picked on one lucky episode
 says little about the policy.
 """
@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from ipd_zoo.peers import FrozenMLP
 
-from ..reporting.measures import WindowScore, window_score
+from ..evaluation.measures import WindowScore, window_score
 
 __all__ = ["BestIteration", "WINDOW_KEYS"]
 

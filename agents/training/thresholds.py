@@ -12,7 +12,7 @@ import numpy as np
 from ipd_zoo.fileio.jsonio import dumps
 from ipd_zoo.store.population import Population
 
-from ..reporting.evaluation import evaluate_policy, population_uniqueness
+from ..evaluation.rollouts import evaluate_policy, population_uniqueness
 from .paper import FALLBACK_THRESHOLD, PAPER, family
 
 __all__ = [

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import MISSING, Field
+from dataclasses import Field
 from dataclasses import fields as dataclass_fields
 from typing import Any, Callable, Collection
 
-__all__ = ["positive_int", "json_object", "argparse_type", "field_default", "add_field_flags", "given_fields"]
+from ..learn.settings import field_default
+
+__all__ = ["positive_int", "json_object", "argparse_type", "add_field_flags", "given_fields"]
 
 
 def positive_int(text: str) -> int:
@@ -45,11 +47,6 @@ def argparse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 
     convert.__name__ = getattr(parse, "__name__", "value")  # argparse names the type in its message
     return convert
-
-
-def field_default(f: Field) -> Any:
-    """A dataclass field's default, calling its ``default_factory`` when it has one."""
-    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def _sizes(text: str) -> tuple[int, ...]:

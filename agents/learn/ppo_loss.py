@@ -1,6 +1,6 @@
 """The PPO minibatch loss and its gradient with respect to the networks' outputs, in numpy.
 
-The networks' own backward pass is :meth:`agents.mlp.NumpyMLP.backward`; this module gives
+The networks' own backward pass is :meth:`agents.learn.mlp.NumpyMLP.backward`; this module gives
 it the gradient of the loss with respect to the outputs (the action mean, the log-std and the
 values), computed analytically. ``tests/torch_reference.py`` holds the same loss written
 plainly in torch, and the tests check that autograd agrees with every gradient here.

@@ -24,7 +24,7 @@ from ipd_zoo import Population, PopulationError, population_distance
 from ipd_zoo.core.distances import METRICS
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
-from ..arguments import positive_int
+from .arguments import positive_int
 from .command import OneLineParser, fail, guarded
 from .outputs import OutputError, check_output_file
 
@@ -100,7 +100,7 @@ def _recorded_metric(store: Population) -> str:
 
 
 def _evaluate(store: Population, reference: list, args: argparse.Namespace, metric: str) -> None:
-    from .evaluation import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
+    from ..evaluation.rollouts import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
 
     members = store.members()
     print(f"{store.task}: {len(members)} members, {args.episodes} deterministic episodes each, metric {metric}",

@@ -7,11 +7,12 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..arguments import json_object
-from ..extras import require
+from .arguments import json_object
+from .extras import require
 from ..methods import METHODS, PAPER_METHODS
 from ..training.config import parse_threshold
-from .grid import BASELINE, PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
+from ..methods.roles import BASELINE
+from ..reproduction.grid import PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
 
 __all__ = ["build_parser", "main"]
 
@@ -147,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = build_parser().parse_args(argv)
     require(PROG, "train")  # after parsing, so --help answers without the extras; Ray is checked when it starts
-    from .runner import INTERRUPTED, GridRun, RayOptions, SetupError  # torch
+    from ..reproduction.runner import INTERRUPTED, GridRun, RayOptions, SetupError  # torch
 
     try:
         if args.tasks is None and not args.all:

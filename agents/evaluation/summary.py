@@ -11,7 +11,7 @@ import numpy as np
 from ipd_zoo.store.population import Member, Population
 from ipd_zoo.versions import installed_versions
 
-from .evaluation import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
+from .rollouts import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
 from .state_distance import StateSpace, nearest_and_mean, state_distance_matrix
 
 __all__ = ["summarise", "summary_table", "SUMMARY_GAIT_EPISODES"]
@@ -39,7 +39,7 @@ def summarise(
     Definition 2's form, and ``state_uniqueness_mean``: the RBF-MMD to the other members'
     evaluation states, in the state space standardised by this population; a grid's report
     measures it again in the space of the task's PPO population) and its gait ``descriptors``
-    (:mod:`agents.reporting.gait`; ``None`` for a task without a foot table).
+    (:mod:`agents.evaluation.gait`; ``None`` for a task without a foot table).
 
     :param store: the run's population.
     :param env: the task.

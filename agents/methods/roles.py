@@ -7,7 +7,7 @@ here. A method the table does not know (a grid from a newer version) is black an
 
 from __future__ import annotations
 
-from ..methods import METHODS
+from . import METHODS
 
 __all__ = ["ROLE_COLOURS", "BASELINE", "role", "method_colour", "enforces", "measures_only", "novelty_term", "method_names"]
 

@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import NoReturn, Sequence
 
 from .arguments import positive_int
+from ..runs.run_dir import RunDirectory
 from .extras import require
-from .reporting.command import OneLineParser, fail, guarded
-from .reporting.outputs import OutputError, check_output_folder
+from .command import OneLineParser, fail, guarded
+from .outputs import OutputError, check_output_folder
 
 __all__ = ["build_parser", "main"]
 
@@ -116,7 +117,7 @@ def _threshold(args: argparse.Namespace, store) -> float:
 
 def _trained_peers(member, store, everyone: list) -> list:
     """The peers ``member`` trained against, from its record; without one, the members before it."""
-    from .reporting.member_record import TRAINED_AGAINST, PeerRecordError, recorded_peers
+    from ..runs.member_record import TRAINED_AGAINST, PeerRecordError, recorded_peers
 
     try:
         peers = recorded_peers(member, store)
@@ -140,7 +141,7 @@ def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None
 
 def _behaviour_line(member, task: str, seed: int, summary: dict) -> str | None:
     """The member's gait descriptors (one deterministic episode) and recorded state uniqueness, or None."""
-    from .reporting.gait import descriptor_names, gait_descriptors
+    from ..evaluation.gait import descriptor_names, gait_descriptors
 
     try:
         descriptor_names(task)
@@ -163,7 +164,7 @@ def _summary(store) -> dict:
     import json
 
     try:
-        found = json.loads((store.path.parent / "summary.json").read_text())
+        found = json.loads(RunDirectory(store.path.parent).summary.read_text())
     except (OSError, ValueError):
         return {}
     return found if isinstance(found, dict) else {}
@@ -183,8 +184,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 def _watch(args: argparse.Namespace) -> None:
     from ipd_zoo import Population, PopulationError
 
-    from .reporting.member_record import recorded_constraint
-    from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
+    from ..runs.member_record import recorded_constraint
+    from ..reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
 
     try:
         store = Population(args.store)

@@ -4,7 +4,7 @@ Every command (``ipd-watch``, ``ipd-report``, ``ipd-evaluate``, ``ipd-plot``, ``
 reports bad input as one line on stderr, ``PROG: error: ...``, with exit status 2. Inside
 :func:`guarded`, Ctrl-C ends the command with one line and status 130 (files are written
 atomically, so none is left half-written), and an ``OSError`` while writing (a full disk) or an
-:class:`~agents.reporting.outputs.OutputError` is one line with status 2.
+:class:`~agents.apps.outputs.OutputError` is one line with status 2.
 """
 
 from __future__ import annotations

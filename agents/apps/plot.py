@@ -21,10 +21,11 @@ import math
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
-from ..extras import require
+from .extras import require
+from ..runs.run_dir import RunDirectory
 from .command import OneLineParser, fail, guarded
 from .outputs import OutputError, check_output_file
-from .roles import role
+from ..methods.roles import role
 
 __all__ = ["build_parser", "main"]
 
@@ -39,10 +40,10 @@ def _read_run(run: Path) -> tuple[dict[str, Any], list[dict[str, str]]]:
     """The run's summary and metrics rows, or a one-line error naming what is missing."""
     if not run.is_dir():
         _fail(f"{run} is not a directory (expected a run directory with summary.json)")
-    summary_path = run / "summary.json"
+    summary_path = RunDirectory(run).summary
     if not summary_path.is_file():
         hint = ""
-        if (run.parent / "summary.json").is_file():
+        if RunDirectory(run.parent).summary.is_file():
             hint = f"; did you mean {run.parent}?"
         _fail(f"{run} has no summary.json: not a finished run directory{hint}")
     try:
@@ -53,8 +54,8 @@ def _read_run(run: Path) -> tuple[dict[str, Any], list[dict[str, str]]]:
     if missing:
         _fail(f"{summary_path} is not a run summary: it lacks {', '.join(missing)}")
     rows: list[dict[str, str]] = []
-    if (run / "metrics.csv").is_file():
-        with open(run / "metrics.csv", newline="") as fh:
+    if RunDirectory(run).metrics.is_file():
+        with open(RunDirectory(run).metrics, newline="") as fh:
             rows = list(csv.DictReader(fh))
     return summary, rows
 
@@ -102,7 +103,7 @@ def _plot(runs: list, env: str, uniqueness: str, out: Path) -> None:
     """The runs' numbers as :func:`~agents.reporting.figures.population_overview` draws them, written to ``out``."""
     import numpy as np
 
-    from . import figures  # matplotlib: only when drawing (--help needs none)
+    from ..reporting import figures  # matplotlib: only when drawing (--help needs none)
 
     drawn = []
     for run, summary, rows in runs:

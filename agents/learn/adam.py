@@ -1,6 +1,6 @@
 """Adam on one flat numpy parameter vector (the update of :class:`torch.optim.Adam`).
 
-With every parameter in one vector (:class:`~agents.mlp.FlatParameters`) a step is a handful
+With every parameter in one vector (:class:`~agents.learn.mlp.FlatParameters`) a step is a handful
 of whole-vector numpy operations, with the same arithmetic as ``torch.optim.Adam``
 (``amsgrad=False``, no weight decay): bias-corrected moments and ``eps`` added after the
 square root.

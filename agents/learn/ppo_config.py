@@ -1,8 +1,8 @@
 """PPO's hyper-parameters (light: importing this loads no torch, so the command lines' flags and
-their checks answer before it has loaded; :mod:`agents.ppo` re-exports :class:`PPOConfig`).
+their checks answer before it has loaded; :mod:`agents.learn.ppo` re-exports :class:`PPOConfig`).
 
 Every field carries its help in ``metadata["help"]``: ``train_population`` builds one flag per
-field from it (:func:`agents.arguments.add_field_flags`), and :func:`check_ppo_settings` checks a
+field from it (:func:`agents.apps.arguments.add_field_flags`), and :func:`check_ppo_settings` checks a
 mapping of settings (``--ppo JSON``, a grid's presets) against the fields' types.
 """
 

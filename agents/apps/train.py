@@ -18,15 +18,16 @@ from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 from ipd_zoo.store.population import MissingPopulationError, PopulationError
 
-from .arguments import add_field_flags, argparse_type, field_default, given_fields, json_object
-from .methods import METHODS
-from .ppo_config import PPOConfig
+from ..learn.settings import field_default
+from .arguments import add_field_flags, argparse_type, given_fields, json_object
+from ..methods import METHODS
+from ..learn.ppo_config import PPOConfig
 from .extras import require
-from .reproduction.locks import LockedError
-from .training.config import RUN_PPO_FLAGS, PopulationConfig
+from ..runs.locks import LockedError
+from ..training.config import RUN_PPO_FLAGS, PopulationConfig
 
 if TYPE_CHECKING:
-    from .training.run import PopulationRun
+    from ..training.run import PopulationRun
 
 __all__ = ["build_parser", "main"]
 
@@ -161,8 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     require(PROG, "train")  # after parsing, so --help answers without the extra
-    from .reporting.summary import summary_table
-    from .training.run import PopulationRun  # torch: only once the flags are parsed and the extra is there
+    from ..evaluation.summary import summary_table
+    from ..training.run import PopulationRun  # torch: only once the flags are parsed and the extra is there
 
     run: PopulationRun | None = None
     with _sigterm_interrupts():

@@ -14,8 +14,8 @@ import torch
 
 from ipd_zoo.peers import FrozenMLP
 
-from ..ppo import PPO
-from ..reporting.evaluation import Evaluation
+from ..learn.ppo import PPO
+from ..evaluation.rollouts import Evaluation
 from .run_dir import RunDirectoryError, write_file
 
 __all__ = [
@@ -134,7 +134,7 @@ def save_evaluation(path: Path, evaluation: Evaluation) -> None:
     """Write the evaluation's returns, lengths and visited states as ``.npz``, atomically.
 
     :param path: the file.
-    :param evaluation: from :func:`~agents.reporting.evaluation.evaluate_policy`.
+    :param evaluation: from :func:`~agents.evaluation.rollouts.evaluate_policy`.
     :raises RunWriteError: the write failed; the previous file is kept.
     """
     buf = io.BytesIO()

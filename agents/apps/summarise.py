@@ -19,6 +19,7 @@ from statistics import mean, pstdev
 from typing import Any, NoReturn, Sequence
 
 from .command import OneLineParser, fail
+from ..runs.run_dir import RunDirectory
 
 __all__ = ["build_parser", "last_training_return", "main"]
 
@@ -47,14 +48,14 @@ def _row(run: Path) -> str:
     """The table row of ``run``, or a one-line error naming what is missing or malformed."""
     if not run.is_dir():
         _fail(f"{run} is not a directory (expected a finished run directory with summary.json)")
-    summary_path = run / "summary.json"
+    summary_path = RunDirectory(run).summary
     if not summary_path.is_file():
         _fail(f"{run} has no summary.json: not a finished run directory")
     try:
         summary: dict[str, Any] = json.loads(summary_path.read_text())
         members = summary["members"]
         evals = [m["eval_return_mean"] for m in members]
-        metrics = run / "metrics.csv"
+        metrics = RunDirectory(run).metrics
         train = [last_training_return(metrics, m["index"]) for m in members] if metrics.is_file() else [math.nan]
         walls = [m["wall_time_s"] for m in members if m["wall_time_s"] is not None]
         u = summary["population"]["uniqueness_mean"]

@@ -1,10 +1,10 @@
 """Reading a grid of population runs: ``RUN_DIR/<task>/<method>/`` (one run directory each).
 
 Each population directory is a run directory of :func:`agents.train_population` (see
-:mod:`agents.training.run_dir`). :func:`load_grid` finds them, checks that each sits where it
+:mod:`agents.runs.run_dir`). :func:`load_grid` finds them, checks that each sits where it
 belongs (a known method name, the task it was trained on), and reads what a report needs:
 ``summary.json``, ``run_config.json``, ``metrics.csv`` and the evaluation states.
-Problems are :class:`GridError`, one line naming the directory at fault.
+Problems are :class:`GridResultsError`, one line naming the directory at fault.
 """
 
 from __future__ import annotations
@@ -20,15 +20,16 @@ from typing import Any
 import numpy as np
 
 from ..methods import METHODS
-from .roles import BASELINE
+from ..methods.roles import BASELINE
+from .run_dir import SETTINGS, SUMMARY, RunDirectory
 
-__all__ = ["GridError", "PopulationRuns", "Grid", "load_grid", "BASELINE", "finite"]
+__all__ = ["GridResultsError", "PopulationRuns", "GridResults", "load_grid", "BASELINE", "finite"]
 
 #: A directory is a population run when it holds one of these.
-_RUN_MARKERS = ("summary.json", "run_config.json")
+_RUN_MARKERS = (SUMMARY, SETTINGS)
 
 
-class GridError(ValueError):
+class GridResultsError(ValueError):
     """The run directory cannot be reported on; the message is one line naming the problem."""
 
 
@@ -36,7 +37,7 @@ def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise GridError(f"{path} is not readable JSON ({str(exc).splitlines()[0]})") from None
+        raise GridResultsError(f"{path} is not readable JSON ({str(exc).splitlines()[0]})") from None
 
 
 def _is_run(path: Path) -> bool:
@@ -71,7 +72,7 @@ class PopulationRuns:
         """
         rows = self.rows.get(int(index))
         if not rows:
-            raise GridError(f"{self.path / 'metrics.csv'} has no rows for member {index}")
+            raise GridResultsError(f"{self.path / 'metrics.csv'} has no rows for member {index}")
         return rows
 
     def states(self, name: str) -> np.ndarray:
@@ -79,12 +80,12 @@ class PopulationRuns:
 
         :param name: the member's name, e.g. ``member_000``.
         """
-        path = self.path / "eval" / f"{name}.npz"
+        path = RunDirectory(self.path).evaluation(name)
         try:
             with np.load(path, allow_pickle=False) as data:
                 return np.asarray(data["states"], dtype=np.float64)
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated: BadZipFile
-            raise GridError(f"cannot read the evaluation states of {name} from {path} ({exc})") from None
+            raise GridResultsError(f"cannot read the evaluation states of {name} from {path} ({exc})") from None
 
     def policies(self) -> list[Any]:
         """The members' frozen policies, from the population store, in index order."""
@@ -95,9 +96,9 @@ class PopulationRuns:
         from ipd_zoo import Population, PopulationError
 
         try:
-            return Population(self.path / "population", create=False)
+            return Population(RunDirectory(self.path).store, create=False)
         except PopulationError as exc:
-            raise GridError(str(exc)) from None
+            raise GridResultsError(str(exc)) from None
 
     def store_members(self, store: Any = None) -> list[Any]:
         """The store's members (:class:`ipd_zoo.Member`), in index order.
@@ -108,7 +109,7 @@ class PopulationRuns:
         members = sorted(store.members(), key=lambda m: m.index)
         wanted = [m["name"] for m in self.members]
         if [m.name for m in members] != wanted:
-            raise GridError(f"{store.path} holds members {[m.name for m in members]}, summary.json lists {wanted}")
+            raise GridResultsError(f"{store.path} holds members {[m.name for m in members]}, summary.json lists {wanted}")
         return members
 
     def setting(self, name: str, default: Any = None) -> Any:
@@ -132,7 +133,7 @@ class PopulationRuns:
 
 
 @dataclass
-class Grid:
+class GridResults:
     """Every population of a grid run, by task then method (methods in :data:`agents.METHODS` order)."""
 
     path: Path
@@ -166,41 +167,42 @@ def _read_metrics(path: Path) -> dict[int, list[dict[str, str]]]:
         try:
             by_member.setdefault(int(row["member"]), []).append(row)
         except (KeyError, TypeError, ValueError):
-            raise GridError(f"{path} is not a metrics log (a row without a member index: {row})") from None
+            raise GridResultsError(f"{path} is not a metrics log (a row without a member index: {row})") from None
     for member_rows in by_member.values():
         member_rows.sort(key=lambda r: int(float(r["iteration"])))
     return by_member
 
 
 def _load_population(path: Path, task: str, method: str) -> PopulationRuns:
-    summary = _read_json(path / "summary.json")
+    files = RunDirectory(path)
+    summary = _read_json(files.summary)
     if not isinstance(summary, dict) or "members" not in summary:
-        raise GridError(f"{path / 'summary.json'} is not a run summary (no members)")
-    config = _read_json(path / "run_config.json") if (path / "run_config.json").is_file() else {}
+        raise GridResultsError(f"{path / 'summary.json'} is not a run summary (no members)")
+    config = _read_json(files.settings) if files.settings.is_file() else {}
     trained_on = summary.get("env") or config.get("env")
     if trained_on != task:
         role = "the baseline (plain-PPO) population" if method == BASELINE else "the population"
-        raise GridError(f"{path}: {role} was trained on {trained_on}, not {task} (the task of its directory)")
+        raise GridResultsError(f"{path}: {role} was trained on {trained_on}, not {task} (the task of its directory)")
     recorded = summary.get("method") or config.get("method")
     if recorded != method:
-        raise GridError(f"{path}: the population was trained with method {recorded!r}, not {method!r} (its directory)")
-    return PopulationRuns(task, method, path, summary, config, _read_metrics(path / "metrics.csv"))
+        raise GridResultsError(f"{path}: the population was trained with method {recorded!r}, not {method!r} (its directory)")
+    return PopulationRuns(task, method, path, summary, config, _read_metrics(files.metrics))
 
 
-def load_grid(run_dir: Path | str) -> Grid:
+def load_grid(run_dir: Path | str) -> GridResults:
     """Find and read every population under ``run_dir``.
 
     :param run_dir: the grid directory, ``RUN_DIR/<task>/<method>/``.
-    :raises GridError: no populations, a method directory with an unknown name, or a
+    :raises GridResultsError: no populations, a method directory with an unknown name, or a
         population trained on another task than its directory's (one line each).
     """
     root = Path(run_dir)
     if not root.is_dir():
-        raise GridError(f"{root} is not a directory (expected a grid run directory RUN_DIR/<task>/<method>/)")
+        raise GridResultsError(f"{root} is not a directory (expected a grid run directory RUN_DIR/<task>/<method>/)")
     if _is_run(root):
-        raise GridError(f"{root} is one population's run directory; pass the grid directory {root.parent.parent}")
+        raise GridResultsError(f"{root} is one population's run directory; pass the grid directory {root.parent.parent}")
     if any(_is_run(sub) for sub in root.iterdir()):
-        raise GridError(f"{root} holds population runs directly; pass the grid directory above it ({root.parent})")
+        raise GridResultsError(f"{root} holds population runs directly; pass the grid directory above it ({root.parent})")
     spec_path = root / "grid.json"
     spec = _read_json(spec_path) if spec_path.is_file() else None
     populations: dict[str, dict[str, PopulationRuns]] = {}
@@ -211,20 +213,20 @@ def load_grid(run_dir: Path | str) -> Grid:
             continue  # not a task directory (a report folder, logs...)
         unknown = [p.name for p in runs if p.name not in METHODS]
         if unknown:
-            raise GridError(
+            raise GridResultsError(
                 f"{task_dir / unknown[0]}: unknown method directory {unknown[0]!r} (expected one of {', '.join(METHODS)})"
             )
         found = {}
         for run in runs:
-            if not (run / "summary.json").is_file():
+            if not RunDirectory(run).summary.is_file():
                 skipped.append(f"{run} has no summary.json yet (unfinished): left out")
                 continue
             found[run.name] = _load_population(run, task_dir.name, run.name)
         if found:
             populations[task_dir.name] = {m: found[m] for m in METHODS if m in found}
     if not populations:
-        raise GridError(f"{root} holds no finished populations (expected {root}/<task>/<method>/summary.json)")
-    return Grid(root, populations, spec, skipped)
+        raise GridResultsError(f"{root} holds no finished populations (expected {root}/<task>/<method>/summary.json)")
+    return GridResults(root, populations, spec, skipped)
 
 
 def finite(x: Any) -> bool:

@@ -10,17 +10,17 @@
 * time limits bootstrap (``truncated``), terminations do not; a constraint termination is a
   true terminal.
 
-Sampling and the update compute in numpy (:mod:`agents.mlp`, :mod:`agents.ppo_loss`,
-:mod:`agents.adam`) on parameters that a ``torch.nn.Module`` holds: with 64-unit layers and
+Sampling and the update compute in numpy (:mod:`agents.learn.mlp`, :mod:`agents.learn.ppo_loss`,
+:mod:`agents.learn.adam`) on parameters that a ``torch.nn.Module`` holds: with 64-unit layers and
 64-sample minibatches, torch's per-op overhead, not arithmetic, set the pace (the numpy step
 is ~4x faster; ``tests/test_numpy_update.py`` checks it against torch autograd and Adam).
 
 One iteration is :meth:`PPO.collect` (a batch of ``num_steps`` steps in each env) then
 :meth:`PPO.update`. A population method changes PPO only through its
-:class:`~agents.methods.base.MethodHooks`: each step PPO hands them a
-:class:`~agents.methods.base.StepSignals` (reward, uniqueness, constraint events; PPO reads
+:class:`~agents.learn.hooks.MethodHooks`: each step PPO hands them a
+:class:`~agents.learn.hooks.StepSignals` (reward, uniqueness, constraint events; PPO reads
 no method's info keys itself) and learns from the reward streams they return; their
-``gradient_step`` turns a minibatch's loss into gradients (:mod:`agents.gradient_steps`);
+``gradient_step`` turns a minibatch's loss into gradients (:mod:`agents.learn.gradient_steps`);
 ``end_iteration`` runs after each update (its metrics join the iteration's), and their state
 travels in :meth:`PPO.state_dict`.
 
@@ -34,109 +34,25 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn as nn
 from gymnasium.vector import AutoresetMode
 from threadpoolctl import threadpool_limits
 
 from ipd_zoo.peers import FrozenMLP
 
 from .adam import FlatAdam
+from .actor_critic import ActorCritic, LayerOutputs
 from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
-from .methods.base import MethodHooks, StepSignals
-from .mlp import FlatParameters, NumpyMLP
+from .hooks import MethodHooks, StepSignals
 from .normalization import RewardScaler, RunningMeanStd
 from .ppo_config import PPOConfig
-from .ppo_loss import gaussian_entropy, normalise_advantages, ppo_loss
+from .ppo_loss import normalise_advantages, ppo_loss
 
-__all__ = ["PPOConfig", "ActorCritic", "LayerOutputs", "PPO", "Rollout", "bisector"]
-
-
-def _layer(n_in: int, n_out: int, std: float) -> nn.Linear:
-    layer = nn.Linear(n_in, n_out)
-    nn.init.orthogonal_(layer.weight, std)
-    nn.init.constant_(layer.bias, 0.0)
-    return layer
-
-
-def _mlp(n_in: int, hidden: Sequence[int], n_out: int, out_std: float, squash: bool) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for h in hidden:
-        layers += [_layer(n_in, h, math.sqrt(2)), nn.Tanh()]
-        n_in = h
-    layers.append(_layer(n_in, n_out, out_std))
-    if squash:
-        layers.append(nn.Tanh())
-    return nn.Sequential(*layers)
-
-
-class LayerOutputs(NamedTuple):
-    """One forward pass of both networks: every layer's output, for the backward pass."""
-
-    actor: list[np.ndarray]
-    critic: list[np.ndarray]
-
-    @property
-    def mean(self) -> np.ndarray:
-        return self.actor[-1]
-
-    @property
-    def value(self) -> np.ndarray:
-        return self.critic[-1]
-
-
-class ActorCritic(nn.Module):
-    """Gaussian policy with a tanh-squashed mean, and a critic with one value head per reward stream.
-
-    A ``torch.nn.Module`` for its parameters (initialisation, ``state_dict``, freezing), which
-    live on one flat vector (:class:`~agents.mlp.FlatParameters`); training computes on them
-    in numpy (:meth:`forward_pass`, :meth:`backward_pass`, :mod:`agents.mlp`).
-    """
-
-    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1):
-        super().__init__()
-        self.actor = _mlp(obs_dim, cfg.actor_hidden, act_dim, 0.01, squash=True)
-        self.critic = _mlp(obs_dim, cfg.critic_hidden, num_values, 1.0, squash=False)
-        self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.log_std_init)))
-        self.flat = FlatParameters(self)
-        values, grads = self.flat.views(self.flat.values), self.flat.views(self.flat.grads)
-        index = {id(p): i for i, p in enumerate(self.parameters())}
-
-        def numpy_mlp(seq: nn.Sequential, squash: bool) -> NumpyMLP:
-            linears = [m for m in seq if isinstance(m, nn.Linear)]
-            w = [index[id(m.weight)] for m in linears]
-            b = [index[id(m.bias)] for m in linears]
-            return NumpyMLP([values[i] for i in w], [values[i] for i in b],
-                            [grads[i] for i in w], [grads[i] for i in b], squash)
-
-        self.actor_np = numpy_mlp(self.actor, squash=True)
-        self.critic_np = numpy_mlp(self.critic, squash=False)
-        self.log_std_np = values[index[id(self.log_std)]]
-        self._log_std_grad = grads[index[id(self.log_std)]]
-
-    @property
-    def grads(self) -> np.ndarray:
-        """The flat gradient vector, laid out like the parameters (:meth:`backward_pass` writes it)."""
-        return self.flat.grads
-
-    def forward_pass(self, obs: np.ndarray) -> LayerOutputs:
-        """Both networks on ``(B, obs_dim)`` float32 observations, in numpy."""
-        return LayerOutputs(self.actor_np.forward(obs), self.critic_np.forward(obs))
-
-    def backward_pass(self, forward: LayerOutputs, g_mean: np.ndarray, g_log_std: np.ndarray, g_value: np.ndarray) -> None:
-        """Write the gradient of a loss into :attr:`grads`, from its gradients with respect to
-        the action mean ``(B, A)``, the log-std ``(A,)`` and the values ``(B, V)``."""
-        self.actor_np.backward(forward.actor, g_mean)
-        self.critic_np.backward(forward.critic, g_value)
-        self._log_std_grad[:] = g_log_std
-
-    def entropy(self) -> float:
-        """Entropy of the policy; the std is state-independent, so it is the same for every state."""
-        return gaussian_entropy(self.log_std_np)
+__all__ = ["PPOConfig", "PPO", "Rollout", "bisector"]
 
 
 class _FunctionHooks(MethodHooks):
@@ -209,7 +125,7 @@ class PPO:
         stream per value head; uniqueness is ``nan`` where the env does not measure it (a
         shorthand for hooks without state).
     :param num_values: value heads (reward streams).
-    :param gradient_step: turns a minibatch's loss into gradients (:mod:`agents.gradient_steps`).
+    :param gradient_step: turns a minibatch's loss into gradients (:mod:`agents.learn.gradient_steps`).
     """
 
     def __init__(

@@ -1,9 +1,9 @@
 """How one minibatch's PPO loss becomes the parameters' gradients: the plain step and TNB's.
 
 A gradient step takes the agent, its forward pass on the minibatch
-(:meth:`~agents.ppo.ActorCritic.forward_pass`), the loss's parts (:func:`~agents.ppo_loss.ppo_loss`)
+(:meth:`~agents.learn.ppo.ActorCritic.forward_pass`), the loss's parts (:func:`~agents.learn.ppo_loss.ppo_loss`)
 and the loss settings, and fills the agent's flat gradient vector ``agent.grads``.
-:class:`~agents.ppo.PPO` clips the gradients and steps the optimiser after it.
+:class:`~agents.learn.ppo.PPO` clips the gradients and steps the optimiser after it.
 
 * :func:`ppo_gradient`: the first reward stream's surrogate, every head's value loss.
 * :func:`bisector_gradient`: TNB's two streams; all parameters move along the bisector of
@@ -19,7 +19,7 @@ import numpy as np
 from .ppo_loss import MinibatchLoss, output_gradients
 
 if TYPE_CHECKING:
-    from .ppo import ActorCritic, LayerOutputs
+    from .actor_critic import ActorCritic, LayerOutputs
 
 __all__ = ["LossSettings", "GradientStep", "ppo_gradient", "bisector_gradient", "bisector", "tnb_step"]
 

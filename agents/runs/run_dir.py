@@ -11,7 +11,7 @@
                              :data:`RESUMABLE_CHANGES`: ``out``, so a moved directory resumes,
                              and ``members``, so a population can grow)
 ``auto_threshold.json``      r0 measured for ``--threshold auto``, reused on resume
-``.lock``                    the writer's ``flock`` (:class:`~agents.reproduction.locks.DirectoryLock`)
+``.lock``                    the writer's ``flock`` (:class:`~agents.runs.locks.DirectoryLock`)
 ===========================  ==================================================================
 
 Nothing is created until every setting has been checked (:meth:`RunDirectory.check_settings`
@@ -24,21 +24,30 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Mapping
 
 from ipd_zoo.fileio.atomic import TMP_PREFIX, atomic_write_bytes
 from ipd_zoo.fileio.jsonio import dumps
 
-from .config import PopulationConfig
+__all__ = ["RunDirectory", "RunDirectoryError", "RunWriteError", "RESUMABLE_CHANGES", "write_file", "write_json",
+           "STORE", "METRICS", "SUMMARY", "SETTINGS", "AUTO_THRESHOLD", "CHECKPOINTS", "EVALUATIONS", "TENSORBOARD"]
 
-__all__ = ["RunDirectory", "RunDirectoryError", "RunWriteError", "RESUMABLE_CHANGES", "write_file", "write_json"]
+# The one place the run directory's names are written down: everything else asks RunDirectory.
+STORE = "population"
+METRICS = "metrics.csv"
+SUMMARY = "summary.json"
+SETTINGS = "run_config.json"
+AUTO_THRESHOLD = "auto_threshold.json"
+CHECKPOINTS = "checkpoints"
+EVALUATIONS = "eval"
+TENSORBOARD = "tensorboard"
 
 #: Settings that may change between a run and its resumption without changing the members'
 #: results: ``out`` (the directory may be moved) and ``members`` (a population may grow; member
 #: ``i`` trains the same whatever the total).
 RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "out", "members")
 #: Folders whose interrupted writes (``.tmp-*``) the run's writer removes at start.
-_TMP_FOLDERS = (".", "checkpoints", "eval")
+_TMP_FOLDERS = (".", CHECKPOINTS, EVALUATIONS)
 
 
 class RunDirectoryError(ValueError):
@@ -65,20 +74,23 @@ class RunDirectory:
 
     def __init__(self, path: Path | str):
         self.path = Path(path)
-        self.settings = self.path / "run_config.json"
-        self.store = self.path / "population"
-        self.metrics = self.path / "metrics.csv"
-        self.summary = self.path / "summary.json"
-        self.auto_threshold = self.path / "auto_threshold.json"
+        self.settings = self.path / SETTINGS
+        self.store = self.path / STORE
+        self.metrics = self.path / METRICS
+        self.summary = self.path / SUMMARY
+        self.auto_threshold = self.path / AUTO_THRESHOLD
 
     def checkpoint(self, name: str) -> Path:
-        return self.path / "checkpoints" / f"{name}.pt"
+        """The member's resumable training state."""
+        return self.path / CHECKPOINTS / f"{name}.pt"
 
     def evaluation(self, name: str) -> Path:
-        return self.path / "eval" / f"{name}.npz"
+        """The member's deterministic evaluation (returns and visited states)."""
+        return self.path / EVALUATIONS / f"{name}.npz"
 
     def tensorboard(self, name: str) -> Path:
-        return self.path / "tensorboard" / name
+        """The member's TensorBoard log folder."""
+        return self.path / TENSORBOARD / name
 
     def remove_temporaries(self) -> list[Path]:
         """Delete the ``.tmp-*`` files interrupted writes left behind; call only holding the lock.
@@ -93,18 +105,22 @@ class RunDirectory:
                     removed.append(tmp)
         return removed
 
-    def check_settings(self, config: PopulationConfig) -> None:
+    def check_settings(self, settings: Mapping[str, Any],
+                       read_back: Callable[[Mapping[str, Any]], Mapping[str, Any]] = dict) -> None:
         """Raise ``ValueError`` if the directory holds a run with other settings. Reads only.
 
-        :param config: the settings of the run about to start or resume.
+        :param settings: the settings of the run about to start or resume, as ``run_config.json``
+            records them (``PopulationConfig.to_dict()``).
+        :param read_back: the saved settings as this version reads them (older files completed:
+            ``PopulationConfig.from_saved``).
         """
         if not self.settings.exists():
             return
         try:
-            theirs = PopulationConfig.from_saved(json.loads(self.settings.read_text()))
+            theirs = read_back(json.loads(self.settings.read_text()))
         except (OSError, json.JSONDecodeError) as exc:
             raise RunDirectoryError(f"{self.settings} is corrupt ({exc}); remove it or use another --out") from None
-        mine = _saved_form(config)
+        mine = _saved_form(settings)
         differ = sorted(
             k for k in set(mine) | set(theirs) if k not in RESUMABLE_CHANGES and mine.get(k) != theirs.get(k)
         )
@@ -112,15 +128,15 @@ class RunDirectory:
             detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in differ)
             raise ValueError(f"{self.path} holds a run with other settings ({detail}); use another --out")
 
-    def create(self, config: PopulationConfig) -> None:
+    def create(self, settings: Mapping[str, Any]) -> None:
         """Make the directory and its subfolders and write the settings.
 
-        :param config: the run's settings, written to ``run_config.json``.
+        :param settings: the run's settings (``PopulationConfig.to_dict()``), written to ``run_config.json``.
         """
         self.path.mkdir(parents=True, exist_ok=True)
-        for sub in ("checkpoints", "eval", "tensorboard"):
+        for sub in (CHECKPOINTS, EVALUATIONS, TENSORBOARD):
             (self.path / sub).mkdir(exist_ok=True)
-        write_json(self.settings, config.to_dict())
+        write_json(self.settings, dict(settings))
 
 
 def write_file(path: Path, data: bytes) -> None:
@@ -144,6 +160,6 @@ def write_json(path: Path, value: Any) -> None:
     write_file(path, dumps(value, path.name))
 
 
-def _saved_form(config: PopulationConfig) -> dict[str, Any]:
+def _saved_form(settings: Mapping[str, Any]) -> dict[str, Any]:
     """The settings as they read back from ``run_config.json``."""
-    return json.loads(dumps(config.to_dict()))
+    return json.loads(dumps(dict(settings)))
