@@ -161,3 +161,28 @@ def test_a_recorded_peer_that_changed_is_one_line(grid, tmp_path):
     finally:
         shutil.rmtree(seeded)
         shutil.move(str(backup), seeded)
+
+
+@pytest.mark.slow
+@needs_gl
+def test_the_report_strip_of_older_members_falls_back_and_says_so(grid, tmp_path, monkeypatch):
+    copy = tmp_path / "grid"
+    shutil.copytree(grid / TASK / "ipd", copy / TASK / "ipd", ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
+    for folder in (copy / TASK / "ipd" / "population" / "members").iterdir():  # as an older version froze them
+        record = json.loads((folder / "member.json").read_text())
+        del record["metadata"]["trained_against"]  # the metadata is outside the checksum
+        (folder / "member.json").write_text(json.dumps(record))
+    seen: list[int] = []
+    original = rendering.record_episode
+
+    def spy(policy, task, **kwargs):
+        seen.append(len(kwargs["peers"]))
+        return original(policy, task, **kwargs)
+
+    monkeypatch.setattr(rendering, "record_episode", spy)
+    lines: list[str] = []
+    settings = report.RenderSettings(snapshots=2, width=64, height=48, max_steps=4, strip_every=2)
+    report._strip(load_grid(copy).populations[TASK]["ipd"], tmp_path, settings, lines.append)
+    assert seen == [0, 1]  # the earlier members of the store only: the seeded peers are not known
+    assert f"{TASK}/ipd: member_000, member_001 record no trained_against (frozen by an older version): " \
+           "measured against the earlier members of their store" in lines

@@ -35,6 +35,7 @@ from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..methods import METHODS
 from ..methods.roles import BASELINE
+from ..runs.grid_layout import GRID_FILE, population_directory
 from ..runs.run_dir import RunDirectory
 from ..training.config import PopulationConfig
 from ..training.seeds import population_seed
@@ -68,7 +69,6 @@ PAPER_TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 #: "Cost of the full protocol"), for the estimate printed at start; other tasks count as Hopper.
 STEPS_PER_S = {"Hopper": 3060, "Walker2d": 2620, "HalfCheetah": 4420}
 
-GRID_FILE = "grid.json"
 #: ``per-population``: each population its own run seed (today's rule); ``shared``: every
 #: population at the grid's seed (grids written before the rule).
 SEED_RULES = ("per-population", "shared")
@@ -88,7 +88,7 @@ class Population(NamedTuple):
 
     def directory(self, out: Path | str) -> Path:
         """``out/<task>/<method>`` or ``out/<cell>/<task>/<method>``."""
-        return Path(out, *([self.cell] if self.cell else []), self.task, self.method)
+        return population_directory(out, self.task, self.method, self.cell)
 
 
 def _number_text(value: Any) -> str:
@@ -271,7 +271,7 @@ class Grid:
 
     def seed_store(self, task: str, out: Path | str) -> Path:
         """The store of the task's plain-PPO population, the seed of the others' peers."""
-        return RunDirectory(Path(out) / task / BASELINE).store
+        return RunDirectory(population_directory(out, task, BASELINE)).store
 
     def depends_on_baseline(self, method: str) -> bool:
         """Whether the population of ``method`` must wait for its task's PPO population."""

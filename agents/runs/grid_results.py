@@ -21,6 +21,7 @@ import numpy as np
 
 from ..methods import METHODS
 from ..methods.roles import BASELINE
+from .grid_layout import GRID_FILE
 from .run_dir import SETTINGS, SUMMARY, RunDirectory
 
 __all__ = ["GridResultsError", "PopulationRuns", "GridResults", "load_grid", "BASELINE", "finite"]
@@ -203,7 +204,7 @@ def load_grid(run_dir: Path | str) -> GridResults:
         raise GridResultsError(f"{root} is one population's run directory; pass the grid directory {root.parent.parent}")
     if any(_is_run(sub) for sub in root.iterdir()):
         raise GridResultsError(f"{root} holds population runs directly; pass the grid directory above it ({root.parent})")
-    spec_path = root / "grid.json"
+    spec_path = root / GRID_FILE
     spec = _read_json(spec_path) if spec_path.is_file() else None
     populations: dict[str, dict[str, PopulationRuns]] = {}
     skipped: list[str] = []
