@@ -21,7 +21,7 @@ bash scripts/setup.sh
 
 echo
 echo "filming the members (one deterministic episode each, off-screen)..."
-if .venv/bin/python scripts/watch.py "$OUT/population" --peers earlier --every 4 --out "$OUT/watch" \
+if .venv/bin/python scripts/watch.py "$OUT/population" --every 4 --out "$OUT/watch" \
         > "$OUT/watch.log" 2>&1; then
     sed 's/^/  /' "$OUT/watch.log"
     echo "gaits: $OUT/watch/motion_strip.png (a video per member beside it)"
