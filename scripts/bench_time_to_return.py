@@ -66,7 +66,8 @@ from typing import Any, Callable, Mapping, Sequence
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
 
-from agents.arguments import argparse_type, field_default, positive_int  # noqa: E402  (light: loads no torch)
+from agents.apps.arguments import argparse_type, positive_int  # noqa: E402  (light: loads no torch)
+from agents.learn.settings import field_default  # noqa: E402
 
 PROG = "bench_time_to_return"
 LEARNERS = ("ours", "sb3", "cleanrl")
@@ -442,8 +443,8 @@ def load_runs(path: Path) -> list[dict[str, Any]]:
 
 def write_runs(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
     """Atomically, one run per line (its curve included), so the file stays small and diffable."""
-    from ipd_zoo.store.atomic import atomic_write_bytes
-    from ipd_zoo.store.jsonio import to_jsonable
+    from ipd_zoo.fileio.atomic import atomic_write_bytes
+    from ipd_zoo.fileio.jsonio import to_jsonable
 
     head = {"benchmark": PROG, "iteration_steps": ITERATION_STEPS,
             "doc": "scripts/bench_time_to_return.py's docstring defines every field"}

@@ -5,7 +5,7 @@ One record per member of the grid, task by task, in the order of
 which is also the row and column order of the task's distance matrices. A record holds both
 forms of every figure:
 
-* ``final_training_return`` (the paper's Table 1 return: :func:`~agents.reporting.measures.final_training_performance`)
+* ``final_training_return`` (the paper's Table 1 return: :func:`~agents.evaluation.measures.final_training_performance`)
   and ``eval_return`` (deterministic evaluation of the kept checkpoint, from ``summary.json``);
 * ``success_project`` (the project's rule) and ``success_official`` (the official scripts');
 * ``action_uniqueness_min`` / ``_mean`` (``summary.json``: ``D^rho`` to the other members of
@@ -13,7 +13,9 @@ forms of every figure:
   task's PPO-standardised state space, to the same members);
 * early-termination ratios: over all training episodes, the would-be ratio WSR and TNB measure
   (when ``metrics.csv`` logs it), and over the episodes behind the kept checkpoint's score;
-* the gait descriptors (:mod:`agents.reporting.gait`).
+* each method's own columns of ``metrics.csv`` at the member's last iteration (:data:`METHOD_FIELDS`:
+  Lagrangian IPD's multiplier), empty for other methods;
+* the gait descriptors (:mod:`agents.evaluation.gait`).
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..methods import METHODS
 from .behaviour import TaskBehaviour
-from .grid_runs import Grid, finite
-from .measures import (
+from ..runs.grid_results import GridResults, finite
+from ..evaluation.measures import (
     final_training_performance,
+    final_value,
     last_iteration,
     official_success,
     success_rate,
@@ -37,7 +41,11 @@ from .measures import (
 )
 from .table1 import WINDOW
 
-__all__ = ["MEMBER_FIELDS", "member_records", "members_csv", "distances_npz"]
+__all__ = ["MEMBER_FIELDS", "METHOD_FIELDS", "member_records", "members_csv", "distances_npz"]
+
+#: Every method's own ``metrics.csv`` columns (Lagrangian IPD: ``lagrange_multiplier``), as of the
+#: member's last iteration; empty for the members of other methods.
+METHOD_FIELDS = tuple(dict.fromkeys(column for method in METHODS.values() for column in method.metrics))
 
 #: The fixed columns of ``members.csv``; the descriptor columns follow them.
 MEMBER_FIELDS = (
@@ -47,6 +55,7 @@ MEMBER_FIELDS = (
     "action_uniqueness_min", "action_uniqueness_mean", "state_uniqueness_min", "state_uniqueness_mean",
     "state_noise_floor",
     "early_ratio_training", "early_ratio_would_be", "early_ratio_selection",
+    *METHOD_FIELDS,
 )
 
 
@@ -54,7 +63,7 @@ def _number(x: Any) -> float | None:
     return float(x) if finite(x) else None
 
 
-def _successes(grid: Grid, task: str) -> dict[str, tuple[list[bool] | None, list[bool] | None]]:
+def _successes(grid: GridResults, task: str) -> dict[str, tuple[list[bool] | None, list[bool] | None]]:
     """Per method: each member's success by the project's rule and by the official one (None: no PPO)."""
     baseline = grid.baseline(task)
     out: dict[str, tuple[list[bool] | None, list[bool] | None]] = {}
@@ -76,7 +85,7 @@ def _successes(grid: Grid, task: str) -> dict[str, tuple[list[bool] | None, list
     return out
 
 
-def member_records(grid: Grid, behaviours: Sequence[TaskBehaviour]) -> list[dict[str, Any]]:
+def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour]) -> list[dict[str, Any]]:
     """One record per member (see the module's text), task by task in behaviour order.
 
     :param grid: the grid.
@@ -111,6 +120,8 @@ def member_records(grid: Grid, behaviours: Sequence[TaskBehaviour]) -> list[dict
                 "early_ratio_would_be": _number(training_early_ratio_would_be(metrics)),
                 "early_ratio_selection": _number(member.get("early_ratio")),
             }
+            own = METHODS[method].metrics if method in METHODS else ()
+            record.update({column: final_value(metrics, column) if column in own else None for column in METHOD_FIELDS})
             record.update(b.descriptors[row] or {})
             records.append(record)
     return records

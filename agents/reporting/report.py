@@ -2,7 +2,7 @@
 
     ipd-report runs/repro --out runs/repro/report
 
-reads ``RUN_DIR/<task>/<method>/`` (see :mod:`agents.reporting.grid_runs`) and writes
+reads ``RUN_DIR/<task>/<method>/`` (see :mod:`agents.runs.grid_results`) and writes
 ``report.md``, ``table1.csv``, ``members.csv``, ``comparisons.csv``,
 ``distances_<task>.npz`` and PNG figures to the report folder:
 
@@ -33,25 +33,22 @@ Bad input is one line on stderr and exit status 2.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from ipd_zoo.store.atomic import atomic_write_bytes
+from ipd_zoo.fileio.atomic import atomic_write_bytes
 
-from ..arguments import positive_int
-from ..extras import require
 from ..methods import METHODS
-from .command import OneLineParser, fail, guarded
 from .behaviour import GAIT_EPISODES, MAX_POOLED_STATES, TaskBehaviour, pooled_uniqueness, task_behaviour
-from .evaluation import evaluation_seed
-from .grid_runs import BASELINE, Grid, GridError, PopulationRuns, load_grid
-from .measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
+from ..evaluation.rollouts import evaluation_seed
+from ..runs.grid_results import BASELINE, GridResults, GridResultsError, PopulationRuns, load_grid
+from ..runs.run_dir import RunDirectory
+from ..evaluation.measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
 from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
-from .outputs import OutputError, check_output_folder
+from ..runs.member_record import TRAINED_AGAINST, PeerRecordError, recorded_constraint, recorded_peers
 from .table1 import (
     WINDOW,
     TableRow,
@@ -63,10 +60,10 @@ from .table1 import (
 )
 from .verdicts import Comparison, comparisons, comparisons_csv, descriptor_table, interval_table, verdict_paragraphs
 
-__all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "build_parser", "main", "MAX_POOLED_STATES"]
+__all__ = ["RenderSettings", "pooled_uniqueness", "write_report", "MAX_POOLED_STATES"]
 
 # ---------------------------------------------------------------------------------------- figures
-def _fig3(grid: Grid, rows: Sequence[TableRow], found: Sequence[Comparison], out: Path) -> Path:
+def _fig3(grid: GridResults, rows: Sequence[TableRow], found: Sequence[Comparison], out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     points = {t: {} for t in grid.tasks}
     for r in rows:
@@ -90,7 +87,7 @@ def _fig3(grid: Grid, rows: Sequence[TableRow], found: Sequence[Comparison], out
                                         intervals=intervals)
 
 
-def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
+def _fig5(grid: GridResults, rows: Sequence[TableRow], out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     returns = {t: {} for t in grid.tasks}
     for r in rows:
@@ -98,7 +95,7 @@ def _fig5(grid: Grid, rows: Sequence[TableRow], out: Path) -> Path:
     return figures.return_boxes(returns, out / "fig5_return_boxes.png")
 
 
-def _curves(grid: Grid, task: str, out: Path) -> Path:
+def _curves(grid: GridResults, task: str, out: Path) -> Path:
     from . import figures  # matplotlib: only when a report is drawn (--help needs none)
     panels = {}
     for method, pop in grid.populations[task].items():
@@ -109,7 +106,7 @@ def _curves(grid: Grid, task: str, out: Path) -> Path:
                 label=f"m{m['index']}",
                 steps=np.array([float(r["global_step"]) for r in rows]),
                 returns=rolling_mean([r["episode_return_mean"] for r in rows], WINDOW),
-                # WSR and TNB end no episode: their would-be ratio, where logged, is the one to see
+                # a method that only measures the constraint ends no episode: its would-be ratio is the one to see
                 early_ratio=rolling_mean([r.get(early_column(rows)) for r in rows], WINDOW),
             ))
         panels[f"{task} / {method.upper()}"] = curves
@@ -184,34 +181,40 @@ class RenderSettings:
     strip_every: int = 10
 
 
-#: Constraint settings recorded in a member's metadata that the rendered episode reuses.
-_SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
-
-
 def _strip(pop: PopulationRuns, out: Path, settings: RenderSettings, log) -> tuple[Path, list[Path]]:
     """One episode per member (its first evaluation episode), a motion strip of them, videos if asked."""
     from . import figures
     from .rendering import motion_strip, record_episode, write_video
 
-    members = pop.store_members()
+    store = pop.store()
+    members = pop.store_members(store)
     has_peers = METHODS[pop.method].has_peers
-    episodes, videos = [], []
+    episodes, videos, derived = [], [], []
     for member in members:
-        # Against the earlier members, as in training: the strip marks where the constraint would fire.
-        peers = [m.policy for m in members if m.index < member.index] if has_peers else []
-        spec = member.metadata.get("constraint_spec") or {}
+        # Against the peers it trained with (seeded ones included): the strip marks where its
+        # constraint would have fired. Members frozen before that record: the earlier members.
+        try:
+            peers = recorded_peers(member, store) if has_peers else []
+        except PeerRecordError as exc:
+            raise GridResultsError(str(exc)) from None
+        if peers is None:
+            derived.append(member.name)
+            peers = [m.policy for m in members if m.index < member.index]
         episode = record_episode(
             member.policy, pop.task, seed=evaluation_seed(member.metadata.get("seed", member.index)),
             max_steps=settings.max_steps, width=settings.width, height=settings.height,
             every=1 if settings.videos else settings.strip_every, peers=peers,
             threshold=pop.summary.get("threshold") if peers else None,
-            constraint={k: spec[k] for k in _SPEC_KEYS if k in spec} if peers else None,
+            constraint=recorded_constraint(member) if peers else None,
         )
         episodes.append(episode)
         if settings.videos:
             videos.append(write_video(episode.frames, out / "videos" / pop.task / pop.method /
                                       f"{member.name}.{settings.video_format}", fps=episode.fps))
         log(f"rendered {pop.label} {member.name}: return {episode.episode_return:.0f}, {episode.length} steps")
+    if derived:
+        log(f"{pop.label}: {', '.join(derived)} record no {TRAINED_AGAINST} (frozen by an older version): "
+            "measured against the earlier members of their store")
     strip = motion_strip(episodes, out / f"motion_{pop.task}_{pop.method}.png",
                          labels=[f"m{m.index}" for m in members], snapshots=settings.snapshots, max_width=2000,
                          title=f"{pop.task}, {pop.method.upper()}: one episode per member")
@@ -235,7 +238,7 @@ def _definitions() -> list[str]:
         "point, the mean final rolling training return of the task's PPO members. **Success, official rule**: its "
         f"last iteration's training return beats the mean over PPO members of their final training return (last "
         f"{FINAL_EPISODES} episodes) and that iteration's early-termination ratio is below {OFFICIAL_EARLY_LIMIT:g} "
-        "(WSR's and TNB's would-be ratio where metrics.csv logs it).",
+        "(the would-be ratio of the methods that only measure the constraint, where metrics.csv logs it).",
         "- Cells are the mean over members with a percentile-bootstrap 95 % interval over members "
         "(10,000 resamples, seed 0); a method's uniqueness cell is the ratio to PPO's with its interval, both "
         "populations resampled. Table 1's ± is the population std over members (ddof 0), not an interval.",
@@ -264,7 +267,7 @@ def write_report(
     :param gait_episodes: episodes per member for gait descriptors that ``summary.json`` lacks (0: none).
     :param log: where progress lines go.
     :returns: the path of ``report.md``.
-    :raises GridError: the run directory cannot be reported on.
+    :raises GridResultsError: the run directory cannot be reported on.
     :raises agents.reporting.rendering.RenderError: rendering was asked for and cannot work here.
     """
     grid = load_grid(run_dir)
@@ -336,7 +339,7 @@ def write_report(
         from .rendering import MIN_TRAVEL
 
         for pop in grid.all():
-            if not (pop.path / "population").exists():  # a grid copied without its stores
+            if not RunDirectory(pop.path).store.exists():  # a grid copied without its stores
                 md += [f"{pop.label}: no motion strip (no population store: population/ was not kept).", ""]
                 continue
             strip, videos = _strip(pop, out, render, log)
@@ -355,71 +358,3 @@ def write_report(
 
 
 # ---------------------------------------------------------------------------------------- command line
-PROG = "ipd-report"
-
-
-def _fail(message: str) -> NoReturn:
-    fail(PROG, message)
-
-
-def _non_negative_int(text: str) -> int:
-    """An ``argparse`` type: an integer of at least 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``ipd-report`` argument parser (every flag documented)."""
-    p = OneLineParser(
-        prog=PROG,
-        description="Write the report of a grid of population runs (RUN_DIR/<task>/<method>/): Table 1, "
-        "the paper's figures, motion strips and what the numbers show.",
-    )
-    p.add_argument("run_dir", type=Path, help="grid directory, RUN_DIR/<task>/<method>/ (as ipd-reproduce writes)")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/report)")
-    p.add_argument("--no-render", action="store_true", help="skip the motion strips (no off-screen rendering)")
-    p.add_argument("--videos", action="store_true", help="also write a video of each member's episode")
-    p.add_argument("--video-format", choices=("mp4", "gif"), default="mp4", help="format of --videos (default: mp4)")
-    p.add_argument("--snapshots", type=positive_int, default=8, help="most snapshots per member in a motion strip (default: 8)")
-    p.add_argument("--max-steps", type=positive_int, default=None,
-                   help="stop each rendered episode after this many steps (default: the task's time limit)")
-    p.add_argument("--gait-episodes", type=_non_negative_int, default=GAIT_EPISODES,
-                   help="episodes per member for gait descriptors that summary.json lacks; 0 skips them "
-                   f"(default: {GAIT_EPISODES})")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """Run ``ipd-report``; exits with status 2 and a one-line message on bad input.
-
-    :param argv: the arguments (default: ``sys.argv[1:]``).
-    """
-    args = build_parser().parse_args(argv)
-    if args.no_render and args.videos:
-        _fail("--videos needs rendering: drop --no-render")
-    render = None if args.no_render else RenderSettings(
-        snapshots=args.snapshots, max_steps=args.max_steps, videos=args.videos, video_format=args.video_format)
-    require(PROG, "report", "matplotlib")
-    if args.videos and args.video_format == "mp4":
-        require(PROG, "render", "imageio_ffmpeg")
-    out = args.out if args.out is not None else args.run_dir / "report"
-    try:  # before the grid is read and drawn: a wrong --out fails at once
-        check_output_folder(out, "--out" if args.out is not None else "report folder")
-    except OutputError as exc:
-        _fail(str(exc))
-    from .rendering import RenderError
-
-    with guarded(PROG):
-        try:
-            write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
-        except (GridError, RenderError) as exc:
-            _fail(str(exc))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,7 @@
 """Table 1 of a grid report: each population's figures against its task's plain-PPO baseline,
 the settings they were trained with, and what the numbers show, as Markdown and CSV.
 
-The measures themselves are :mod:`agents.reporting.measures`; this module picks them per
+The measures themselves are :mod:`agents.evaluation.measures`; this module picks them per
 population (:class:`TableRow`) and words them, never assuming a conclusion.
 """
 
@@ -14,8 +14,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .grid_runs import BASELINE, Grid, PopulationRuns, finite
-from .measures import relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
+from ..runs.grid_results import BASELINE, GridResults, PopulationRuns, finite
+from ..methods import METHODS
+from ..evaluation.measures import final_value, relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
+from ..methods.roles import enforces, measures_only, method_names, novelty_term
 
 __all__ = [
     "WINDOW",
@@ -25,6 +27,7 @@ __all__ = [
     "selection_rule",
     "novelty_offset",
     "settings_lines",
+    "method_state_lines",
     "table_notes",
     "table_markdown",
     "table_csv",
@@ -152,10 +155,10 @@ def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> Tab
     return row
 
 
-def table_rows(grid: Grid) -> list[TableRow]:
+def table_rows(grid: GridResults) -> list[TableRow]:
     """Table 1, a row per population, task by task (methods in :data:`agents.METHODS` order).
 
-    :param grid: from :func:`~agents.reporting.grid_runs.load_grid`.
+    :param grid: from :func:`~agents.runs.grid_results.load_grid`.
     """
     return [_population_row(pop, grid.baseline(pop.task)) for pop in grid.all()]
 
@@ -171,7 +174,24 @@ def _return_cell(row: TableRow) -> str:
     return f"{row.return_mean:.1f} ± {row.return_std:.1f}"
 
 
-def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def method_state_lines(pop: PopulationRuns) -> list[str]:
+    """A line per column of the method's own ``metrics.csv`` columns (Lagrangian IPD: its multiplier):
+    each member's value at its last iteration and their mean.
+
+    :param pop: the population.
+    """
+    entry = METHODS.get(pop.method)
+    lines = []
+    for column in entry.metrics if entry is not None else ():
+        values = [(m["index"], final_value(pop.member_rows(m["index"]), column)) for m in pop.members]
+        known = [v for _, v in values if v is not None]
+        cells = ", ".join(f"m{i} {_fmt(v)}" for i, v in values)
+        mean = f" (mean {np.mean(known):.3g})" if known else ""
+        lines.append(f"  - {pop.method.upper()}: `{column}` at the end of training: {cells}{mean}")
+    return lines
+
+
+def settings_lines(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """The header: budgets, thresholds and the checkpoint selection rule, from the runs' settings."""
     lines = []
     for task in grid.tasks:
@@ -190,11 +210,15 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
             budget += " environment steps per member"
         bars = {r.success_bar for r in mine if r.success_bar is not None}
         bar = f"; success bar (PPO's mean final training return) {bars.pop():.1f}" if len(bars) == 1 else ""
-        shaped = [p for m, p in grid.populations[task].items() if m in ("wsr", "tnb")]
+        shaped = [p for m, p in grid.populations[task].items() if novelty_term(m)]
         offsets = "; novelty term U − offset with offset " + ", ".join(
             f"{p.method.upper()} {novelty_offset(p)}" for p in shaped) if shaped else ""
-        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} (IPD's constraint; measured only by WSR and "
-                     f"TNB){offsets}{bar}")
+        enforcing = [m for m in grid.populations[task] if enforces(m)]
+        measuring = [m for m in grid.populations[task] if measures_only(m)]
+        whose = f"{method_names(enforcing)}'s constraint" if enforcing else "the constraint"
+        measured = f"; measured only by {method_names(measuring)}" if measuring else ""
+        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} ({whose}{measured}){offsets}{bar}")
+        lines += [line for pop in grid.populations[task].values() for line in method_state_lines(pop)]
     rules = sorted({r.select for r in rows if r.select})
     explained = "; ".join(f"{k.split(' ')[0]}: {_SELECTION_RULES.get(k.split(' ')[0], k)}" for k in
                           dict.fromkeys(sorted(rules, key=lambda k: k.split(' ')[0])))
@@ -206,18 +230,18 @@ def settings_lines(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
                  f"population std, ddof 0: the members' spread, not an interval; intervals are below). "
                  f"Success: a member's {WINDOW}-iteration rolling training return reaches the PPO population's "
                  f"mean final training return. Relative uniqueness: the population's mean pairwise uniqueness "
-                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint (WSR and TNB: that it "
-                 f"would have ended, where metrics.csv logs it), mean over members.")
+                 f"over PPO's. Early ratio: fraction of training episodes ended by the constraint (methods that only "
+                 f"measure it: that it would have ended, where metrics.csv logs it), mean over members.")
     if grid.spec:
         shown = {k: v for k, v in grid.spec.items() if isinstance(v, (str, int, float, bool)) or (
             isinstance(v, list) and len(v) <= 6 and all(isinstance(x, (str, int, float)) for x in v))}
         if shown:
             text = {k: ", ".join(map(str, v)) if isinstance(v, list) else str(v) for k, v in shown.items()}
-            lines.append("- Grid (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
+            lines.append("- GridResults (grid.json): " + "; ".join(f"{k} {v}" for k, v in text.items()) + ".")
     return lines
 
 
-def _fallbacks(grid: Grid) -> list[str]:
+def _fallbacks(grid: GridResults) -> list[str]:
     """A note for each population where ``best`` kept the last policy (no scoring window filled)."""
     notes = []
     for pop in grid.all():
@@ -229,7 +253,7 @@ def _fallbacks(grid: Grid) -> list[str]:
     return notes
 
 
-def table_notes(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def table_notes(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """The notes under the table: cells left empty and why, unfinished or incomplete populations,
     members whose checkpoint rule fell back to the last policy.
 
@@ -240,7 +264,7 @@ def table_notes(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
     return list(dict.fromkeys(notes))
 
 
-def _missing_members(grid: Grid, rows: Sequence[TableRow]) -> list[str]:
+def _missing_members(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
     """A note for each population with fewer members than ``grid.json`` asks for (a run in progress)."""
     wanted = (grid.spec or {}).get("members")
     if not finite(wanted):

@@ -8,7 +8,7 @@ task's default) or ``"auto"``, and ``enforce`` is not a setting: the method deci
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, Field, asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -16,8 +16,10 @@ import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
+from ..learn.settings import field_default
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
-from ..ppo_config import PPOConfig, check_ppo_settings
+from ..learn.ppo_config import PPOConfig, check_ppo_settings
+from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
 
 __all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "RUN_PPO_FLAGS", "parse_hidden", "parse_threshold",
@@ -273,7 +275,7 @@ class PopulationConfig:
                     raise ValueError(f"--out {self.out!r}: {path} is a file, not a directory")
                 break
         if self.peers_from and not (Path(self.peers_from) / "manifest.json").exists():
-            inner = Path(self.peers_from) / "population"
+            inner = RunDirectory(self.peers_from).store
             hint = (f"did you mean {inner} (the run's store)?" if (inner / "manifest.json").exists()
                     else "point it at a run's population/ folder, or run without --peers-from")
             raise ValueError(f"--peers-from {self.peers_from!r} is not a population store (no manifest.json); {hint}")
@@ -302,7 +304,7 @@ class PopulationConfig:
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "threshold_seed"):
-                data[f.name] = _default(f)
+                data[f.name] = field_default(f)
         return data
 
 
@@ -321,10 +323,6 @@ def _check_task(env_id: str) -> None:
         task.close()
     if not isinstance(space, gym.spaces.Box):
         raise ValueError(f"--env {env_id} has {space} actions; training needs a task with Box (continuous) actions")
-
-
-def _default(f: Field) -> Any:
-    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def _flag(name: str) -> str:

@@ -2,7 +2,7 @@
 
 Member ``i`` trains against the frozen members ``0..i-1`` (plus any seeded peers) when its
 method has peers, is frozen into the population store, and becomes a peer for member ``i+1``.
-The run directory's layout is in :mod:`agents.training.run_dir`.
+The run directory's layout is in :mod:`agents.runs.run_dir`.
 
 Resume: kill the run at any moment and start it again with the same settings. Finished
 members are kept, the member in progress continues from its last checkpoint, and
@@ -11,7 +11,7 @@ not bit-identical to an uninterrupted one. A Ctrl-C (``KeyboardInterrupt``) firs
 member's state as of its last finished iteration, so only the iteration in progress is lost;
 :meth:`PopulationRun.kept` says what the directory then holds.
 
-One writer per run directory: the run holds a :class:`~agents.reproduction.locks.DirectoryLock`
+One writer per run directory: the run holds a :class:`~agents.runs.locks.DirectoryLock`
 on it from before its first write until :meth:`PopulationRun.run` returns (or
 :meth:`PopulationRun.close`); a second run on the same directory gets :class:`LockedError`.
 """
@@ -24,28 +24,28 @@ import math
 import time
 import weakref
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
 from ipd_zoo.store.population import Member, Population
+from ipd_zoo.versions import installed_versions
 
-from ..ppo import PPO
-from ..reporting.evaluation import evaluate_policy, evaluation_seed
-from ..reporting.summary import summarise
-from .checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
+from ..learn.ppo import PPO
+from ..evaluation.rollouts import evaluate_policy, evaluation_seed
+from ..evaluation.summary import summarise
+from ..runs.member_record import TRAINED_AGAINST, peer_entries
+from ..runs.checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
                           save_evaluation)
 from .config import PopulationConfig
-from .metrics_log import MetricsLog
-from .progress import progress_bar
-from .run_dir import RunDirectory, RunDirectoryError, write_file, write_json
+from ..runs.metrics_log import MetricsLog
+from .progress_bar import progress_bar
+from ..runs.locks import DirectoryLock
+from ..runs.run_dir import RunDirectory, RunDirectoryError, write_file, write_json
 from .seeds import member_seed
 from .selection import BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, cache_matches, default_threshold, store_checksum
-
-if TYPE_CHECKING:
-    from ..reproduction.locks import DirectoryLock
 
 __all__ = ["PopulationRun", "train_population", "member_seed"]
 
@@ -61,7 +61,7 @@ class PopulationRun:
     :param log: where progress lines go.
     :param lock: the directory's lock, already held by the caller (``ipd-reproduce``'s task);
         ``None``: the run takes it itself.
-    :raises ~agents.reproduction.locks.LockedError: another process writes the directory.
+    :raises ~agents.runs.locks.LockedError: another process writes the directory.
     """
 
     def __init__(self, config: PopulationConfig, log: Callable[[str], None] = print,
@@ -70,26 +70,24 @@ class PopulationRun:
         self.log = log
         self.method = config.method_spec
         self.dir = RunDirectory(config.out)
-        self.seed_peers = self._seed_peers()
+        self.seed_peers, self._seed_record = self._seed_peers()
         self._check_vote_rule()
         #: what an interruption leaves of the member in training: (name, iteration kept, of total)
         self.in_progress: tuple[str, int, int] | None = None
         # Checked what can be checked without the directory; now one writer only.
-        from ..reproduction.locks import DirectoryLock  # here: agents.reproduction imports this module
-
         self._owns_lock = lock is None
         self._lock = lock or DirectoryLock(self.dir.path, what="run directory")
         if self._owns_lock:
             self._lock.acquire()
             weakref.finalize(self, self._lock.release)  # a run dropped unfinished frees its directory
         try:
-            self.dir.check_settings(config)
+            self.dir.check_settings(config.to_dict(), PopulationConfig.from_saved)
             self._check_members()
             # Checked: from here on the run directory is written.
             for tmp in self.dir.remove_temporaries():
                 self.log(f"removed {tmp.relative_to(self.dir.path)}, left by an interrupted write")
             self._note_growth()
-            self.dir.create(config)
+            self.dir.create(config.to_dict())
             self.store = Population(self.dir.store, task=config.env, create=True)
             self.threshold = self._resolve_threshold()
             self.metrics = MetricsLog(self.dir.metrics)
@@ -104,16 +102,18 @@ class PopulationRun:
             self._lock.release()
 
     # ------------------------------------------------------------------ checks and set-up
-    def _seed_peers(self) -> list[FrozenMLP]:
+    def _seed_peers(self) -> tuple[list[FrozenMLP], list[dict[str, str]]]:
+        """The ``--peers-from`` peers and their ``trained_against`` entries."""
         cfg = self.cfg
         if not cfg.peers_from:
-            return []
+            return [], []
         source = Population(cfg.peers_from, create=False)
         if source.task is not None and source.task != cfg.env:
             raise ValueError(f"--peers-from {cfg.peers_from!r} holds a population of {source.task}, not {cfg.env}")
         if cfg.threshold == "auto" and len(source) < 2 and not self.dir.auto_threshold.exists():
             raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}, found {len(source)}")
-        return source.peers()
+        promoted = [m.name for m in source.members() if m.promoted]
+        return source.peers(), peer_entries(source, promoted, cfg.peers_from)
 
     def _check_vote_rule(self) -> None:
         """An integer vote rule k needs k peers for every member that has peers."""
@@ -167,7 +167,7 @@ class PopulationRun:
             return float(cached["threshold"])
         checksum = store_checksum(cfg.peers_from)
         seed = cfg.seed if cfg.threshold_seed is None else cfg.threshold_seed
-        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed)
+        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed, metric=cfg.metric)
         write_json(
             self.dir.auto_threshold,
             {"threshold": value, "peers_from": cfg.peers_from, "peers_checksum": checksum, "quantile": AUTO_QUANTILE},
@@ -194,8 +194,17 @@ class PopulationRun:
         """The seeded peers and the promoted members before ``index`` (none for methods without peers)."""
         if not self.method.has_peers:
             return []
-        earlier = [m.policy for m in self.store.members() if m.index < index and m.promoted]
-        return self.seed_peers + earlier
+        return self.seed_peers + [m.policy for m in self._earlier(index)]
+
+    def trained_against(self, index: int) -> list[dict[str, str]]:
+        """The ``trained_against`` record of member ``index``: one entry per peer of :meth:`peers_for`."""
+        if not self.method.has_peers:
+            return []
+        earlier = [m.name for m in self._earlier(index)]
+        return self._seed_record + peer_entries(self.store, earlier, self.dir.store)
+
+    def _earlier(self, index: int) -> list[Member]:
+        return [m for m in self.store.members() if m.index < index and m.promoted]
 
     def make_envs(self, peers: list[FrozenMLP]) -> SocialInfluenceVectorEnv:
         """The member's training envs: the task's copies, the peers and the run's constraint."""
@@ -358,7 +367,10 @@ class PopulationRun:
             # measured by the envs' pipeline (so under the run's metric).
             "uniqueness_to_peers": uniqueness_to_peers(policy, peers, evaluation.states, spec) if peers else None,
             "num_peers": len(peers),
+            TRAINED_AGAINST: self.trained_against(index),
+            "method_settings": cfg.to_dict()["method_settings"],
             "hidden": list(cfg.hidden),
+            "versions": installed_versions(),
         }
         method_state = ppo.hooks.metadata()
         if method_state:  # the method's own state at the end of training (Lagrangian IPD: its multiplier)
@@ -381,6 +393,7 @@ class PopulationRun:
             visited_states=self._visited_states,
             eval_episodes=cfg.eval_episodes,
             default_seed=self.member_seed,
+            metric=cfg.metric,
         )
 
 
@@ -408,6 +421,6 @@ def train_population(config: PopulationConfig, log: Callable[[str], None] = prin
     :param config: the settings.
     :param log: where progress lines go.
     :param lock: the run directory's lock if the caller holds it (else the run takes it).
-    :raises ~agents.reproduction.locks.LockedError: another process writes ``config.out``.
+    :raises ~agents.runs.locks.LockedError: another process writes ``config.out``.
     """
     return PopulationRun(config, log, lock=lock).run()

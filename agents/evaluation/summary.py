@@ -9,8 +9,9 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from ipd_zoo.store.population import Member, Population
+from ipd_zoo.versions import installed_versions
 
-from .evaluation import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
+from .rollouts import evaluate_policy, evaluation_seed, mean_pairwise_uniqueness, population_uniqueness
 from .state_distance import StateSpace, nearest_and_mean, state_distance_matrix
 
 __all__ = ["summarise", "summary_table", "SUMMARY_GAIT_EPISODES"]
@@ -30,6 +31,7 @@ def summarise(
     eval_episodes: int,
     default_seed: Callable[[int], int],
     gait_episodes: int = SUMMARY_GAIT_EPISODES,
+    metric: str = "l2",
 ) -> dict[str, Any]:
     """The figures written to ``summary.json``.
 
@@ -37,7 +39,7 @@ def summarise(
     Definition 2's form, and ``state_uniqueness_mean``: the RBF-MMD to the other members'
     evaluation states, in the state space standardised by this population; a grid's report
     measures it again in the space of the task's PPO population) and its gait ``descriptors``
-    (:mod:`agents.reporting.gait`; ``None`` for a task without a foot table).
+    (:mod:`agents.evaluation.gait`; ``None`` for a task without a foot table).
 
     :param store: the run's population.
     :param env: the task.
@@ -48,6 +50,7 @@ def summarise(
     :param eval_episodes: episodes of such a new evaluation.
     :param default_seed: the training seed of member ``index`` when its metadata lacks one.
     :param gait_episodes: deterministic episodes behind each member's gait descriptors (0: none).
+    :param metric: the action distance of the uniqueness figures (the run's ``--metric``).
     """
     members = store.members()
     states = []
@@ -57,7 +60,7 @@ def summarise(
             seed = evaluation_seed(m.metadata.get("seed", default_seed(m.index)))
             saved = evaluate_policy(m.policy, env, eval_episodes, seed=seed).states
         states.append(saved)
-    matrix = population_uniqueness([m.policy for m in members], states) if members else np.zeros((0, 0))
+    matrix = population_uniqueness([m.policy for m in members], states, metric) if members else np.zeros((0, 0))
     state = state_distance_matrix(states, StateSpace.fit(states)) if len(members) > 1 else None
     rows = [_member_row(m, i, matrix) for i, m in enumerate(members)]
     for i, (row, m) in enumerate(zip(rows, members)):
@@ -79,6 +82,8 @@ def summarise(
         "state_distance_matrix": state.tolist() if state is not None else None,
         "state_space": "this population" if state is not None else None,
         "config": dict(config),
+        # what computed these figures: a seed repeats a run only on the same physics and numerics
+        "versions": installed_versions(),
     }
 
 

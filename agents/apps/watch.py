@@ -5,9 +5,11 @@
 
 For each member: one deterministic episode rendered off-screen, written as a video
 (``member_NNN.mp4`` or ``.gif``), and one motion strip of all the filmed members
-(``motion_strip.png``). Against ``--peers`` (default: the other members of the store) the
-uniqueness constraint is measured at the store's threshold, and the strip marks where it
-would have ended the episode. For a MuJoCo walker each member's gait descriptors (foot contacts,
+(``motion_strip.png``). Against ``--peers`` (default: the peers each member trained against,
+as its ``trained_against`` record names them, seeded peers included) the uniqueness constraint
+is measured at the store's threshold, and the strip marks where it would have ended the
+episode. A member frozen before that record is measured against the members before it, and a
+line says so. For a MuJoCo walker each member's gait descriptors (foot contacts,
 torso height and pitch, forward velocity, stride frequency) are printed from the same episode
 run once more without rendering, with its state uniqueness (min and mean) when the run's
 ``summary.json`` records it. Errors are one line on stderr and exit status 2.
@@ -21,14 +23,15 @@ from pathlib import Path
 from typing import NoReturn, Sequence
 
 from .arguments import positive_int
+from ..runs.run_dir import RunDirectory
 from .extras import require
-from .reporting.command import OneLineParser, fail, guarded
-from .reporting.outputs import OutputError, check_output_folder
+from .command import OneLineParser, fail, guarded
+from .outputs import OutputError, check_output_folder
 
 __all__ = ["build_parser", "main"]
 
 PROG = "ipd-watch"
-PEER_CHOICES = ("others", "earlier", "none")
+PEER_CHOICES = ("trained", "others", "earlier", "none")
 
 
 def _size(text: str) -> int:
@@ -49,9 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("store", type=Path, help="population store directory (a run's DIR/population)")
     p.add_argument("--member", action="append", default=None,
                    help="member to film, by index or name (repeat for several; default: all)")
-    p.add_argument("--peers", default="others",
-                   help="what each member is measured against: 'others' (the other members), "
-                   "'earlier' (members before it, as in training), 'none', or another store's directory")
+    p.add_argument("--peers", default="trained",
+                   help="what each member is measured against: 'trained' (the peers it trained against, "
+                   "from its record), 'others' (the other members), 'earlier' (members before it), 'none', "
+                   "or another store's directory")
     p.add_argument("--threshold", type=float, default=None,
                    help="r0 of the constraint (default: the threshold the members were trained with, "
                    "else the task's default)")
@@ -111,16 +115,19 @@ def _threshold(args: argparse.Namespace, store) -> float:
     return default_threshold(store.task)
 
 
-#: ConstraintSpec settings a member's recorded ``constraint_spec`` may pass on (r0 is chosen apart).
-_SPEC_KEYS = ("rule", "start_step", "bound", "vote_rule", "metric")
+def _trained_peers(member, store, everyone: list) -> list:
+    """The peers ``member`` trained against, from its record; without one, the members before it."""
+    from ..runs.member_record import TRAINED_AGAINST, PeerRecordError, recorded_peers
 
-
-def _constraint_settings(member) -> dict:
-    """The constraint the member was trained under (rule, tS, b, votes, metric), if recorded."""
-    recorded = member.metadata.get("constraint_spec")
-    if not isinstance(recorded, dict):
-        return {}
-    return {key: recorded[key] for key in _SPEC_KEYS if key in recorded}
+    try:
+        peers = recorded_peers(member, store)
+    except PeerRecordError as exc:
+        _fail(str(exc))
+    if peers is None:
+        print(f"{member.name}: no {TRAINED_AGAINST} record (frozen by an older version): "
+              "measured against the members before it", flush=True)
+        peers = [m.policy for m in everyone if m.index < member.index]
+    return peers
 
 
 def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None:
@@ -134,7 +141,7 @@ def _check_dims(population, task: str, dims: tuple[int, int], what: str) -> None
 
 def _behaviour_line(member, task: str, seed: int, summary: dict) -> str | None:
     """The member's gait descriptors (one deterministic episode) and recorded state uniqueness, or None."""
-    from .reporting.gait import descriptor_names, gait_descriptors
+    from ..evaluation.gait import descriptor_names, gait_descriptors
 
     try:
         descriptor_names(task)
@@ -157,7 +164,7 @@ def _summary(store) -> dict:
     import json
 
     try:
-        found = json.loads((store.path.parent / "summary.json").read_text())
+        found = json.loads(RunDirectory(store.path.parent).summary.read_text())
     except (OSError, ValueError):
         return {}
     return found if isinstance(found, dict) else {}
@@ -177,7 +184,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 def _watch(args: argparse.Namespace) -> None:
     from ipd_zoo import Population, PopulationError
 
-    from .reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
+    from ..runs.member_record import recorded_constraint
+    from ..reporting.rendering import RenderError, check_gl, motion_strip, record_episode, task_dims, write_video
 
     try:
         store = Population(args.store)
@@ -216,6 +224,8 @@ def _watch(args: argparse.Namespace) -> None:
     for member in chosen:
         if external is not None:
             peers = external.peers()
+        elif args.peers == "trained":
+            peers = _trained_peers(member, store, everyone)
         elif args.peers == "others":
             peers = [m.policy for m in everyone if m.name != member.name]
         elif args.peers == "earlier":
@@ -226,7 +236,7 @@ def _watch(args: argparse.Namespace) -> None:
             episode = record_episode(
                 member.policy, store.task, seed=args.seed, max_steps=args.max_steps, width=args.width,
                 height=args.height, every=args.every, peers=peers, threshold=threshold if peers else None,
-                constraint=_constraint_settings(member), shadows=args.shadows,
+                constraint=recorded_constraint(member), shadows=args.shadows,
             )
             video = write_video(episode.frames, out / f"{member.name}.{args.format}", fps=episode.fps)
         except (RenderError, ValueError) as exc:
