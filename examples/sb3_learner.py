@@ -77,7 +77,11 @@ def _train_and_check(args: Args) -> InteropReport:
         f"ipd_zoo/{args.task}",
         n_envs=1,
         seed=args.seed,
-        env_kwargs=dict(peers=peers, threshold=args.threshold, start_step=args.start_step, max_cycles=args.max_cycles),
+        env_kwargs=dict(
+            peers=peers,
+            constraint=ipd_zoo.ConstraintSpec(threshold=args.threshold, start_step=args.start_step),
+            max_cycles=args.max_cycles,
+        ),
     )
     model = PPO("MlpPolicy", vec, n_steps=args.n_steps, batch_size=64, seed=args.seed, verbose=0)
     recorder = MuRecorder(lambda obs: model.predict(obs, deterministic=True)[0])
