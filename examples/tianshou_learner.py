@@ -170,7 +170,10 @@ def _train_and_check(args: Args) -> InteropReport:
     obs_dim, space = probe.obs_dim, probe.action_space("learner")
     probe.close()
     peers = [torch_peer(obs_dim, space.shape[0], seed=1000 * args.seed + j) for j in range(args.num_peers)]
-    env_kwargs = dict(threshold=args.threshold, start_step=args.start_step, max_cycles=args.max_cycles)
+    env_kwargs = dict(
+        constraint=ipd_zoo.ConstraintSpec(threshold=args.threshold, start_step=args.start_step),
+        max_cycles=args.max_cycles,
+    )
 
     learner, actor = _learner_algorithm(obs_dim, space)
 
