@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from agents.training import PopulationConfig
 
 
@@ -24,3 +26,18 @@ def small_population_config(out: Path, **overrides) -> PopulationConfig:
     )
     settings.update(overrides)
     return PopulationConfig(**settings)
+
+
+def gl_works() -> bool:
+    """Whether MuJoCo can draw off-screen here (picks an EGL or OSMesa backend if none is set)."""
+    from agents.reporting import rendering
+
+    try:
+        rendering.check_gl()
+    except rendering.RenderError:
+        return False
+    return True
+
+
+#: Skips a test that films members where there is no off-screen GL (see scripts/setup.sh).
+needs_gl = pytest.mark.skipif(not gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")

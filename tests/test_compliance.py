@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import data_equivalence
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 from ipd_zoo import LEARNER, ConstraintSpec, env, parallel_env
+from helpers import needs_gl
 
 TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 
@@ -130,18 +131,8 @@ def test_whole_episode_determinism(task, threshold, max_steps, peers_for):
 
 
 # ---------------------------------------------------------------------- rendering
-def _gl_works() -> bool:
-    from agents.reporting import rendering  # picks an off-screen MUJOCO_GL backend if none is set
-
-    try:
-        rendering.check_gl()
-    except rendering.RenderError:
-        return False
-    return True
-
-
 @pytest.mark.slow  # ~10 s: five envs, twenty frames
-@pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
+@needs_gl
 def test_pettingzoo_render_test_passes_headless(peers_for, monkeypatch):
     """PettingZoo's render_test asks for render_mode="human" first: with no display the env
     accepts it and opens no window (render() is None), then every advertised mode renders."""

@@ -21,6 +21,7 @@ from ipd_zoo import FrozenMLP, Population
 from ipd_zoo.versions import installed_versions
 
 from cli_helpers import assert_one_line_error
+from helpers import needs_gl
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "Hopper-v5"
@@ -36,15 +37,6 @@ def _train(out: Path, method: str, *extra: str) -> None:
     assert done.returncode == 0, done.stderr[-3000:]
 
 
-def _gl_works() -> bool:
-    try:
-        rendering.check_gl()
-    except rendering.RenderError:
-        return False
-    return True
-
-
-needs_gl = pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ import pytest
 
 from agents.reporting import rendering
 from ipd_zoo import FrozenMLP, Population
+from helpers import needs_gl
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "Hopper-v5"
@@ -30,15 +31,6 @@ def _still() -> FrozenMLP:
     return FrozenMLP((np.zeros((OBS, ACT)),), (np.zeros(ACT),), ("tanh",))
 
 
-def _gl_works() -> bool:
-    try:
-        rendering.check_gl()
-    except rendering.RenderError:
-        return False
-    return True
-
-
-needs_gl = pytest.mark.skipif(not _gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
 
 
 @pytest.fixture
