@@ -1,0 +1,78 @@
+"""Screen a PPO setting on ten fresh Hopper seeds (issue 18): how many land in the hopping mode.
+
+Trains ``--method ppo`` populations of 5 members with ``--seed 2`` and ``--seed 3`` (member seeds
+2000-2004 and 3000-3004, the ten-seed baseline of benchmarks/RESULTS.md 5c), one after the other,
+through the product's own command line, then prints one row per seed: the deterministic
+evaluation return (10 episodes) of the last iteration's policy, and the training return over the
+last 5 iterations. Rerun the same command to resume (each population is resumable).
+
+    python benchmarks/ppo_seed_screen.py --name logstd-0.7 --ppo '{"log_std_init": -0.7}' \\
+        --out /work/runs/screen --timesteps 300000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SEEDS = (2, 3)
+MEMBERS = 5
+
+
+def train(name: str, ppo: str, out: Path, timesteps: int, env: str) -> None:
+    for seed in SEEDS:
+        run_dir = out / f"{name}-s{seed}"
+        if (run_dir / "summary.json").exists():
+            continue
+        command = [sys.executable, "-m", "agents.apps.train", "--env", env, "--method", "ppo",
+                   "--members", str(MEMBERS), "--seed", str(seed), "--timesteps", str(timesteps),
+                   "--select", "last", "--out", str(run_dir), "--no-progress"]
+        if ppo:
+            command += ["--ppo", ppo]
+        print("+", " ".join(command), flush=True)
+        subprocess.run(command, check=True)
+
+
+def late_training_return(metrics_csv: Path, member: int, last: int = 5) -> float:
+    with metrics_csv.open() as f:
+        rows = [r for r in csv.DictReader(f) if int(r["member"]) == member]
+    values = [float(r["episode_return_mean"]) for r in rows[-last:] if r["episode_return_mean"] not in ("", "nan")]
+    return sum(values) / len(values) if values else float("nan")
+
+
+def report(name: str, out: Path, bar: float) -> None:
+    print(f"\n{name}: seed, deterministic eval return (10 episodes), training return (last 5 iterations)")
+    good = total = 0
+    for seed in SEEDS:
+        run_dir = out / f"{name}-s{seed}"
+        summary = json.loads((run_dir / "summary.json").read_text())
+        for member in summary["members"]:
+            late = late_training_return(run_dir / "metrics.csv", member["index"])
+            total += 1
+            good += member["eval_return_mean"] >= bar
+            print(f"  {member['seed']}  {member['eval_return_mean']:8.1f} +- {member['eval_return_std']:6.1f}"
+                  f"   train {late:8.1f}")
+    print(f"  >= {bar:g}: {good} of {total}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--name", required=True, help="label of the setting (run folders are NAME-s2, NAME-s3)")
+    parser.add_argument("--ppo", default="", help="PPO settings as JSON, passed to --ppo ('' = defaults)")
+    parser.add_argument("--out", type=Path, required=True, help="folder of the runs (keep it outside the work tree)")
+    parser.add_argument("--timesteps", type=int, default=300_000)
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--bar", type=float, default=1000.0, help="return a seed must reach to count")
+    parser.add_argument("--report-only", action="store_true", help="print the table of finished runs")
+    args = parser.parse_args()
+    if not args.report_only:
+        train(args.name, args.ppo, args.out, args.timesteps, args.env)
+    report(args.name, args.out, args.bar)
+
+
+if __name__ == "__main__":
+    main()
