@@ -8,20 +8,32 @@ from dataclasses import Field
 from dataclasses import fields as dataclass_fields
 from typing import Any, Callable, Collection
 
-from ..learn.settings import field_default
+from ..learn.settings import field_default, parse_sizes
 
-__all__ = ["positive_int", "json_object", "argparse_type", "add_field_flags", "given_fields"]
+__all__ = ["bounded_int", "positive_int", "non_negative_int", "json_object", "argparse_type", "add_field_flags", "given_fields"]
 
 
-def positive_int(text: str) -> int:
-    """An ``argparse`` type: an integer of at least 1, or a usage error naming what was typed."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def bounded_int(minimum: int) -> Callable[[str], int]:
+    """An ``argparse`` type: an integer of at least ``minimum``, or a usage error naming what was typed."""
+    what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+
+    parse.__name__ = "positive_int" if minimum == 1 else f"int_from_{minimum}"
+    return parse
+
+
+#: An integer of at least 1 (``--members``, ``--snapshots``, ...).
+positive_int = bounded_int(1)
+#: An integer of at least 0.
+non_negative_int = bounded_int(0)
 
 
 def json_object(text: str) -> dict:
@@ -49,16 +61,6 @@ def argparse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
     return convert
 
 
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise ValueError(f"expected comma-separated sizes like 64,64, got {text!r}") from None
-    if not sizes or any(s < 1 for s in sizes):
-        raise ValueError(f"sizes must be positive, got {text!r}")
-    return sizes
-
-
 def _optional_float(text: str) -> float | None:
     if text.lower() == "none":
         return None
@@ -72,7 +74,7 @@ def _optional_float(text: str) -> float | None:
 _PARSERS: dict[str, tuple[Callable[[str], Any], str]] = {
     "int": (int, "N"),
     "float": (float, "X"),
-    "tuple[int, ...]": (_sizes, "SIZES"),
+    "tuple[int, ...]": (parse_sizes, "SIZES"),
     "float | None": (_optional_float, "X|none"),
 }
 

@@ -15,7 +15,7 @@ from typing import NoReturn, Sequence
 from ..reporting.behaviour import GAIT_EPISODES
 from ..reporting.report import RenderSettings, write_report
 from ..runs.grid_results import GridResultsError
-from .arguments import positive_int
+from .arguments import non_negative_int, positive_int
 from .command import OneLineParser, fail, guarded
 from .extras import require
 from .outputs import OutputError, check_output_folder
@@ -27,17 +27,6 @@ PROG = "ipd-report"
 
 def _fail(message: str) -> NoReturn:
     fail(PROG, message)
-
-
-def _non_negative_int(text: str) -> int:
-    """An ``argparse`` type: an integer of at least 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshots", type=positive_int, default=8, help="most snapshots per member in a motion strip (default: 8)")
     p.add_argument("--max-steps", type=positive_int, default=None,
                    help="stop each rendered episode after this many steps (default: the task's time limit)")
-    p.add_argument("--gait-episodes", type=_non_negative_int, default=GAIT_EPISODES,
+    p.add_argument("--gait-episodes", type=non_negative_int, default=GAIT_EPISODES,
                    help="episodes per member for gait descriptors that summary.json lacks; 0 skips them "
                    f"(default: {GAIT_EPISODES})")
     return p

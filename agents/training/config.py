@@ -16,13 +16,13 @@ import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
 
-from ..learn.settings import field_default
+from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
 from ..learn.ppo_config import PPOConfig, check_ppo_settings
 from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
 
-__all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "RUN_PPO_FLAGS", "parse_hidden", "parse_threshold",
+__all__ = ["PopulationConfig", "CONSTRAINT_FIELDS", "RUN_PPO_FLAGS", "parse_threshold",
            "parse_vote_rule"]
 
 _SPEC_FIELDS = {f.name: f for f in fields(ConstraintSpec)}
@@ -56,17 +56,6 @@ def parse_offset(text: str) -> float | str:
         return float(text)
     except ValueError:
         raise ValueError(f"expected a number or 'r0', got {text!r}") from None
-
-
-def parse_hidden(text: str) -> tuple[int, ...]:
-    """Layer sizes typed as ``64,64``."""
-    try:
-        sizes = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise ValueError(f"expected comma-separated sizes like 64,64, got {text!r}") from None
-    if not sizes or any(s < 1 for s in sizes):
-        raise ValueError(f"hidden sizes must be positive, got {text!r}")
-    return sizes
 
 
 def parse_vote_rule(text: str) -> str | int:
@@ -125,7 +114,7 @@ class PopulationConfig:
         show="0",
     )
     hidden: tuple[int, ...] = _setting((64, 64), "actor hidden sizes, e.g. 64,64 or the paper's 32,10",
-                                       parse=parse_hidden, show="64,64", metavar="SIZES")
+                                       parse=parse_sizes, show="64,64", metavar="SIZES")
     num_envs: int = _setting(8, "parallel environments per member")
     num_steps: int = _setting(256, "steps per environment per PPO iteration")
     vectorization: str = _setting("sync", "env copies in one process, or shared over two processes (same results)",
