@@ -3,6 +3,8 @@
 * per-step distance between deterministic actions: L2 (the official code), L1, or any metric
   added with :func:`~ipd_zoo.core.metrics.register_metric` (looked up in that one registry);
 * D_TV between discrete action distributions, ``sum_i |p_i - q_i|``;
+* W2 between diagonal Gaussian policies (``w2``): a policy then also has an ``action_std``
+  (:mod:`~ipd_zoo.core.gaussian`), and precomputed outputs are ``[mean, std]`` rows;
 * the population metric ``D^rho(theta_i, theta_j) = E_{s~rho}[d(theta_i(s), theta_j(s))]``;
 * uniqueness ``U(theta | peers) = min_j D^rho(theta, theta_j)`` and the pairwise matrix.
 
@@ -15,6 +17,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .gaussian import policy_gaussian
 from .metrics import MetricNames, check_metric, get_metric
 
 __all__ = [
@@ -61,11 +64,15 @@ def tv_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-def _actions(policy: Policy | np.ndarray, states: np.ndarray) -> np.ndarray:
-    if isinstance(policy, np.ndarray):  # precomputed actions on ``states``
+def _actions(policy: Policy | np.ndarray, states: np.ndarray, metric: str = "l2", name: str = "the policy") -> np.ndarray:
+    """What ``metric`` compares of ``policy`` on ``states``: its actions, or for a ``"gaussian"``
+    metric its ``[mean, std]`` rows (its output and its ``action_std``)."""
+    if isinstance(policy, np.ndarray):  # precomputed actions (or [mean, std] rows) on ``states``
         if policy.shape[0] != states.shape[0]:
             raise ValueError(f"{policy.shape[0]} precomputed actions for {states.shape[0]} states")
         return policy
+    if get_metric(metric).kind == "gaussian":
+        return policy_gaussian(policy, states, name)
     return np.asarray(policy(states), dtype=np.float64)
 
 
@@ -77,12 +84,15 @@ def population_distance(
 ) -> float:
     """``D^rho(a, b)``: the mean action distance over a batch of states drawn from rho.
 
-    Either policy may be given as the array of its actions on ``states`` already.
+    Either policy may be given as the array of its actions on ``states`` already. With a
+    ``"gaussian"`` metric (``w2``) each policy needs an ``action_std`` (or is given as its
+    ``[mean, std]`` rows).
     """
     states = np.asarray(states, dtype=np.float64)
     if states.ndim != 2 or states.shape[0] == 0:
         raise ValueError(f"states must be a non-empty (N, obs_dim) batch, got shape {states.shape}")
-    return float(action_distance(_actions(policy_a, states), _actions(policy_b, states), metric).mean())
+    a, b = _actions(policy_a, states, metric, "policy_a"), _actions(policy_b, states, metric, "policy_b")
+    return float(action_distance(a, b, metric).mean())
 
 
 def uniqueness(
@@ -95,8 +105,8 @@ def uniqueness(
     if len(peers) == 0:
         return float("inf")
     states = np.asarray(states, dtype=np.float64)
-    mine = _actions(policy, states)
-    theirs = np.stack([_actions(p, states) for p in peers])  # (M, N, A)
+    mine = _actions(policy, states, metric)
+    theirs = np.stack([_actions(p, states, metric, f"peer {j}") for j, p in enumerate(peers)])  # (M, N, A)
     return float(action_distance(theirs, mine, metric).mean(axis=1).min())
 
 
@@ -115,7 +125,7 @@ def uniqueness_matrix(
     """
     n = len(policies)
     if isinstance(states, np.ndarray) and states.ndim == 2:
-        acts = np.stack([_actions(p, states) for p in policies])  # (N, S, A)
+        acts = np.stack([_actions(p, states, metric, f"policy {i}") for i, p in enumerate(policies)])  # (N, S, A)
         out = action_distance(acts[:, None], acts[None, :], metric).mean(axis=-1)
     else:
         if len(states) != n:
@@ -123,7 +133,7 @@ def uniqueness_matrix(
         out = np.zeros((n, n))
         for i, batch in enumerate(states):  # a loop over policies; states stay vectorised
             batch = np.asarray(batch, dtype=np.float64)
-            acts = np.stack([_actions(p, batch) for p in policies])
+            acts = np.stack([_actions(p, batch, metric, f"policy {j}") for j, p in enumerate(policies)])
             out[i] = action_distance(acts, acts[i], metric).mean(axis=1)
     np.fill_diagonal(out, 0.0)
     return out

@@ -3,8 +3,8 @@ line's ``--metric`` look a metric up here by name (docs/mechanics.md, "Adding a 
 
 A metric is a :class:`Metric` record: a batched function ``fn(a, b)`` giving the distances
 between two arrays ``(..., A)`` along their last axis, and what it compares (its ``kind``).
-The built-ins ``l2``, ``l1`` and ``tv`` also carry the step pipeline's fast path; a metric
-added with :func:`register_metric` is computed by its ``fn`` everywhere.
+The built-ins ``l2``, ``l1``, ``tv`` and ``w2`` also carry the step pipeline's fast path; a
+metric added with :func:`register_metric` is computed by its ``fn`` everywhere.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ except ImportError:  # pragma: no cover - numpy < 2 keeps it under numpy.core
         _einsum = np.einsum
 
 __all__ = [
+    "CONSTRAINT_KINDS",
     "KINDS",
     "Metric",
     "MetricNames",
@@ -37,9 +38,13 @@ __all__ = [
 
 #: What a metric compares. ``"action"``: two deterministic actions of a Box task (the
 #: constraint's ``metric`` is one of these); ``"probabilities"``: two action distributions of a
-#: Discrete task (``tv``, which Discrete tasks always use). Metrics that need other inputs (a
-#: learner's states, the action std of Gaussian policies) will be new kinds.
-KINDS = ("action", "probabilities")
+#: Discrete task (``tv``, which Discrete tasks always use); ``"gaussian"``: two diagonal
+#: Gaussian policies on one state, each row ``[mean, std]`` (``(..., 2 A)``, see
+#: :func:`~ipd_zoo.core.gaussian.gaussian_rows`; ``w2``). Metrics that need other inputs (a
+#: learner's states) will be new kinds.
+KINDS = ("action", "probabilities", "gaussian")
+#: The kinds a Box task's constraint (``ConstraintSpec.metric``, ``--metric``) may use.
+CONSTRAINT_KINDS = ("action", "gaussian")
 
 DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: The pipeline's layout: peer actions ``(M, K, A)`` and the learner's ``(K, A)`` -> ``(K, M)``.
@@ -75,6 +80,13 @@ def _l2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("...i,...i->...", diff, diff))
 
 
+def _w2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # W2 between diagonal Gaussians is sqrt(||mu1 - mu2||^2 + ||sigma1 - sigma2||^2): the
+    # Euclidean distance between the [mean, std] rows, so exactly L2 on them (and the
+    # pipeline's L2 path), which keeps every view and evaluation on the same number.
+    return _l2(a, b)
+
+
 def _l1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs(a - b).sum(axis=-1)
 
@@ -98,13 +110,21 @@ _REGISTRY: dict[str, Metric] = {
     "l1": Metric("l1", _l1, "action", _l1_fast),
     # sum |p - q|: the paper's D_TV with the factor 1/2 dropped, computed as L1 on probabilities.
     "tv": Metric("tv", _l1, "probabilities", _l1_fast),
+    # W2 (not W2^2) between the Gaussian policies: with equal stds it is the l2 action distance,
+    # so r0 keeps the action's units (docs/mechanics.md, "Wasserstein-2").
+    "w2": Metric("w2", _w2, "gaussian", _l2_fast),
 }
 _BUILTIN = frozenset(_REGISTRY)
 
 
-def metric_names(kind: str | None = None) -> tuple[str, ...]:
-    """The registered metrics' names, in registration order (only those of ``kind`` if given)."""
-    return tuple(name for name, m in _REGISTRY.items() if kind is None or m.kind == kind)
+def _of_kind(metric: Metric, kind: str | tuple[str, ...] | None) -> bool:
+    return kind is None or metric.kind == kind or (isinstance(kind, tuple) and metric.kind in kind)
+
+
+def metric_names(kind: str | tuple[str, ...] | None = None) -> tuple[str, ...]:
+    """The registered metrics' names, in registration order (only those of ``kind``, one kind or
+    a tuple of kinds, if given)."""
+    return tuple(name for name, m in _REGISTRY.items() if _of_kind(m, kind))
 
 
 class MetricNames(Sequence):
@@ -114,7 +134,7 @@ class MetricNames(Sequence):
     parser is built (or the config validated) is a valid choice.
     """
 
-    def __init__(self, kind: str | None = None):
+    def __init__(self, kind: str | tuple[str, ...] | None = None):
         self.kind = kind
 
     def __getitem__(self, index):  # type: ignore[override]
@@ -133,10 +153,10 @@ class MetricNames(Sequence):
         return repr(metric_names(self.kind))
 
 
-def get_metric(name: str, kind: str | None = None) -> Metric:
+def get_metric(name: str, kind: str | tuple[str, ...] | None = None) -> Metric:
     """The registered metric ``name``.
 
-    :param kind: if given, the metric must be of this kind.
+    :param kind: if given, the metric must be of this kind (or of one of these kinds).
     :raises ValueError: unknown name, or a metric of another kind; the message names the known ones.
     """
     if not isinstance(name, str):
@@ -146,15 +166,16 @@ def get_metric(name: str, kind: str | None = None) -> Metric:
         raise ValueError(
             f"unknown metric {name!r}; expected one of {metric_names(kind)} (add one with ipd_zoo.register_metric)"
         )
-    if kind is not None and metric.kind != kind:
+    if not _of_kind(metric, kind):
+        wanted = " or ".join(_WHAT.get(k, k) for k in ((kind,) if isinstance(kind, str) else kind))
         raise ValueError(
-            f"metric {name!r} compares {_WHAT[metric.kind]}, not {_WHAT.get(kind, kind)}; "
+            f"metric {name!r} compares {_WHAT[metric.kind]}, not {wanted}; "
             f"expected one of {metric_names(kind)}"
         )
     return metric
 
 
-def check_metric(metric: str, kind: str | None = None) -> str:
+def check_metric(metric: str, kind: str | tuple[str, ...] | None = None) -> str:
     """Return ``metric`` if registered (and of ``kind``, if given), else raise ``ValueError`` naming the known ones."""
     return get_metric(metric, kind).name
 
@@ -162,6 +183,7 @@ def check_metric(metric: str, kind: str | None = None) -> str:
 _WHAT = {
     "action": "deterministic actions (Box tasks)",
     "probabilities": "action probabilities (Discrete tasks always use 'tv')",
+    "gaussian": "Gaussian policies as [mean, std] rows (Box tasks)",
 }
 
 
@@ -176,7 +198,8 @@ def register_metric(name: str, fn: DistanceFn, *, kind: str = "action", replace:
     :param name: lower-case letters, digits, ``_``, ``-`` or ``.``, starting with a letter.
     :param fn: ``fn(a, b) -> distances``; ``a`` and ``b`` are float64 arrays of one shape
         ``(..., A)`` and the distances ``(...)`` are taken over the last axis.
-    :param kind: what it compares, one of :data:`KINDS` (``"action"``: deterministic actions).
+    :param kind: what it compares, one of :data:`KINDS` (``"action"``: deterministic actions;
+        ``"gaussian"``: ``[mean, std]`` rows of diagonal Gaussian policies, std > 0).
     :param replace: replace a metric added earlier under ``name`` (never a built-in).
     :return: the registered :class:`Metric`.
     :raises ValueError: a bad or taken name, an unknown kind, or ``fn`` failing the check.
@@ -218,6 +241,8 @@ def _check_function(name: str, fn: DistanceFn, kind: str) -> None:
     a, b = rng.normal(size=(2, 2, 3, 4))
     if kind == "probabilities":  # rows that are distributions
         a, b = np.exp(a) / np.exp(a).sum(-1, keepdims=True), np.exp(b) / np.exp(b).sum(-1, keepdims=True)
+    elif kind == "gaussian":  # [mean, std] rows: the second half positive
+        a, b = (np.concatenate([x[..., :2], np.exp(x[..., 2:])], axis=-1) for x in (a, b))
     try:
         apart = np.asarray(fn(a, b), dtype=np.float64)
         same = np.asarray(fn(a, a.copy()), dtype=np.float64)

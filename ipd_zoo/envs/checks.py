@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.constraint import ConstraintSpec
 
-__all__ = ["as_array", "check_box_action", "check_discrete_action", "check_probabilities", "one_hot", "refuse_unexpected", "resolve_spec"]
+__all__ = ["as_array", "check_box_action", "check_discrete_action", "check_gaussian", "check_probabilities", "one_hot", "refuse_unexpected", "resolve_spec"]
 
 
 def as_array(value: Any, what: str) -> np.ndarray:
@@ -46,6 +46,19 @@ def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarr
     # a ufunc reduction, and unlike a sum they cannot overflow (no warning on huge entries).
     if kind == "f" and np.count_nonzero(np.isfinite(array)) != array.size:
         raise ValueError(f"{what} contains NaN or infinite values: {array}")
+    return array
+
+
+def check_gaussian(rows: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``[mean, std]`` row(s) of ``shape`` (the last axis ``2 A``): numeric, finite, std > 0.
+
+    :param rows: the learner's Gaussian, ``(2 A,)`` or ``(K, 2 A)``.
+    :param what: the name in the message (``"the learner's [mean, std] ..."``).
+    """
+    array = check_box_action(rows, shape, what)
+    std = array[..., shape[-1] // 2 :]
+    if np.count_nonzero(std > 0) != std.size:
+        raise ValueError(f"{what}: the std (the second half) must be > 0, got {std}")
     return array
 
 

@@ -11,6 +11,11 @@ In order of precedence:
 
 The views (:mod:`~ipd_zoo.envs.parallel`, :mod:`~ipd_zoo.envs.vector`) check the executed
 action and call :meth:`LearnerActionSource.compare`; it checks every other candidate itself.
+
+With a metric that compares Gaussian policies (``w2``) the compared action is the learner's
+Gaussian, ``[mean, std]`` (``2 A`` numbers, std > 0), through every one of these channels
+(``paired_action``: ``[executed, mean, std]``, ``3 A``); the executed action, which has no
+std, is never compared, so one of the first three is required.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .checks import check_box_action, check_probabilities, one_hot
+from .checks import check_box_action, check_gaussian, check_probabilities, one_hot
 
 __all__ = ["EXECUTED", "LearnerActionSource"]
 
@@ -43,6 +48,8 @@ class LearnerActionSource:
     :param paired: ``paired_action`` mode: the step's action carries the deterministic one.
     :param executed_as_index: the view passes a Discrete task's executed action as its index,
         one-hot encoded here when it is the one compared.
+    :param gaussian: the metric compares Gaussian policies: ``shape`` is that of ``[mean, std]``
+        (``2 A`` wide) and the std must be > 0.
     """
 
     def __init__(
@@ -55,6 +62,7 @@ class LearnerActionSource:
         batched: bool,
         paired: bool = False,
         executed_as_index: bool = False,
+        gaussian: bool = False,
     ):
         if paired and learner_policy is not None:
             raise ValueError(_PAIRED_ALONE.format(what="learner_policy"))
@@ -62,12 +70,21 @@ class LearnerActionSource:
         self.batched = batched
         self.paired = paired
         self._discrete = discrete
+        self._gaussian = gaussian
         self._shape = shape
+        #: the width of the executed action (the first part of a paired action)
+        self._width = shape[-1] // 2 if gaussian else shape[-1]
         self._one_hot = shape[-1] if discrete and executed_as_index else None
         s = "s" if batched else ""
-        self._given = f"deterministic_action{s}" if batched else "deterministic action"
-        self._set = f"deterministic action{s}"
-        self._from_policy = f"learner_policy's action{s}"
+        if gaussian:  # the messages say what is expected: the learner's [mean, std]
+            self._given = f"the learner's [mean, std] given as deterministic_action{s}="
+            self._set = f"the learner's [mean, std] from set_deterministic_action{s}"
+            self._from_policy = "the learner's [mean, std] from learner_policy"
+            self._in_pair = "the learner's [mean, std] in its paired action [executed, mean, std]"
+        else:
+            self._given = f"deterministic_action{s}" if batched else "deterministic action"
+            self._set = f"deterministic action{s}"
+            self._from_policy = f"learner_policy's action{s}"
         #: the action set before the step (:meth:`set_pending`), checked; forgotten after the step
         self.pending: np.ndarray | None = None
         self._warned = False
@@ -87,6 +104,8 @@ class LearnerActionSource:
                 raise ValueError(
                     f"learner_policy={learner_policy!r} is not a policy; the only string it takes is {EXECUTED!r}"
                 )
+            if self._gaussian:
+                raise ValueError(_NO_STD.format(what="learner_policy='executed'"))
         elif learner_policy is not None and not callable(learner_policy):
             hint = (
                 "; to compare a fixed action pass it as step(..., deterministic_action=...)"
@@ -127,6 +146,8 @@ class LearnerActionSource:
             if out is None or type(out) is tuple:  # rare: checked here, where the message can say why
                 out = _only_the_action(out)
             return self._check(out, self._from_policy)
+        if self._gaussian and self.num_peers:
+            raise ValueError(_NO_STD.format(what="only the executed action"))
         if self.policy is None and self.num_peers and not self._warned:
             self._warned = True
             warnings.warn(
@@ -140,20 +161,33 @@ class LearnerActionSource:
         return executed if self._one_hot is None else one_hot(executed, self._one_hot)
 
     def split_paired(self, both: np.ndarray, given: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """``paired_action`` mode: the checked ``[executed, deterministic]`` action as its two halves.
+        """``paired_action`` mode: the checked ``[executed, deterministic]`` action as its two
+        parts (with a Gaussian metric ``[executed, mean, std]``: the executed action and
+        ``[mean, std]``, its std checked > 0).
 
-        :param both: the learner's action, checked by the view as one ``(2 A,)`` array.
+        :param both: the learner's action, checked by the view as one ``(2 A,)`` (or ``(3 A,)``) array.
         :param given: the step's ``deterministic_action=``, which this mode refuses.
         """
         if given is not None:
             raise ValueError(_PAIRED_ALONE.format(what="deterministic_action="))
-        width = self._shape[-1]
+        width = self._width
+        if self._gaussian:
+            return both[:width], check_gaussian(both[width:], self._shape, self._in_pair)
         return both[:width], both[width:]
 
     def _check(self, action: Any, what: str) -> np.ndarray:
         if self._discrete:
             return check_probabilities(action, self._shape, what)
+        if self._gaussian:
+            return check_gaussian(action, self._shape, what)
         return check_box_action(action, self._shape, what)
+
+
+_NO_STD = (
+    "the metric compares the learner's Gaussian policy, but {what} was given: pass its [mean, std] as "
+    "deterministic_action=, set_deterministic_action, a learner_policy returning it, or use paired_action=True "
+    "with [executed, mean, std]"
+)
 
 
 def _only_the_action(out: tuple | None) -> tuple:

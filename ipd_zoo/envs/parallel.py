@@ -60,7 +60,8 @@ class SocialInfluenceEnv(ParallelEnv):
                              it, ``[executed, deterministic]``, in a Box twice the task's width
                              (see :func:`paired_action_space`); the first half steps the task, the
                              second is compared with the peers. For libraries whose envs run in
-                             other processes, where no ``learner_policy`` can follow the weights
+                             other processes, where no ``learner_policy`` can follow the weights.
+                             With ``metric="w2"``: ``[executed, mean, std]``, three times as wide
     ``max_cycles``           episode limit in learner steps (a truncation), on top of the task's own
     ``render_mode``          passed to the task (``"rgb_array"``, ``"depth_array"``, ``"human"``);
                              ``"human"`` with no display warns and opens no window
@@ -74,7 +75,9 @@ class SocialInfluenceEnv(ParallelEnv):
     supplied action. The learner's *deterministic* action is what gets compared, found in this
     order: ``step(actions, deterministic_action=mu)``, :meth:`set_deterministic_action`,
     ``learner_policy`` (see :meth:`set_learner_policy`), else the executed action with a
-    one-time warning.
+    one-time warning. With ``metric="w2"`` (Wasserstein-2 between Gaussian policies) what is
+    compared is the learner's ``[mean, std]`` (``2 A`` numbers, std > 0) through the same
+    channels, and every held peer needs an ``action_std``; the executed action is never used.
 
     Info keys are listed in :mod:`ipd_zoo.envs.infos`; reset infos have the same keys as step
     infos. A constraint termination is a true terminal for every agent; the reward is the
@@ -134,16 +137,18 @@ class SocialInfluenceEnv(ParallelEnv):
             learner_policy,
             self.num_peers,
             discrete=self.discrete,
-            shape=(self.act_dim,),
+            shape=(self._pipeline.compare_dim,),
             batched=False,
             paired=bool(paired_action),
             executed_as_index=True,
+            gaussian=self._pipeline.gaussian,
         )
-        self._declare_agents(obs_space, paired_action_space(act_space) if paired_action else act_space)
+        gaussian = self._pipeline.gaussian
+        self._declare_agents(obs_space, paired_action_space(act_space, gaussian=gaussian) if paired_action else act_space)
         self._step_keys, self._widen = probe_step_info(self.task)
         self._act_shape = (self.act_dim,)
-        #: the learner's action shape in paired mode, ``(2 A,)``; ``None`` otherwise
-        self._paired = (2 * self.act_dim,) if paired_action else None
+        #: the learner's action shape in paired mode, ``(2 A,)`` (``(3 A,)`` with w2); ``None`` otherwise
+        self._paired = ((3 if gaussian else 2) * self.act_dim,) if paired_action else None
         self.agents: list[str] = []
         #: ``s_t`` as a ``(1, obs_dim)`` row, our own copy (the peers take batches)
         self._obs_row: np.ndarray | None = None
@@ -349,7 +354,7 @@ def _metadata(task: Any) -> dict[str, Any]:
     return meta
 
 
-def paired_action_space(task_space: spaces.Box) -> spaces.Box:
+def paired_action_space(task_space: spaces.Box, *, gaussian: bool = False) -> spaces.Box:
     """The learner's action space in ``paired_action`` mode: ``[executed, deterministic]``.
 
     A Box of shape ``(2 A,)`` whose two halves each have the task's bounds and dtype. The
@@ -357,12 +362,14 @@ def paired_action_space(task_space: spaces.Box) -> spaces.Box:
     action on the same observation (e.g. its policy's mean), which the peers are compared with.
 
     :param task_space: the task's 1-D Box action space.
+    :param gaussian: for a metric that compares Gaussian policies (``w2``): ``[executed, mean,
+        std]``, ``(3 A,)``, the std part bounded below by the dtype's smallest positive number.
     """
-    return spaces.Box(
-        low=np.concatenate([task_space.low, task_space.low]),
-        high=np.concatenate([task_space.high, task_space.high]),
-        dtype=task_space.dtype,
-    )
+    low, high = [task_space.low, task_space.low], [task_space.high, task_space.high]
+    if gaussian:
+        low.append(np.full(task_space.shape, np.finfo(task_space.dtype).tiny, dtype=task_space.dtype))
+        high.append(np.full(task_space.shape, np.inf, dtype=task_space.dtype))
+    return spaces.Box(low=np.concatenate(low), high=np.concatenate(high), dtype=task_space.dtype)
 
 
 

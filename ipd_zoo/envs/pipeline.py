@@ -7,7 +7,9 @@ except in the vector env) and packs the :class:`StepResult` into its own infos
 peers and the learner's deterministic action behave the same everywhere.
 
 Which of the learner's actions it is given to compare is decided by
-:class:`~ipd_zoo.envs.learner_action.LearnerActionSource`.
+:class:`~ipd_zoo.envs.learner_action.LearnerActionSource`. With a metric of kind
+``"gaussian"`` (``w2``) the learner's compared action is its Gaussian, ``[mean, std]``
+(:attr:`StepPipeline.compare_dim` wide), and each held peer's std is read once here.
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ import numpy as np
 from gymnasium import spaces
 
 from ..core.constraint import ConstraintSpec, UniquenessConstraint
+from ..core.gaussian import policy_gaussian
 from ..core.metrics import Metric, PipelineFn, get_metric
 from ..peers import ExternalPeer, PeerGroup
+from ..peers.gaussian import peer_action_std
 from .checks import check_probabilities
 
 __all__ = [
@@ -85,12 +89,22 @@ class StepPipeline:
         self.constraint = UniquenessConstraint(spec, len(peers), num_envs=num_envs)
         self.discrete, self.act_dim = check_action_space(action_space)
         self.metric = "tv" if self.discrete else spec.metric
+        record = get_metric(self.metric)
         #: resolved once here, so the per-step path makes no lookup (envs keep it if the registry changes)
-        self._distances = pipeline_distances(get_metric(self.metric))
+        self._distances = pipeline_distances(record)
+        #: the metric compares Gaussian policies: the learner's compared action is ``[mean, std]``
+        self.gaussian = record.kind == "gaussian"
+        #: the width of the learner's compared action: ``A``, or ``2 A`` for a Gaussian metric
+        self.compare_dim = 2 * self.act_dim if self.gaussian else self.act_dim
         self.obs_dim = int(obs_dim)
         self.num_envs = int(num_envs)
         self.num_peers = len(peers)
         self.external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
+        if self.gaussian and self.external.any():
+            raise ValueError(
+                f"peer_{int(np.flatnonzero(self.external)[0])} is an ExternalPeer: metric {self.metric!r} needs "
+                "each peer's action std, which the env reads from the peers it holds"
+            )
         self.any_external = bool(self.external.any())
         self.held_index = np.flatnonzero(~self.external)
         held = [p for p in peers if not isinstance(p, ExternalPeer)]
@@ -109,6 +123,9 @@ class StepPipeline:
         converted = self._group.peers if self._group is not None else held
         for j, p in zip(self.held_index, converted):
             self.peers[j] = p
+        if self.gaussian and converted:  # std is state-independent: read and checked once
+            stds = np.stack([peer_action_std(p, f"peer_{j}", self.act_dim) for j, p in zip(self.held_index, converted)])
+            self._distances = _GaussianDistances(self._distances, stds)
         k, m = self.num_envs, self.num_peers
         self._all_held_box = self._group is not None and len(self.held_index) == m
         #: every peer in one group: the per-step path calls its evaluation directly
@@ -230,7 +247,8 @@ def uniqueness_to_peers(policy: Callable[[np.ndarray], Any], peers: Sequence[Any
     """``U = min_j D^rho(policy, peer_j)`` on ``states`` of a Box task, measured as the envs
     measure it: the same :class:`StepPipeline`, so the spec's metric (``inf`` without peers).
 
-    :param policy: maps states ``(N, obs_dim)`` to deterministic actions ``(N, A)``.
+    :param policy: maps states ``(N, obs_dim)`` to deterministic actions ``(N, A)``; for a
+        ``"gaussian"`` metric (``w2``) these are its means and it has an ``action_std``.
     :param peers: held peers (what the envs accept).
     :param states: ``(N, obs_dim)`` states drawn from rho, e.g. the policy's own evaluation visits.
     :param spec: the constraint whose ``metric`` is used.
@@ -240,8 +258,13 @@ def uniqueness_to_peers(policy: Callable[[np.ndarray], Any], peers: Sequence[Any
         raise ValueError(f"states must be a non-empty (N, obs_dim) batch, got shape {states.shape}")
     if not len(peers):
         return math.inf
-    mu = np.asarray(policy(states), dtype=np.float64)
-    box = spaces.Box(-np.inf, np.inf, shape=(mu.shape[-1],), dtype=np.float64)
+    if get_metric(spec.metric).kind == "gaussian":
+        mu = policy_gaussian(policy, states, "the policy")
+        act_dim = mu.shape[-1] // 2
+    else:
+        mu = np.asarray(policy(states), dtype=np.float64)
+        act_dim = mu.shape[-1]
+    box = spaces.Box(-np.inf, np.inf, shape=(act_dim,), dtype=np.float64)
     spec = spec.replace(vote_rule="any")  # votes play no part in U; k may exceed these peers
     pipeline = StepPipeline(peers, spec, obs_dim=states.shape[1], action_space=box, num_envs=len(states))
     return float(pipeline.mean_distances(states, mu).min())
@@ -267,6 +290,25 @@ class _AddedMetric:
                 f"{actions.shape}; expected {actions.shape[:2]}"
             )
         return out.T
+
+
+class _GaussianDistances:
+    """A Gaussian metric in the pipeline's layout: the peers' means ``(M, K, A)`` joined with
+    their stds into ``[mean, std]`` rows, compared with the learner's ``(K, 2 A)``."""
+
+    def __init__(self, distances: PipelineFn, stds: np.ndarray):
+        self.distances = distances
+        self.stds = stds[:, None, :]  # (M, 1, A)
+        self.act_dim = stds.shape[1]
+        self._rows = np.empty((stds.shape[0], 0, 2 * self.act_dim))
+
+    def __call__(self, means: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        rows = self._rows
+        if rows.shape[1] != means.shape[1]:  # K changes only between callers (a batch of states)
+            rows = self._rows = np.empty((means.shape[0], means.shape[1], 2 * self.act_dim))
+            rows[:, :, self.act_dim :] = self.stds
+        rows[:, :, : self.act_dim] = means
+        return self.distances(rows, mu)
 
 
 def _raise_not_finite(actions: np.ndarray, distances: np.ndarray, metric: str) -> None:

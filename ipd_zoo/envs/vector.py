@@ -96,7 +96,8 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
     reward-shaping baselines WSR and TNB). The learner's deterministic actions are found as in
     the single env: ``step(actions, deterministic_actions)``, :meth:`set_deterministic_actions`
     (reachable through Gymnasium's vector wrappers with ``.unwrapped``), ``learner_policy``, else
-    the executed actions with a one-time warning.
+    the executed actions with a one-time warning. With ``metric="w2"`` the deterministic
+    actions are the learner's Gaussians, ``[mean, std]`` rows ``(K, 2 A)``.
 
     ``infos`` adds the arrays of :data:`ipd_zoo.envs.infos.VECTOR_KEYS`. An episode the
     constraint ended is autoreset like one the task ended: its last observation is in
@@ -148,8 +149,9 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
             learner_policy,
             self.num_peers,
             discrete=self.discrete,
-            shape=(self.num_envs, self.act_dim),
+            shape=(self.num_envs, self._pipeline.compare_dim),  # [mean, std] rows with w2
             batched=True,
+            gaussian=self._pipeline.gaussian,
         )
         self._obs: np.ndarray | None = None
 

@@ -59,6 +59,9 @@ class FrozenMLP:
     :param obs_clip: bound applied to the normalised observation (``None``: no clipping).
     :param action_scale: optional per-dimension scale applied to the network output.
     :param action_offset: optional per-dimension offset added after scaling.
+    :param action_std: optional ``(act_dim,)`` standard deviation of the Gaussian policy the
+        network is the mean of (state-independent, as the project's actors' log-std parameter):
+        positive and finite. Only ``metric="w2"`` reads it; it does not change the actions.
     """
 
     weights: tuple[np.ndarray, ...]
@@ -69,6 +72,7 @@ class FrozenMLP:
     obs_clip: float | None = None
     action_scale: np.ndarray | None = None
     action_offset: np.ndarray | None = None
+    action_std: np.ndarray | None = None
     _fns: tuple[Callable[[np.ndarray], np.ndarray], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +114,9 @@ class FrozenMLP:
             raise ValueError(f"obs_clip must be positive, got {clip}")
         scale = _optional_vector(self.action_scale, act_dim, "action_scale")
         offset = _optional_vector(self.action_offset, act_dim, "action_offset")
+        action_std = _optional_vector(self.action_std, act_dim, "action_std")
+        if action_std is not None and np.any(action_std <= 0):
+            raise ValueError(f"action_std must be strictly positive, got {action_std}")
         for name, value in (
             ("weights", weights),
             ("biases", biases),
@@ -119,10 +126,11 @@ class FrozenMLP:
             ("obs_clip", clip),
             ("action_scale", scale),
             ("action_offset", offset),
+            ("action_std", action_std),
             ("_fns", tuple(ACTIVATIONS[a] for a in activations)),
         ):
             object.__setattr__(self, name, value)
-        for array in (*weights, *biases, mean, std, scale, offset):
+        for array in (*weights, *biases, mean, std, scale, offset, action_std):
             if array is not None:
                 array.flags.writeable = False
 
@@ -183,7 +191,7 @@ class FrozenMLP:
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             arrays[f"w{i}"] = w
             arrays[f"b{i}"] = b
-        for name in ("obs_mean", "obs_std", "action_scale", "action_offset"):
+        for name in ("obs_mean", "obs_std", "action_scale", "action_offset", "action_std"):
             value = getattr(self, name)
             if value is not None:
                 arrays[name] = value
@@ -206,6 +214,7 @@ class FrozenMLP:
             obs_clip=obs_clip,
             action_scale=arrays.get("action_scale"),
             action_offset=arrays.get("action_offset"),
+            action_std=arrays.get("action_std"),  # absent in stores frozen before metric "w2"
         )
 
     @classmethod
@@ -218,6 +227,7 @@ class FrozenMLP:
         obs_clip: float | None = None,
         action_scale: np.ndarray | None = None,
         action_offset: np.ndarray | None = None,
+        action_std: np.ndarray | None = None,
     ) -> "FrozenMLP":
         """Freeze a torch MLP: ``nn.Sequential`` of ``Linear`` layers and element-wise activations.
 
@@ -232,7 +242,7 @@ class FrozenMLP:
                 f"element-wise activations ({', '.join(_TORCH_ACTIVATIONS)}); wrap it with as_peer() instead"
             )
         weights, biases, activations = layers
-        return cls(weights, biases, activations, obs_mean, obs_std, obs_clip, action_scale, action_offset)
+        return cls(weights, biases, activations, obs_mean, obs_std, obs_clip, action_scale, action_offset, action_std)
 
 
 def _optional_vector(value: Any, size: int, name: str) -> np.ndarray | None:
@@ -348,14 +358,19 @@ def as_peer(obj: Any) -> Any:
 
         if isinstance(obj, nn.Module):
             layers = mlp_layers_from_torch(obj)
-            if layers is not None:
-                return FrozenMLP(*layers)
+            if layers is not None:  # an action_std attribute (metric "w2") goes with the weights
+                return FrozenMLP(*layers, action_std=_numpy_or_none(getattr(obj, "action_std", None)))
             return TorchPeer(obj)
     except ImportError:  # pragma: no cover
         pass
     if callable(obj):
         return CallablePeer(obj)
     raise TypeError(f"a peer must be callable (observations -> actions), got {type(obj).__name__}")
+
+
+def _numpy_or_none(value: Any) -> Any:
+    """A torch tensor as a numpy array (anything else as it is)."""
+    return value.detach().cpu().double().numpy() if hasattr(value, "detach") else value
 
 
 # ---------------------------------------------------------------------- batched evaluation
@@ -489,7 +504,12 @@ class PeerGroup:
     """
 
     def __init__(self, peers: Sequence[Any], obs_dim: int, act_dim: int):
-        self.peers = [as_peer(p) for p in peers]
+        self.peers = []
+        for j, peer in enumerate(peers):
+            try:
+                self.peers.append(as_peer(peer))
+            except ValueError as exc:  # a torch MLP whose action_std FrozenMLP refuses: say which peer
+                raise ValueError(f"peer_{j}: {exc}") from None
         self.obs_dim = obs_dim
         self.act_dim = act_dim
         for j, peer in enumerate(self.peers):
