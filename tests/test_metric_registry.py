@@ -204,7 +204,7 @@ def test_tv_is_the_discrete_tasks_and_not_a_constraint_metric():
         ("Linf", linf, {}, ValueError, "a metric name must be lower-case"),
         ("", linf, {}, ValueError, "a metric name must be"),
         ("linf2", "max", {}, TypeError, "metric 'linf2': fn must be a callable"),
-        ("linf2", linf, {"kind": "state"}, ValueError, r"unknown kind 'state'; expected one of \('action', 'probabilities'\)"),
+        ("linf2", linf, {"kind": "state"}, ValueError, r"unknown kind 'state'; expected one of \('action', 'probabilities'"),
         ("sum", lambda a, b: np.abs(a - b).sum(), {}, ValueError, r"metric 'sum': fn gave distances of shape \(\)"),
         ("neg", lambda a, b: -np.abs(a - b).sum(-1), {}, ValueError, "metric 'neg': fn gave negative"),
         ("off", lambda a, b: np.abs(a - b).sum(-1) + 1.0, {}, ValueError, "between identical inputs; expected 0"),

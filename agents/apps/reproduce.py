@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "(with a --threshold list, one population per combination, in "
                              "OUT/r0=0.6,tS=20/<task>/<method>); PPO trains once per task either way "
                              "(default: the constraint's default)")
+    parser.add_argument("--metric", default=None, metavar="METRIC",
+                        help="the constraint's metric of every method with peers, in every sweep cell: l2, l1, w2 "
+                             "(Wasserstein-2 between the Gaussian policies) or a registered one (default: l2)")
     parser.add_argument("--seed-peers", default="none", choices=("none", BASELINE),
                         help=f"'{BASELINE}': every method with peers starts its peer pool with the task's plain-PPO "
                              f"members, as in the paper (those populations then train after the {BASELINE} one) "
@@ -166,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
             thresholds=args.threshold, start_steps=args.start_step, seed_peers=args.seed_peers,
+            metric=args.metric,
         )
         out = Path(args.out) if args.address else Path(args.out).resolve()
         interactive = sys.stdout.isatty()

@@ -42,6 +42,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from threadpoolctl import threadpool_limits
 
+from ipd_zoo.core.gaussian import gaussian_rows
 from ipd_zoo.peers import FrozenMLP
 
 from .adam import FlatAdam
@@ -165,7 +166,7 @@ class PPO:
         self.reward_scalers = [RewardScaler(config.num_envs, config.gamma) for _ in range(num_values)]
         low, high = envs.single_action_space.low, envs.single_action_space.high
         self.action_low, self.action_high = low.astype(np.float32), high.astype(np.float32)
-        self._step_envs = _bind_step(envs)
+        self._step_envs = _bind_step(envs, self.agent)
         self.iteration = 0
         self.global_step = 0
         self._episode_return = np.zeros(config.num_envs)
@@ -330,14 +331,20 @@ class PPO:
     # ------------------------------------------------------------------ freezing
     def freeze(self) -> FrozenMLP:
         """The current deterministic policy, with its normalisation, as a framework-free peer."""
+        action_std = self._action_std()  # the Gaussian's std, kept for metric "w2"
         if self.cfg.norm_obs:
             return FrozenMLP.from_torch(
                 self.agent.actor,
                 obs_mean=self.obs_rms.mean,
                 obs_std=self.obs_rms.std(),
                 obs_clip=self.cfg.obs_clip,
+                action_std=action_std,
             )
-        return FrozenMLP.from_torch(self.agent.actor)
+        return FrozenMLP.from_torch(self.agent.actor, action_std=action_std)
+
+    def _action_std(self) -> np.ndarray:
+        """The policy's state-independent std, ``exp(log_std)`` in float64."""
+        return np.exp(self.agent.log_std_np.astype(np.float64))
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
@@ -387,15 +394,25 @@ def _check_vector_env(envs: Any, num_envs: int) -> None:
         raise ValueError(f"envs has {envs.num_envs} copies, config.num_envs is {num_envs}")
 
 
-def _bind_step(envs: Any) -> StepFn:
+def _bind_step(envs: Any, agent: ActorCritic) -> StepFn:
     """``step(actions, deterministic_actions)`` for this env; only envs that compare actions take the second.
 
     A social env (:class:`~ipd_zoo.envs.vector.SocialInfluenceVectorEnv`) takes them through
     ``set_deterministic_actions``, which Gymnasium's vector wrappers pass on via ``.unwrapped``.
+    One whose metric compares Gaussian policies (``w2``) takes ``[mean, std]`` rows: the std is
+    the agent's own, read at every step (the update changes it).
     """
-    set_deterministic = getattr(getattr(envs, "unwrapped", envs), "set_deterministic_actions", None)
+    unwrapped = getattr(envs, "unwrapped", envs)
+    set_deterministic = getattr(unwrapped, "set_deterministic_actions", None)
     if set_deterministic is None:
         return lambda actions, mean: envs.step(actions)
+    if getattr(unwrapped, "compares_gaussian", False):
+
+        def step_gaussian(actions: np.ndarray, mean: np.ndarray) -> tuple:
+            set_deterministic(gaussian_rows(mean, np.exp(agent.log_std_np.astype(np.float64))))
+            return envs.step(actions)
+
+        return step_gaussian
 
     def step(actions: np.ndarray, mean: np.ndarray) -> tuple:
         set_deterministic(mean)

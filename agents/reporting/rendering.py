@@ -259,10 +259,12 @@ class _ConstraintWatch:
     own :class:`~ipd_zoo.envs.pipeline.StepPipeline` for one episode, so the same distances
     (the spec's metric, total variation on Discrete tasks) and the same rule."""
 
-    def __init__(self, peers: Sequence[Policy], threshold: float, action_space: Any, obs_dim: int, **settings: Any):
+    def __init__(self, peers: Sequence[Policy], threshold: float, action_space: Any, obs_dim: int,
+                 learner: Policy | None = None, **settings: Any):
         from gymnasium import spaces
 
         from ipd_zoo import ConstraintSpec
+        from ipd_zoo.core.gaussian import std_of
         from ipd_zoo.envs.pipeline import StepPipeline
 
         spec = ConstraintSpec(threshold=threshold, **settings)
@@ -271,10 +273,14 @@ class _ConstraintWatch:
             peers = [p if hasattr(p, "action_probabilities") else _Probabilities(p) for p in peers]
         self.pipeline = StepPipeline(peers, spec, obs_dim=obs_dim, action_space=action_space)
         self.metric = self.pipeline.metric
+        #: with w2 the learner's Gaussian is compared: its mean ``mu`` and this std
+        self._std = std_of(learner, "the watched policy", self.pipeline.act_dim) if self.pipeline.gaussian else None
         self.pipeline.reset()
 
     def step(self, obs: np.ndarray, mu: np.ndarray) -> tuple[bool, float]:
         """Account for the learner's deterministic action ``mu`` on ``obs``: (fired, U_t)."""
+        if self._std is not None:
+            mu = np.concatenate([mu, self._std])
         decided = self.pipeline.step(obs[None, :], mu[None, :])
         return bool(decided.violated[0]), float(decided.uniqueness[0])
 
@@ -332,7 +338,7 @@ def record_episode(
         watch = None
         if peers:
             obs_dim = int(np.prod(env.observation_space.shape))
-            watch = _ConstraintWatch(peers, threshold, env.action_space, obs_dim, **(constraint or {}))
+            watch = _ConstraintWatch(peers, threshold, env.action_space, obs_dim, policy, **(constraint or {}))
         camera = _Camera(env, follow=follow, shadows=shadows)
         return _film(env, camera, policy, watch, task=task, seed=seed, max_steps=max_steps, every=every,
                      height=height, discrete=discrete)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
+from ipd_zoo.core.metrics import CONSTRAINT_KINDS, check_metric
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..methods import METHODS
@@ -177,6 +178,8 @@ class Grid:
     """swept r0 values (two or more; empty: the per-task threshold)"""
     start_steps: tuple[int, ...] = ()
     """start steps tS of the constraint (two or more: swept; one: every population's; empty: the default)"""
+    metric: str | None = None
+    """the constraint's metric of every population with peers, in every sweep cell (``None``: the default, l2)"""
 
     # ------------------------------------------------------------------ the populations
     @property
@@ -250,6 +253,8 @@ class Grid:
         if threshold == "auto" and not seeded:  # the PPO population has no peers: nothing to measure with
             threshold = None
         constraint = {} if start_step is None else {"start_step": start_step}
+        if self.metric is not None and method != BASELINE:  # PPO compares nothing: one baseline for any metric
+            constraint["metric"] = self.metric
         if threshold == "auto" and self.seed_rule != "shared":
             constraint["threshold_seed"] = self.seed  # one r0 for every population of the task
         return PopulationConfig(
@@ -285,6 +290,8 @@ class Grid:
             extra["thresholds"] = list(self.thresholds)
         if self.start_steps:
             extra["start_steps"] = list(self.start_steps)
+        if self.metric is not None:
+            extra["metric"] = self.metric
         if self.seed_rule != "shared":
             extra["seed_rule"] = self.seed_rule
             extra["seeds"] = self.seeds()
@@ -324,6 +331,8 @@ class Grid:
                          f"in OUT/<cell>/<task>/<method>; {BASELINE} once per task")
         elif self.start_steps:
             lines.append(f"start step tS {self.start_steps[0]}")
+        if self.metric is not None:
+            lines.append(f"metric {self.metric}: the constraint of every method with peers")
         if self.baseline_added:
             lines.append(f"note: added {BASELINE}: the plain-PPO population is the baseline of success rate "
                          "and relative uniqueness")
@@ -437,6 +446,7 @@ def resolve_grid(
     seed_peers: str = "none",
     thresholds: Sequence[float | str] = (),
     start_steps: Sequence[int] = (),
+    metric: str | None = None,
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
@@ -459,6 +469,8 @@ def resolve_grid(
         task's plain-PPO members (the paper's protocol).
     :param thresholds: r0 values to sweep (one value is the same as ``threshold``).
     :param start_steps: constraint start steps tS to sweep (one value: every population's).
+    :param metric: the constraint's metric (``--metric``, e.g. ``w2``) of every population with
+        peers; ``None``: the default.
     """
     tasks, methods = tuple(tasks), tuple(methods)
     thresholds, start_steps = tuple(thresholds), tuple(start_steps)
@@ -470,6 +482,11 @@ def resolve_grid(
     for value in start_steps:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise GridError(f"--start-step must be whole numbers >= 0, got {value!r}")
+    if metric is not None:
+        try:
+            check_metric(metric, CONSTRAINT_KINDS)
+        except ValueError as exc:
+            raise GridError(f"--metric: {exc}") from None
     if not tasks:
         raise GridError("--tasks is empty")
     check_tasks(tasks)
@@ -511,6 +528,7 @@ def resolve_grid(
         seed_peers=seed_peers,
         thresholds=thresholds,
         start_steps=start_steps,
+        metric=metric,
     )
     _check_seeds(grid)
     return grid

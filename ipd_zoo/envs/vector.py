@@ -142,6 +142,8 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         #: the per-episode bookkeeping (:class:`~ipd_zoo.core.constraint.UniquenessConstraint`)
         self.constraint = self._pipeline.constraint
         self.metric = self._pipeline.metric
+        #: the metric compares Gaussian policies (``w2``): deterministic actions are ``[mean, std]`` rows
+        self.compares_gaussian = self._pipeline.gaussian
         self.enforce = spec.enforce
         self.peers = self._pipeline.peers
         self.num_peers = len(peers)
