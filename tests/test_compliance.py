@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
-from ipd_zoo import LEARNER, ConstraintSpec, env, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, env, parallel_env
 from helpers import needs_gl
 
 TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
@@ -69,6 +69,51 @@ def test_pettingzoo_api(task, num_peers, threshold, peers_for, task_dims):
             assert par.agents, f"ended early at t={t - 1}"
             _, _, terms, _, infos = par.step({LEARNER: np.zeros(par.act_dim, dtype=np.float32)})
         assert infos[LEARNER]["constraint_terminated"] and all(terms.values()) and par.agents == []
+        par.close()
+
+
+def _with_std(peer, std):
+    """``peer`` frozen again with an action std (what metric ``w2`` reads)."""
+    return FrozenMLP.from_arrays({**peer.to_arrays(), "action_std": np.asarray(std)}, peer.activations, peer.obs_clip)
+
+
+@pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
+@pytest.mark.parametrize("channel", ["learner_policy", "paired_action"])
+@pytest.mark.parametrize("metric", ["w2"])
+def test_pettingzoo_api_gaussian_metric(metric, channel, threshold, peers_for):
+    """The Gaussian metric through parallel_api_test, api_test (AEC) and both seed tests: the
+    learner's [mean, std] from a policy, or carried in the (3 A,) paired action the checkers sample."""
+    task = "Hopper-v5"
+    peers = [_with_std(p, np.full(3, 0.5 + j)) for j, p in enumerate(peers_for(task, 2))]
+    spec = ConstraintSpec(threshold=threshold, start_step=5, metric=metric)
+    gaussian = np.r_[np.zeros(3), np.full(3, 0.7)]
+    kwargs = (dict(constraint=spec, learner_policy=lambda obs: gaussian) if channel == "learner_policy"
+              else dict(constraint=spec, paired_action=True))
+
+    def make_parallel():
+        return parallel_env(task, peers, **kwargs)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        par = make_parallel()
+        assert par.action_space(LEARNER).shape == ((9,) if channel == "paired_action" else (3,))
+        parallel_api_test(par, num_cycles=60)
+        par.close()
+        aec = env(task, peers, **kwargs)
+        api_test(aec, num_cycles=20)
+        aec.close()
+        parallel_seed_test(make_parallel, num_cycles=20)
+        seed_test(lambda: env(task, peers, **kwargs), num_cycles=20)
+    assert _unexpected(caught) == []
+
+    if threshold > 0:  # the checkers exercised constraint terminations: r0 = 10 ends it at t = tS = 5
+        par = make_parallel()
+        par.reset(seed=0)
+        action = np.zeros(3) if channel == "learner_policy" else np.r_[np.zeros(3), gaussian]
+        for t in range(6):
+            assert par.agents, f"ended early at t={t - 1}"
+            _, _, terms, _, infos = par.step({LEARNER: action.astype(np.float32)})
+        assert infos[LEARNER]["constraint_terminated"] and all(terms.values())
         par.close()
 
 

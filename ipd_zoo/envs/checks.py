@@ -45,7 +45,7 @@ def check_box_action(action: Any, shape: tuple[int, ...], what: str) -> np.ndarr
     # Integers are always finite. For floats, two element-wise calls are cheaper per step than
     # a ufunc reduction, and unlike a sum they cannot overflow (no warning on huge entries).
     if kind == "f" and np.count_nonzero(np.isfinite(array)) != array.size:
-        raise ValueError(f"{what} contains NaN or infinite values: {array}")
+        raise ValueError(f"{what} contains NaN or infinite values: {_one_line(array)}")
     return array
 
 
@@ -58,8 +58,13 @@ def check_gaussian(rows: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
     array = check_box_action(rows, shape, what)
     std = array[..., shape[-1] // 2 :]
     if np.count_nonzero(std > 0) != std.size:
-        raise ValueError(f"{what}: the std (the second half) must be > 0, got {std}")
+        raise ValueError(f"{what}: the std (the second half) must be > 0, got {_one_line(std)}")
     return array
+
+
+def _one_line(array: np.ndarray) -> str:
+    """numpy's text of ``array`` on one line (a batch prints a row a line)."""
+    return str(array).replace("\n", "")
 
 
 def check_discrete_action(action: Any, n: int, shape: tuple[int, ...], what: str) -> np.ndarray:

@@ -363,12 +363,14 @@ def paired_action_space(task_space: spaces.Box, *, gaussian: bool = False) -> sp
 
     :param task_space: the task's 1-D Box action space.
     :param gaussian: for a metric that compares Gaussian policies (``w2``): ``[executed, mean,
-        std]``, ``(3 A,)``, the std part bounded below by the dtype's smallest positive number.
+        std]``, ``(3 A,)``; the std part is any positive finite number of the dtype (from its
+        smallest positive normal number to its largest).
     """
     low, high = [task_space.low, task_space.low], [task_space.high, task_space.high]
     if gaussian:
-        low.append(np.full(task_space.shape, np.finfo(task_space.dtype).tiny, dtype=task_space.dtype))
-        high.append(np.full(task_space.shape, np.inf, dtype=task_space.dtype))
+        finfo = np.finfo(task_space.dtype)
+        low.append(np.full(task_space.shape, finfo.tiny, dtype=task_space.dtype))
+        high.append(np.full(task_space.shape, finfo.max, dtype=task_space.dtype))
     return spaces.Box(low=np.concatenate(low), high=np.concatenate(high), dtype=task_space.dtype)
 
 
