@@ -301,3 +301,17 @@ def test_reproduce_refuses_an_unknown_metric_in_one_line(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "--metric: metric 'tv' compares action probabilities" in lines[0], done.stderr
     assert not (tmp_path / "grid").exists()
+
+
+def test_the_report_gives_each_population_its_metric():
+    from agents.reporting.table1 import CSV_FIELDS, TableRow, table_csv, table_markdown
+
+    def row(method, metric):
+        return TableRow("Hopper-v5", method, 2, 2048, 0.5, None, 1.0, 0.0, None, None, None, None, None, metric=metric)
+
+    plain = table_markdown([row("ppo", None), row("ipd", "l2")])
+    assert "Metric" not in plain[0]  # an l2 grid's table is as before
+    lines = table_markdown([row("ppo", None), row("ipd", "w2")])
+    assert "| Metric |" in lines[0] and "| — |" in lines[2] and "| w2 |" in lines[3]
+    csv_text = table_csv([row("ipd", "w2")]).decode().splitlines()
+    assert csv_text[0].split(",")[-1] == "metric" == CSV_FIELDS[-1] and csv_text[1].endswith(",w2")

@@ -88,6 +88,8 @@ class TableRow:
     #: each member's mean uniqueness to the others, over PPO's mean pairwise uniqueness
     member_relative_uniqueness: list[float | None] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: the constraint's metric the population trained with (``None``: plain PPO, which compares nothing)
+    metric: str | None = None
 
 
 def _mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None]:
@@ -119,6 +121,7 @@ def _population_row(pop: PopulationRuns, baseline: PopulationRuns | None) -> Tab
         steps_per_member=pop.steps_per_member,
         threshold=pop.summary.get("threshold"),
         select=selection_rule(pop),
+        metric=None if pop.method == BASELINE else pop.setting("metric", "l2"),
         return_mean=mean,
         return_std=std,
         success_rate=None,
@@ -276,8 +279,10 @@ def _missing_members(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
 def table_markdown(rows: Sequence[TableRow]) -> list[str]:
     vary_steps = len({(r.task, r.steps_per_member) for r in rows}) > len({r.task for r in rows})
     vary_select = len({r.select for r in rows}) > 1
+    # a column of metrics once any population trained with one other than the default (w2, l1, ...)
+    show_metric = bool({r.metric for r in rows} - {None, "l2"})
     head = ["Task", "Method", "Members"] + (["Steps/member"] if vary_steps else []) + (
-        ["Selection"] if vary_select else []) + [
+        ["Selection"] if vary_select else []) + (["Metric"] if show_metric else []) + [
         "Return (mean ± std, ddof 0)", "Success rate", "Relative uniqueness", "Early ratio (training)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
@@ -286,6 +291,8 @@ def table_markdown(rows: Sequence[TableRow]) -> list[str]:
             cells.append(f"{r.steps_per_member:,}" if r.steps_per_member else _DASH)
         if vary_select:
             cells.append(r.select or _DASH)
+        if show_metric:
+            cells.append(r.metric or _DASH)
         cells += [_return_cell(r), _fmt(r.success_rate, ".2f"), _fmt(r.relative_uniqueness, ".2f"),
                   _fmt(r.early_ratio, ".3f")]
         lines.append("| " + " | ".join(cells) + " |")
@@ -294,7 +301,7 @@ def table_markdown(rows: Sequence[TableRow]) -> list[str]:
 
 #: Columns of ``table1.csv``, one per :class:`TableRow` figure.
 CSV_FIELDS = ("task", "method", "members", "steps_per_member", "threshold", "select", "return_mean", "return_std",
-              "success_rate", "success_bar", "relative_uniqueness", "uniqueness_mean", "early_ratio")
+              "success_rate", "success_bar", "relative_uniqueness", "uniqueness_mean", "early_ratio", "metric")
 
 
 def table_csv(rows: Sequence[TableRow]) -> bytes:
