@@ -9,6 +9,7 @@ import numpy as np
 
 from ipd_zoo.core.distances import uniqueness_matrix
 from ipd_zoo.envs.vector import make_vector_task
+from ipd_zoo.peers.states import MAX_STATES, StateSample
 
 __all__ = ["Evaluation", "evaluate_policy", "evaluation_seed", "population_uniqueness", "mean_pairwise_uniqueness"]
 
@@ -31,6 +32,9 @@ class Evaluation:
     returns: np.ndarray  #: ``(episodes,)`` undiscounted task returns
     lengths: np.ndarray  #: ``(episodes,)``
     states: np.ndarray  #: ``(N, obs_dim)`` observations the policy visited (its rho)
+    #: the states visited with their time steps (and ``qpos`` where the task has a MuJoCo
+    #: simulator), evenly thinned: what a frozen member carries for the ``"state"`` metric
+    sample: StateSample | None = None
 
 
 def evaluate_policy(
@@ -53,9 +57,14 @@ def evaluate_policy(
         running = np.ones(episodes, dtype=bool)
         returns = np.zeros(episodes)
         lengths = np.zeros(episodes, dtype=np.int64)
-        states = []
+        states, steps, positions = [], [], []
+        sims = [getattr(e.unwrapped, "data", None) for e in getattr(envs, "envs", ())]
+        has_qpos = bool(sims) and all(hasattr(d, "qpos") for d in sims)
         while running.any():
             states.append(obs[running])
+            steps.append(lengths[running])  # each running episode's time step, before this step
+            if has_qpos:
+                positions.append(np.stack([np.array(d.qpos) for d in sims])[running])
             actions = np.clip(policy(obs), low, high)
             obs, reward, terminated, truncated, _ = envs.step(actions)
             returns += reward * running
@@ -64,9 +73,12 @@ def evaluate_policy(
     finally:
         envs.close()
     visited = np.concatenate(states)
+    sample = StateSample.from_visits(
+        visited, np.concatenate(steps), np.concatenate(positions) if has_qpos else None, min(max_states, MAX_STATES)
+    ) if len(visited) >= 2 else None
     if len(visited) > max_states:
         visited = visited[np.linspace(0, len(visited) - 1, max_states).astype(np.int64)]
-    return Evaluation(returns, lengths, visited)
+    return Evaluation(returns, lengths, visited, sample)
 
 
 def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray], metric: str = "l2") -> np.ndarray:

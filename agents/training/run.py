@@ -375,7 +375,9 @@ class PopulationRun:
         method_state = ppo.hooks.metadata()
         if method_state:  # the method's own state at the end of training (Lagrangian IPD: its multiplier)
             metadata["method_state"] = method_state
-        self.store.freeze(policy, metadata=metadata, promote=True, name=name)
+        # Every member carries the states it visited, whatever the method: a later run may judge
+        # its learners by them (--metric state).
+        self.store.freeze(policy, metadata=metadata, promote=True, name=name, states=evaluation.sample)
         self.log(
             f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "
             f"({ppo.global_step} steps, {state.wall_time_s:.0f} s)"

@@ -28,7 +28,7 @@ from typing import Any, Mapping, Union
 
 import numpy as np
 
-from .metrics import MetricNames, check_metric
+from .metrics import CONSTRAINT_KINDS, MetricNames, check_metric
 
 __all__ = [
     "ConstraintSpec",
@@ -91,9 +91,10 @@ class ConstraintSpec:
         default="l2",
         metadata={
             "help": "distance between deterministic actions: l2 (official code), l1, or a metric added "
-            "with ipd_zoo.register_metric; Discrete tasks always use total variation",
+            "with ipd_zoo.register_metric (Discrete tasks always use total variation); or state: the "
+            "learner's state against the states each peer visited (peers that carry a state sample)",
             # read from the metric registry whenever used, so an added metric is a choice
-            "choices": MetricNames("action"),
+            "choices": MetricNames(CONSTRAINT_KINDS),
         },
     )
     enforce: bool = field(
@@ -115,7 +116,7 @@ class ConstraintSpec:
         bound = _as_float(self.bound, "bound")
         if not np.isfinite(bound) or bound <= 0:
             raise ValueError(f"bound must be a finite number > 0, got {self.bound}")
-        check_metric(self.metric, "action")
+        check_metric(self.metric, CONSTRAINT_KINDS)
         vote_rule = check_vote_rule(self.vote_rule, 0)
         if not isinstance(self.enforce, (bool, np.bool_)):
             raise TypeError(f"enforce must be True or False, got {self.enforce!r}")

@@ -4,7 +4,9 @@ line's ``--metric`` look a metric up here by name (docs/mechanics.md, "Adding a 
 A metric is a :class:`Metric` record: a batched function ``fn(a, b)`` giving the distances
 between two arrays ``(..., A)`` along their last axis, and what it compares (its ``kind``).
 The built-ins ``l2``, ``l1`` and ``tv`` also carry the step pipeline's fast path; a metric
-added with :func:`register_metric` is computed by its ``fn`` everywhere.
+added with :func:`register_metric` is computed by its ``fn`` everywhere. The built-in
+``state`` (kind ``"state"``) compares the learner's *states* with the states each peer visited
+(:mod:`ipd_zoo.envs.state_scorer`); its ``fn`` is the distance between two standardised states.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ except ImportError:  # pragma: no cover - numpy < 2 keeps it under numpy.core
         _einsum = np.einsum
 
 __all__ = [
+    "CONSTRAINT_KINDS",
     "KINDS",
     "Metric",
     "MetricNames",
@@ -37,9 +40,13 @@ __all__ = [
 
 #: What a metric compares. ``"action"``: two deterministic actions of a Box task (the
 #: constraint's ``metric`` is one of these); ``"probabilities"``: two action distributions of a
-#: Discrete task (``tv``, which Discrete tasks always use). Metrics that need other inputs (a
-#: learner's states, the action std of Gaussian policies) will be new kinds.
-KINDS = ("action", "probabilities")
+#: Discrete task (``tv``, which Discrete tasks always use); ``"state"``: the learner's state and
+#: the states a peer visited (``state``: peers then carry a :class:`~ipd_zoo.peers.StateSample`
+#: and no policy is called). Metrics that need other inputs (the action std of Gaussian
+#: policies) will be new kinds.
+KINDS = ("action", "probabilities", "state")
+#: The kinds the constraint's ``metric`` may be (Discrete tasks use ``tv`` instead of an action metric).
+CONSTRAINT_KINDS = ("action", "state")
 
 DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: The pipeline's layout: peer actions ``(M, K, A)`` and the learner's ``(K, A)`` -> ``(K, M)``.
@@ -98,13 +105,20 @@ _REGISTRY: dict[str, Metric] = {
     "l1": Metric("l1", _l1, "action", _l1_fast),
     # sum |p - q|: the paper's D_TV with the factor 1/2 dropped, computed as L1 on probabilities.
     "tv": Metric("tv", _l1, "probabilities", _l1_fast),
+    # nearest-state distance in the peer's standardised space: the pipeline's StateScorer computes it
+    "state": Metric("state", _l2, "state"),
 }
 _BUILTIN = frozenset(_REGISTRY)
 
 
-def metric_names(kind: str | None = None) -> tuple[str, ...]:
-    """The registered metrics' names, in registration order (only those of ``kind`` if given)."""
-    return tuple(name for name, m in _REGISTRY.items() if kind is None or m.kind == kind)
+def metric_names(kind: str | tuple[str, ...] | None = None) -> tuple[str, ...]:
+    """The registered metrics' names, in registration order (only those of ``kind`` if given,
+    a kind or a tuple of kinds)."""
+    return tuple(name for name, m in _REGISTRY.items() if kind is None or m.kind in _kinds(kind))
+
+
+def _kinds(kind: str | tuple[str, ...]) -> tuple[str, ...]:
+    return (kind,) if isinstance(kind, str) else tuple(kind)
 
 
 class MetricNames(Sequence):
@@ -114,7 +128,7 @@ class MetricNames(Sequence):
     parser is built (or the config validated) is a valid choice.
     """
 
-    def __init__(self, kind: str | None = None):
+    def __init__(self, kind: str | tuple[str, ...] | None = None):
         self.kind = kind
 
     def __getitem__(self, index):  # type: ignore[override]
@@ -133,10 +147,10 @@ class MetricNames(Sequence):
         return repr(metric_names(self.kind))
 
 
-def get_metric(name: str, kind: str | None = None) -> Metric:
+def get_metric(name: str, kind: str | tuple[str, ...] | None = None) -> Metric:
     """The registered metric ``name``.
 
-    :param kind: if given, the metric must be of this kind.
+    :param kind: if given, the metric must be of this kind (or of one of these kinds).
     :raises ValueError: unknown name, or a metric of another kind; the message names the known ones.
     """
     if not isinstance(name, str):
@@ -146,15 +160,16 @@ def get_metric(name: str, kind: str | None = None) -> Metric:
         raise ValueError(
             f"unknown metric {name!r}; expected one of {metric_names(kind)} (add one with ipd_zoo.register_metric)"
         )
-    if kind is not None and metric.kind != kind:
+    if kind is not None and metric.kind not in _kinds(kind):
+        wanted = " or ".join(_WHAT.get(k, k) for k in _kinds(kind))
         raise ValueError(
-            f"metric {name!r} compares {_WHAT[metric.kind]}, not {_WHAT.get(kind, kind)}; "
+            f"metric {name!r} compares {_WHAT[metric.kind]}, not {wanted}; "
             f"expected one of {metric_names(kind)}"
         )
     return metric
 
 
-def check_metric(metric: str, kind: str | None = None) -> str:
+def check_metric(metric: str, kind: str | tuple[str, ...] | None = None) -> str:
     """Return ``metric`` if registered (and of ``kind``, if given), else raise ``ValueError`` naming the known ones."""
     return get_metric(metric, kind).name
 
@@ -162,6 +177,7 @@ def check_metric(metric: str, kind: str | None = None) -> str:
 _WHAT = {
     "action": "deterministic actions (Box tasks)",
     "probabilities": "action probabilities (Discrete tasks always use 'tv')",
+    "state": "the learner's states with the states each peer visited",
 }
 
 
@@ -192,8 +208,8 @@ def register_metric(name: str, fn: DistanceFn, *, kind: str = "action", replace:
         raise ValueError(f"metric {name!r} is already registered; pass replace=True to replace it")
     if not callable(fn):
         raise TypeError(f"metric {name!r}: fn must be a callable fn(a, b) -> distances, got {type(fn).__name__}")
-    if kind not in KINDS:
-        raise ValueError(f"metric {name!r}: unknown kind {kind!r}; expected one of {KINDS}")
+    if kind not in KINDS or kind == "state":  # a state metric is the pipeline's own computation
+        raise ValueError(f"metric {name!r}: unknown kind {kind!r}; expected one of {KINDS[:2]}")
     _check_function(name, fn, kind)
     metric = Metric(name, fn, kind)
     _REGISTRY[name] = metric

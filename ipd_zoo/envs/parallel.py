@@ -132,7 +132,7 @@ class SocialInfluenceEnv(ParallelEnv):
             raise ValueError("paired_action=True needs a Box action space (a Discrete task's deterministic action is its probabilities)")
         self._learner_action = LearnerActionSource(
             learner_policy,
-            self.num_peers,
+            self._pipeline.action_peers,  # 0 under the state metric: no deterministic action needed
             discrete=self.discrete,
             shape=(self.act_dim,),
             batched=False,

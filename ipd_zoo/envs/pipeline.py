@@ -7,7 +7,9 @@ except in the vector env) and packs the :class:`StepResult` into its own infos
 peers and the learner's deterministic action behave the same everywhere.
 
 Which of the learner's actions it is given to compare is decided by
-:class:`~ipd_zoo.envs.learner_action.LearnerActionSource`.
+:class:`~ipd_zoo.envs.learner_action.LearnerActionSource`. Under the ``"state"`` metric the
+peers' state samples give the distances (:mod:`ipd_zoo.envs.state_scorer`) and no peer policy
+is called; the learner's action plays no part.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from gymnasium import spaces
 
 from ..core.constraint import ConstraintSpec, UniquenessConstraint
 from ..core.metrics import Metric, PipelineFn, get_metric
-from ..peers import ExternalPeer, PeerGroup
+from ..peers import ExternalPeer, PeerGroup, state_sample_of
 from .checks import check_probabilities
 
 __all__ = [
@@ -84,19 +86,24 @@ class StepPipeline:
         self.spec = spec
         self.constraint = UniquenessConstraint(spec, len(peers), num_envs=num_envs)
         self.discrete, self.act_dim = check_action_space(action_space)
-        self.metric = "tv" if self.discrete else spec.metric
+        by_state = get_metric(spec.metric).kind == "state"
+        self.metric = "tv" if self.discrete and not by_state else spec.metric
         #: resolved once here, so the per-step path makes no lookup (envs keep it if the registry changes)
-        self._distances = pipeline_distances(get_metric(self.metric))
+        self._distances = None if by_state else pipeline_distances(get_metric(self.metric))
         self.obs_dim = int(obs_dim)
         self.num_envs = int(num_envs)
         self.num_peers = len(peers)
+        #: the "state" metric's distances: the peers' state samples stand in for their policies
+        self._scorer = state_scorer(peers, self.obs_dim) if by_state and peers else None
         self.external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
         self.any_external = bool(self.external.any())
         self.held_index = np.flatnonzero(~self.external)
         held = [p for p in peers if not isinstance(p, ExternalPeer)]
         self._group: PeerGroup | None = None
         self._discrete_peers: list[Any] = []
-        if self.discrete:
+        if by_state:
+            pass  # no peer policy is ever called
+        elif self.discrete:
             for j, peer in zip(self.held_index, held):
                 if not hasattr(peer, "action_probabilities"):
                     raise ValueError(f"peer_{j}: on a Discrete task a held peer must provide action_probabilities(obs)")
@@ -115,6 +122,8 @@ class StepPipeline:
         self._forward = self._group.evaluate if self._all_held_box else None
         self._enforce = bool(spec.enforce)
         self._actions = np.zeros((m, k, self.act_dim))
+        if by_state:  # what infos show as the peers' actions: none was computed
+            self._actions[:] = np.nan
         self._no_terminations = np.zeros(k, dtype=bool)
         self._no_peers = StepResult(
             np.zeros((0, k, self.act_dim)),
@@ -125,6 +134,12 @@ class StepPipeline:
             self._no_terminations,
             self._no_terminations,
         )
+
+    @property
+    def action_peers(self) -> int:
+        """How many peers compare the learner's deterministic action (0 under the state metric,
+        which needs none: the views then do not ask for one)."""
+        return 0 if self._distances is None else self.num_peers
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start new episodes: all of them, or those where ``mask`` is true."""
@@ -139,6 +154,8 @@ class StepPipeline:
         if self._all_held_box:
             return self._group(obs)
         out = self._actions
+        if self._scorer is not None:
+            return out  # NaN: the state metric calls no peer policy
         if self._group is not None:
             out[self.held_index] = self._group(obs)
         for j, peer in zip(self.held_index, self._discrete_peers):
@@ -174,6 +191,8 @@ class StepPipeline:
         """
         if not self.num_peers:
             return None
+        if self._scorer is not None:
+            return self._actions, self._scorer(obs)  # finite: the scorer refuses non-finite states
         forward = self._forward
         actions = forward(obs) if forward is not None else self.peer_actions(obs, supplied)  # (M, K, A)
         distances = self._distances(actions, mu)  # (K, M)
@@ -245,6 +264,28 @@ def uniqueness_to_peers(policy: Callable[[np.ndarray], Any], peers: Sequence[Any
     spec = spec.replace(vote_rule="any")  # votes play no part in U; k may exceed these peers
     pipeline = StepPipeline(peers, spec, obs_dim=states.shape[1], action_space=box, num_envs=len(states))
     return float(pipeline.mean_distances(states, mu).min())
+
+
+def state_scorer(peers: Sequence[Any], obs_dim: int) -> Any:
+    """The :class:`~ipd_zoo.envs.state_scorer.StateScorer` of the peers' state samples.
+
+    :param peers: every peer; each must carry a :class:`~ipd_zoo.peers.StateSample` (or be one).
+    :param obs_dim: the task's observation size.
+    :raises ValueError: naming the first peer that carries none.
+    """
+    samples = []
+    for j, peer in enumerate(peers):
+        sample = state_sample_of(peer)
+        if sample is None:
+            what = "an ExternalPeer" if isinstance(peer, ExternalPeer) else type(peer).__name__
+            raise ValueError(
+                f"peer_{j} ({what}) carries no state sample: metric 'state' needs peers that carry the states "
+                "they visited (members frozen with a sample, or an ipd_zoo.StateSample)"
+            )
+        samples.append(sample)
+    from .state_scorer import StateScorer  # scipy, imported only when the state metric is used
+
+    return StateScorer(samples, obs_dim)
 
 
 def pipeline_distances(metric: Metric) -> PipelineFn:

@@ -146,7 +146,7 @@ class SocialInfluenceVectorEnv(gym.vector.VectorEnv):
         self.num_peers = len(peers)
         self._learner_action = LearnerActionSource(
             learner_policy,
-            self.num_peers,
+            self._pipeline.action_peers,  # 0 under the state metric: no deterministic action needed
             discrete=self.discrete,
             shape=(self.num_envs, self.act_dim),
             batched=True,

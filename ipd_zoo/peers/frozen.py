@@ -59,6 +59,9 @@ class FrozenMLP:
     :param obs_clip: bound applied to the normalised observation (``None``: no clipping).
     :param action_scale: optional per-dimension scale applied to the network output.
     :param action_offset: optional per-dimension offset added after scaling.
+    :param states: the :class:`~ipd_zoo.peers.states.StateSample` of states this policy
+        visited, which the ``"state"`` metric compares with (``None``: none recorded). Not part
+        of :meth:`to_arrays`: the store keeps it in a file of its own.
     """
 
     weights: tuple[np.ndarray, ...]
@@ -69,6 +72,7 @@ class FrozenMLP:
     obs_clip: float | None = None
     action_scale: np.ndarray | None = None
     action_offset: np.ndarray | None = None
+    states: Any = None
     _fns: tuple[Callable[[np.ndarray], np.ndarray], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -108,6 +112,8 @@ class FrozenMLP:
         clip = None if self.obs_clip is None else float(self.obs_clip)
         if clip is not None and not clip > 0:
             raise ValueError(f"obs_clip must be positive, got {clip}")
+        if self.states is not None:
+            _check_states(self.states, obs_dim)
         scale = _optional_vector(self.action_scale, act_dim, "action_scale")
         offset = _optional_vector(self.action_offset, act_dim, "action_offset")
         for name, value in (
@@ -233,6 +239,15 @@ class FrozenMLP:
             )
         weights, biases, activations = layers
         return cls(weights, biases, activations, obs_mean, obs_std, obs_clip, action_scale, action_offset)
+
+
+def _check_states(states: Any, obs_dim: int) -> None:
+    from .states import StateSample  # the sample's module imports nothing of this one
+
+    if not isinstance(states, StateSample):
+        raise TypeError(f"states must be a StateSample or None, got {type(states).__name__}")
+    if states.obs_dim != obs_dim:
+        raise ValueError(f"the state sample holds observations of size {states.obs_dim}, the policy takes {obs_dim}")
 
 
 def _optional_vector(value: Any, size: int, name: str) -> np.ndarray | None:

@@ -5,10 +5,14 @@ digest of ``weights.npz``) and ``sha256``, the digest of everything that decides
 member computes (:func:`member_checksum`: the architecture and the weights). Version 1 (no
 ``version`` key) had only the weights' digest, so an edited ``obs_clip`` or activation went
 unnoticed; it is read only by the migration (:mod:`ipd_zoo.store.migrate`).
+
+A member may also hold ``states.npz``, the states it visited (:mod:`ipd_zoo.store.states_file`),
+recorded as ``states_sha256``; members without one load as before.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -21,6 +25,7 @@ import numpy as np
 from ..peers.frozen import FrozenMLP
 from .errors import OldFormatError, PopulationError, migrate_command
 from .files import MAX_JSON_BYTES, MAX_WEIGHTS_BYTES, UnsafeFileError, entry_problem, read_regular_file
+from .states_file import STATES_SHA256, read_states
 
 __all__ = ["MEMBER_VERSION", "WEIGHTS", "MEMBER_JSON", "member_checksum", "member_record", "read_member", "npz_bytes"]
 
@@ -46,7 +51,9 @@ def member_checksum(architecture: Mapping[str, Any], weights: bytes) -> str:
     return digest.hexdigest()
 
 
-def member_record(name: str, index: int, policy: FrozenMLP, metadata: dict, weights: bytes) -> dict:
+def member_record(
+    name: str, index: int, policy: FrozenMLP, metadata: dict, weights: bytes, states: bytes | None = None
+) -> dict:
     """The content of a version-2 ``member.json``.
 
     :param name: the member's name.
@@ -54,9 +61,10 @@ def member_record(name: str, index: int, policy: FrozenMLP, metadata: dict, weig
     :param policy: the policy ``weights`` holds.
     :param metadata: plain-JSON metadata.
     :param weights: the content of ``weights.npz``.
+    :param states: the content of ``states.npz`` (its digest is recorded), or ``None``.
     """
     architecture = policy.architecture
-    return {
+    record = {
         "version": MEMBER_VERSION,
         "name": name,
         "index": index,
@@ -65,6 +73,9 @@ def member_record(name: str, index: int, policy: FrozenMLP, metadata: dict, weig
         "weights_sha256": hashlib.sha256(weights).hexdigest(),
         "sha256": member_checksum(architecture, weights),
     }
+    if states is not None:
+        record[STATES_SHA256] = hashlib.sha256(states).hexdigest()
+    return record
 
 
 def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
@@ -129,6 +140,9 @@ def read_member(
         raise fail(WEIGHTS, f"rebuilds the architecture {policy.architecture}, but {MEMBER_JSON} records {arch}")
     if list(policy.layer_sizes) != arch["layer_sizes"]:
         raise fail(WEIGHTS, f"has layer sizes {list(policy.layer_sizes)}, {MEMBER_JSON} records {arch['layer_sizes']}")
+    states = read_states(folder, record, policy.obs_dim, fail)
+    if states is not None:  # the peer carries its states wherever it goes (the "state" metric)
+        policy = dataclasses.replace(policy, states=states)
     return policy, record, blob
 
 

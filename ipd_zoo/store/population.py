@@ -13,8 +13,9 @@ Layout on disk::
         .lock                   the writer's lock (see below)
         members/<name>/
             weights.npz         FrozenMLP.to_arrays()
+            states.npz          optional: StateSample.to_arrays(), the states it visited
             member.json         {"version": 2, "name", "index", "architecture", "metadata",
-                                 "weights_sha256", "sha256"}
+                                 "weights_sha256", "sha256", ["states_sha256"]}
 
 ``architecture`` is :attr:`FrozenMLP.architecture` (layer sizes, activations, ``obs_clip``);
 ``weights_sha256`` is the digest of ``weights.npz`` and ``sha256`` the digest of the
@@ -92,6 +93,8 @@ from .files import MAX_JSON_BYTES, MAX_WEIGHTS_BYTES, UnsafeFileError, entry_pro
 from ..fileio.jsonio import dumps, to_jsonable
 from .lock import LOCK_FILE, LockedError, SharedDirectoryLock
 from .members import MEMBER_JSON, WEIGHTS, member_record, npz_bytes, read_member
+from .states_file import MAX_STATES_BYTES, STATES, states_bytes
+from ..peers.states import StateSample, state_sample_of
 
 __all__ = [
     "Population",
@@ -121,6 +124,8 @@ class Member:
     :param policy: the frozen policy.
     :param metadata: free-form JSON (task, method, threshold, seed, final_return, ...).
     :param promoted: whether the member is in the peer set.
+
+    ``policy.states`` is the member's :class:`~ipd_zoo.peers.StateSample` (``None`` if it has none).
     """
 
     name: str
@@ -212,7 +217,10 @@ class Population:
         return [_public(m) for m in self._members.values()]
 
     def peers(self) -> list[FrozenMLP]:
-        """The promoted members' policies, in index order: the peer set for the next learner."""
+        """The promoted members' policies, in index order: the peer set for the next learner.
+
+        Each carries the member's state sample as ``policy.states`` (``None`` if it has none).
+        """
         return [m.policy for m in self._members.values() if m.promoted]
 
     def weights_sha256(self, name: str) -> str:
@@ -313,6 +321,7 @@ class Population:
         obs_mean: Any = None,
         obs_std: Any = None,
         obs_clip: float | None = None,
+        states: StateSample | None = None,
     ) -> Member:
         """Store a copy of ``policy`` as a new member (later training cannot change it).
 
@@ -325,6 +334,9 @@ class Population:
         :param obs_mean: observation mean of a torch policy's normaliser.
         :param obs_std: observation standard deviation of a torch policy's normaliser.
         :param obs_clip: clip bound of a torch policy's normalised observations.
+        :param states: the states the policy visited (its evaluation episodes), saved as
+            ``states.npz`` and carried by its peer (the ``"state"`` metric); default: the
+            sample a :class:`FrozenMLP` ``policy`` carries, if any.
         :returns: the committed member.
         :raises PopulationLockedError: another process writes the store.
         :raises PopulationWriteError: a file could not be written (named in the message).
@@ -332,7 +344,10 @@ class Population:
             metadata that cannot be stored, weights over the size limit.
         :raises TypeError: ``policy`` is neither kind, or ``obs_*`` given with a FrozenMLP.
         """
+        sample = state_sample_of(policy) if states is None else states
         frozen = _copy_policy(policy, obs_mean, obs_std, obs_clip)
+        if sample is not None:
+            frozen = dataclasses.replace(frozen, states=sample)  # checks its type and size
         if metadata is not None and not isinstance(metadata, Mapping):
             raise TypeError(f"metadata must be a mapping, got {type(metadata).__name__}")
         with self._writing():
@@ -342,8 +357,9 @@ class Population:
             meta = _jsonable(dict(metadata or {}), f"member {name!r}: metadata")
             task = self._check_task(name, meta)
             weights = npz_bytes(frozen.to_arrays())
-            record = member_record(name, index, frozen, meta, weights)
-            self._write_member_files(name, weights, record)
+            blob = None if sample is None else states_bytes(sample)
+            record = member_record(name, index, frozen, meta, weights, blob)
+            self._write_member_files(name, weights, record, blob)
             member = Member(name, index, frozen, meta, bool(promote))
             self._commit(
                 {**self._members, name: member},
@@ -368,15 +384,19 @@ class Population:
                     f"member {name!r}: policy has {key}={got}, but population {self._path} holds {key}={stored}"
                 )
 
-    def _write_member_files(self, name: str, weights: bytes, record: dict) -> None:
+    def _write_member_files(self, name: str, weights: bytes, record: dict, states: bytes | None = None) -> None:
         """The member's folder, written aside and moved into place whole (not yet in the manifest)."""
         _check_size(weights, MAX_WEIGHTS_BYTES, f"member {name!r}: {WEIGHTS}")
+        if states is not None:
+            _check_size(states, MAX_STATES_BYTES, f"member {name!r}: {STATES}")
         members_dir = self._path / MEMBERS_DIR
         _io("create the directory", members_dir, lambda: members_dir.mkdir(exist_ok=True))
         tmp = members_dir / f"{_TMP}{name}-{uuid.uuid4().hex[:12]}"
         _io("create the directory", tmp, tmp.mkdir)
         try:
             _write(tmp / WEIGHTS, weights)
+            if states is not None:
+                _write(tmp / STATES, states)
             _write(tmp / MEMBER_JSON, _dumps(record, f"member {name!r}: {MEMBER_JSON}"))
             final = members_dir / name
             _io("remove the uncommitted leftover", final, lambda: _remove_entry(final))
