@@ -46,7 +46,7 @@ from .envs import (
     parallel_env,
     register_learner_env,
 )
-from .peers import ExternalPeer, FrozenMLP, PeerGroup, as_peer, check_peer
+from .peers import ExternalPeer, FrozenMLP, PeerGroup, StateSample, as_peer, check_peer
 from .store import Member, Population, PopulationError
 
 __version__ = "0.1.0"
@@ -69,6 +69,7 @@ __all__ = [
     "SocialInfluenceEnv",
     "SocialInfluenceVectorEnv",
     "SplitVectorEnv",
+    "StateSample",
     "UniquenessConstraint",
     "action_distance",
     "check_peer",

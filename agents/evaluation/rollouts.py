@@ -7,7 +7,10 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ipd_zoo.core.constraint import ConstraintSpec
 from ipd_zoo.core.distances import uniqueness_matrix
+from ipd_zoo.core.metrics import get_metric
+from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import make_vector_task
 from ipd_zoo.peers.states import MAX_STATES, StateSample
 
@@ -86,8 +89,19 @@ def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndar
 
     :param policies: the members' policies.
     :param states: each member's own evaluation states.
-    :param metric: the action distance, the run's ``--metric`` (a registered metric's name).
+    :param metric: the run's ``--metric`` (a registered metric's name). Under ``"state"`` entry
+        ``[i, j]`` is the mean distance of member i's states to the states member j carries,
+        measured by the envs' pipeline (``policies`` must carry their state samples).
     """
+    if get_metric(metric).kind == "state":
+        spec = ConstraintSpec(metric=metric)
+        n = len(policies)
+        out = np.zeros((n, n))
+        for i, batch in enumerate(states):
+            for j in range(n):
+                if j != i:
+                    out[i, j] = uniqueness_to_peers(policies[i], [policies[j]], batch, spec)
+        return out
     return uniqueness_matrix(list(policies), list(states), metric=metric)
 
 

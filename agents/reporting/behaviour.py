@@ -28,6 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ipd_zoo.core.distances import uniqueness_matrix
+from ipd_zoo.core.metrics import metric_names
 
 from ..evaluation.rollouts import evaluate_policy, evaluation_seed
 from ..runs.grid_results import BASELINE, GridResults, PopulationRuns
@@ -120,7 +121,9 @@ class TaskBehaviour:
 
 def _task_metric(pops: Sequence[PopulationRuns]) -> str:
     metrics = {pop.setting("metric", "l2") for pop in pops} - {None}
-    return metrics.pop() if len(metrics) == 1 else "l2"
+    metric = metrics.pop() if len(metrics) == 1 else "l2"
+    # the action matrix compares actions: runs under the state metric are compared by l2 there
+    return metric if metric in metric_names("action") else "l2"
 
 
 def _policies(pop: PopulationRuns, missing: list[str]) -> list[Any] | None:

@@ -26,6 +26,7 @@ import weakref
 from pathlib import Path
 from typing import Any, Callable
 
+from ipd_zoo.core.metrics import get_metric
 from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers import FrozenMLP
@@ -72,6 +73,7 @@ class PopulationRun:
         self.dir = RunDirectory(config.out)
         self.seed_peers, self._seed_record = self._seed_peers()
         self._check_vote_rule()
+        self._check_state_samples()
         #: what an interruption leaves of the member in training: (name, iteration kept, of total)
         self.in_progress: tuple[str, int, int] | None = None
         # Checked what can be checked without the directory; now one writer only.
@@ -127,6 +129,21 @@ class PopulationRun:
                     f"--vote-rule {k} needs at least {k} peers, but member {index} has {peers} "
                     "(the earlier members plus those from --peers-from)"
                 )
+
+    def _check_state_samples(self) -> None:
+        """``--metric state`` needs every peer to carry its states: name the first that does not."""
+        if not self.method.has_peers or get_metric(self.cfg.metric).kind != "state":
+            return
+        stores = [self.cfg.peers_from] if self.cfg.peers_from else []
+        if (self.dir.store / "manifest.json").exists():
+            stores.append(self.dir.store)
+        for path in stores:
+            for member in Population(path, create=False).members():
+                if member.promoted and member.policy.states is None:
+                    raise ValueError(
+                        f"--metric state: peer {member.name!r} of {path} carries no state sample (frozen before "
+                        "members recorded the states they visited); use peers frozen by this version, or an action metric"
+                    )
 
     def _trained_members(self) -> int:
         """Members already in the directory's store (0 without one). Reads only."""

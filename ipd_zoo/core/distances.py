@@ -43,6 +43,11 @@ def action_distance(a: np.ndarray, b: np.ndarray, metric: str = "l2") -> np.ndar
     :raises ValueError: an unknown metric, naming the registered ones.
     """
     record = get_metric(metric)
+    if record.kind == "state":  # not a distance between two actions: refuse rather than compute one
+        raise ValueError(
+            f"metric {metric!r} compares the learner's states with the states a peer visited, not two actions; "
+            "its figures come from the envs' pipeline (ipd_zoo.envs.pipeline.uniqueness_to_peers)"
+        )
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if record.builtin:  # they broadcast by themselves
         return record.fn(a, b)

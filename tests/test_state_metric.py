@@ -1,0 +1,252 @@
+"""Peers that carry their own states, and the constraint's ``metric="state"`` (issue 17 items 1, 2)."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import subprocess
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from pettingzoo.test import api_test, parallel_api_test
+
+import ipd_zoo
+from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, Population, PopulationError, StateSample
+from ipd_zoo.envs.state_scorer import StateScorer, standardisation
+from cli_helpers import PYTHON, assert_one_line_error
+
+OBS_DIM = 4
+
+
+def _mlp(obs_dim: int = OBS_DIM, act_dim: int = 2, seed: int = 0) -> FrozenMLP:
+    rng = np.random.default_rng(seed)
+    return FrozenMLP([rng.normal(size=(obs_dim, 8)), rng.normal(size=(8, act_dim))], [np.zeros(8), np.zeros(act_dim)],
+                     ["tanh", "tanh"])
+
+
+def _sample(n: int = 60, seed: int = 0, obs_dim: int = OBS_DIM, shift: float = 0.0) -> StateSample:
+    rng = np.random.default_rng(seed)
+    return StateSample(rng.normal(size=(n, obs_dim)) + shift, np.arange(n) % 20, rng.normal(size=(n, 3)))
+
+
+class ReplayTask(gym.Env):
+    """A task whose observations are a fixed sequence of states (a scripted learner's trajectory)."""
+
+    def __init__(self, states: np.ndarray):
+        self.states = np.asarray(states, dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.states.shape[1],), np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.states[0].copy(), {}
+
+    def step(self, action):
+        self.t += 1
+        return self.states[self.t].copy(), 0.0, False, self.t == len(self.states) - 1, {}
+
+
+# ---------------------------------------------------------------------- the store
+def _store_with_sample(tmp_path, sample=None) -> tuple[Population, StateSample]:
+    sample = _sample() if sample is None else sample
+    store = Population(tmp_path / "store", create=True)
+    store.freeze(_mlp(), states=sample)
+    store.close()
+    return store, sample
+
+
+def test_the_state_sample_round_trips_through_the_store(tmp_path):
+    _, sample = _store_with_sample(tmp_path)
+    folder = tmp_path / "store" / "members" / "member_000"
+    record = json.loads((folder / "member.json").read_text())
+    assert record["states_sha256"] == hashlib.sha256((folder / "states.npz").read_bytes()).hexdigest()
+    loaded = Population(tmp_path / "store")
+    (peer,) = loaded.peers()
+    assert peer.states is not None and loaded["member_000"].policy.states is not None
+    for key in ("obs", "steps", "qpos"):
+        np.testing.assert_array_equal(getattr(peer.states, key), getattr(sample, key))
+    assert peer.states.steps.dtype == np.int64
+
+
+def test_a_corrupted_sample_is_refused_naming_the_member_and_file(tmp_path):
+    _store_with_sample(tmp_path)
+    path = tmp_path / "store" / "members" / "member_000" / "states.npz"
+    blob = bytearray(path.read_bytes())
+    blob[-40] ^= 0xFF
+    path.write_bytes(bytes(blob))
+    with pytest.raises(PopulationError, match=r"member 'member_000': .*states\.npz is corrupt: sha256"):
+        Population(tmp_path / "store")
+
+
+def test_a_pickled_sample_is_refused_even_with_a_matching_checksum(tmp_path):
+    _store_with_sample(tmp_path)
+    folder = tmp_path / "store" / "members" / "member_000"
+    buffer = io.BytesIO()
+    np.savez(buffer, obs=np.array([{"a": 1}, {"b": 2}], dtype=object), steps=np.arange(2))  # pickled objects
+    (folder / "states.npz").write_bytes(buffer.getvalue())
+    record = json.loads((folder / "member.json").read_text())
+    record["states_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    (folder / "member.json").write_text(json.dumps(record))
+    with pytest.raises(PopulationError, match=r"states\.npz does not hold a valid state sample \(ValueError: .*pickle"):
+        Population(tmp_path / "store")
+
+
+def test_a_sample_the_record_does_not_list_is_refused(tmp_path):
+    _store_with_sample(tmp_path)
+    folder = tmp_path / "store" / "members" / "member_000"
+    record = json.loads((folder / "member.json").read_text())
+    del record["states_sha256"]
+    (folder / "member.json").write_text(json.dumps(record))
+    with pytest.raises(PopulationError, match=r"states\.npz is not recorded in member\.json"):
+        Population(tmp_path / "store")
+
+
+def test_a_store_without_samples_loads_and_the_state_metric_names_the_peer(tmp_path):
+    store = Population(tmp_path / "old", create=True)
+    store.freeze(_mlp())  # as every member was frozen before samples existed
+    store.close()
+    loaded = Population(tmp_path / "old")
+    assert [p.states for p in loaded.peers()] == [None]
+    assert not (tmp_path / "old" / "members" / "member_000" / "states.npz").exists()
+    task = lambda: ReplayTask(np.zeros((5, OBS_DIM)))  # noqa: E731
+    with pytest.raises(ValueError, match=r"peer_0 \(FrozenMLP\) carries no state sample: metric 'state'"):
+        ipd_zoo.parallel_env(task, loaded.peers(), constraint=ConstraintSpec(metric="state"))
+
+
+# ---------------------------------------------------------------------- the metric
+def test_the_batched_tree_gives_each_peers_own_nearest_distance():
+    samples = [_sample(seed=s, shift=3.0 * s) for s in range(4)]
+    scorer = StateScorer(samples, OBS_DIM)
+    rng = np.random.default_rng(9)
+    obs = np.concatenate([rng.normal(size=(20, OBS_DIM)) * 3, np.full((1, OBS_DIM), 1e7)])  # one far beyond the gap
+    got = scorer(obs)
+    for j, sample in enumerate(samples):
+        mean, scale = standardisation(sample)
+        z, zs = (obs - mean) / scale, (sample.obs - mean) / scale
+        brute = np.sqrt(((z[:, None] - zs[None]) ** 2).sum(-1)).min(axis=1) / np.sqrt(OBS_DIM)
+        np.testing.assert_allclose(got[:, j], brute, rtol=1e-12)
+
+
+@pytest.mark.parametrize("rule, fires_at", [("cumulative", 21), ("average", 21), ("instant", 21)])
+def test_a_learner_replaying_a_peers_states_scores_zero_and_ends_as_the_rule_says(rule, fires_at):
+    states = np.random.default_rng(1).normal(size=(80, OBS_DIM))
+    peer = StateSample(states, np.arange(80))
+    spec = ConstraintSpec(threshold=0.05, start_step=20, rule=rule, metric="state")
+    par = ipd_zoo.parallel_env(lambda: ReplayTask(states), [peer], constraint=spec)
+    par.reset(seed=0)
+    t = -1
+    while par.agents:
+        t += 1
+        _, _, terms, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        assert infos["peer_0"]["distance"] == 0.0 and infos[LEARNER]["uniqueness"] == 0.0
+    # cumulative: S_t = -(t - tS + 1) r0 <= -b first at t = 21; average/instant fire from t > tS = 20
+    assert t == fires_at and infos[LEARNER]["constraint_terminated"] and terms[LEARNER]
+
+
+def test_states_far_from_the_sample_never_end_the_episode():
+    rng = np.random.default_rng(2)
+    peer = StateSample(rng.normal(size=(80, OBS_DIM)), np.arange(80))
+    far = rng.normal(size=(80, OBS_DIM)) + 50.0
+    par = ipd_zoo.parallel_env(lambda: ReplayTask(far), [peer, peer],
+                               constraint=ConstraintSpec(threshold=5.0, start_step=0, metric="state"))
+    par.reset(seed=0)
+    steps = 0
+    while par.agents:
+        _, _, _, truncs, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        steps += 1
+        assert infos["peer_1"]["distance"] > 5.0 and not infos[LEARNER]["constraint_terminated"]
+    assert steps == 79 and truncs[LEARNER]
+
+
+def test_every_view_computes_the_same_state_distances():
+    states = np.random.default_rng(3).normal(size=(30, OBS_DIM))
+    peers = [_sample(seed=0), _sample(seed=1, shift=1.0)]
+    spec = ConstraintSpec(threshold=0.0, metric="state")
+    par = ipd_zoo.parallel_env(lambda: ReplayTask(states), peers, constraint=spec)
+    aec = ipd_zoo.env(lambda: ReplayTask(states), peers, constraint=spec)
+    vec = ipd_zoo.SocialInfluenceVectorEnv(gym.vector.SyncVectorEnv([lambda: ReplayTask(states)] * 2, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP), peers,
+                                           constraint=spec)
+    par.reset(seed=0)
+    aec.reset(seed=0)
+    vec.reset(seed=0)
+    for t in range(5):
+        _, _, _, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        for _ in peers:
+            aec.step(None)
+        aec.step(np.zeros(2, dtype=np.float32))
+        _, _, _, _, vinfos = vec.step(np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2)))
+        expected = StateScorer(peers, OBS_DIM)(states[t : t + 1])[0]
+        np.testing.assert_array_equal([infos[f"peer_{j}"]["distance"] for j in range(2)], expected)
+        np.testing.assert_array_equal(aec.infos[LEARNER]["uniqueness"], infos[LEARNER]["uniqueness"])
+        np.testing.assert_array_equal(vinfos["peer_distance"][0], expected)
+
+
+def test_the_state_metric_calls_no_peer_policy_and_asks_for_no_deterministic_action():
+    calls = []
+
+    class Peer:  # a policy that carries its states: only the states may be used
+        states = _sample()
+
+        def __call__(self, obs):
+            calls.append(obs)
+            return np.zeros((len(obs), 2))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "compares the executed action" warning
+        par = ipd_zoo.parallel_env(lambda: ReplayTask(np.zeros((10, OBS_DIM))), [Peer()],
+                                   constraint=ConstraintSpec(metric="state"))
+        par.reset(seed=0)
+        par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+    assert calls == []
+
+
+@pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
+@pytest.mark.parametrize("num_peers", [1, 3])
+def test_pettingzoo_api_with_state_peers(num_peers, threshold):
+    """parallel_api_test and the AEC api_test with peers judged by their states (Hopper)."""
+    task = gym.make("Hopper-v5")
+    obs, _ = task.reset(seed=0)
+    visited, steps = [], []
+    for t in range(200):
+        visited.append(obs)
+        steps.append(t % 50)
+        obs, *_ = task.step(task.action_space.sample() * 0.2)
+        if t % 50 == 49:
+            obs, _ = task.reset(seed=t)
+    peers = [dataclasses_replace(_mlp(11, 3, j), StateSample(np.array(visited), np.array(steps))) for j in range(num_peers)]
+    spec = ConstraintSpec(threshold=threshold, start_step=5, metric="state")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*(recommend agents to be named|observation space value).*")
+        par = ipd_zoo.parallel_env("Hopper-v5", peers, constraint=spec)
+        parallel_api_test(par, num_cycles=60)
+        par.close()
+        aec = ipd_zoo.env("Hopper-v5", peers, constraint=spec)
+        api_test(aec, num_cycles=20)
+        aec.close()
+
+
+def dataclasses_replace(policy: FrozenMLP, states: StateSample) -> FrozenMLP:
+    import dataclasses
+
+    return dataclasses.replace(policy, states=states)
+
+
+def test_the_command_line_refuses_state_peers_without_samples(tmp_path):
+    source = Population(tmp_path / "peers", task="Hopper-v5", create=True)
+    source.freeze(_mlp(11, 3), name="old_member")
+    source.close()
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [PYTHON, "-m", "agents.apps.train", "--env", "Hopper-v5", "--method", "ipd", "--metric", "state",
+         "--members", "1", "--timesteps", "2048", "--peers-from", str(tmp_path / "peers"), "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert_one_line_error(done, "--metric state", "'old_member'", "carries no state sample")
+    assert not out.exists() or not any(out.iterdir())  # nothing written: the directory is reusable
+    assert len(Population(tmp_path / "peers")) == 1
