@@ -4,8 +4,10 @@ Measured side by side in one process, interleaved in rounds, so machine noise hi
 variant alike; the ratio to the plain task is the figure that matters. Peers are 32-64 tanh
 MLP actors with observation normalisation (the project's frozen format). Only ``step`` is
 timed (resets are excluded), with the same random action sequence for every variant.
+"9 state peers" are peers judged by ``metric="state"``: each carries a sample of 5000 states of
+the task (the most a member records), and no peer policy runs.
 
-    .venv/bin/python scripts/bench_env.py [--steps 3000] [--rounds 7]
+    .venv/bin/python scripts/bench_env.py [--steps 3000] [--rounds 7] [--tasks Hopper-v5]
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import gymnasium as gym
 import numpy as np
 
 import ipd_zoo
-from ipd_zoo import FrozenMLP
+from ipd_zoo import ConstraintSpec, FrozenMLP, StateSample
+from ipd_zoo.peers.states import MAX_STATES
 
 TASKS = ("Hopper-v5", "HalfCheetah-v5")
 PEER_COUNTS = (0, 1, 3, 9)
@@ -38,6 +41,24 @@ def random_actor(obs_dim: int, act_dim: int, rng: np.random.Generator) -> Frozen
         obs_std=1.0 + rng.random(obs_dim),
         obs_clip=10.0,
     )
+
+
+def state_peers(task: str, count: int, rng: np.random.Generator) -> list[StateSample]:
+    """``count`` samples of the task's states (random actions), as many states as a member records."""
+    env = gym.make(task)
+    obs, _ = env.reset(seed=0)
+    visited, steps, t = [], [], 0
+    while len(visited) < count * MAX_STATES:
+        visited.append(obs)
+        steps.append(t)
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        t += 1
+        if terminated or truncated:
+            obs, _ = env.reset()
+            t = 0
+    env.close()
+    visited, steps = np.array(visited), np.array(steps)
+    return [StateSample(visited[j::count][:MAX_STATES], steps[j::count][:MAX_STATES]) for j in range(count)]
 
 
 def time_plain(env: gym.Env, actions: np.ndarray, seed: int) -> float:
@@ -83,6 +104,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (the median is reported)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="tasks to time")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     rng = np.random.default_rng(0)
@@ -91,7 +113,7 @@ def main() -> None:
     print(f"# {args.steps} steps x {args.rounds} rounds, median per-step time; ratio = social / plain\n")
     print("| task | variant | us/step | ratio to plain |")
     print("|---|---|---:|---:|")
-    for task in TASKS:
+    for task in args.tasks:
         plain = gym.make(task)
         obs_dim = plain.observation_space.shape[0]
         act_dim = plain.action_space.shape[0]
@@ -99,6 +121,9 @@ def main() -> None:
         variants = {"plain gymnasium": None}
         for m in PEER_COUNTS:
             variants[f"ParallelEnv, {m} peers"] = ipd_zoo.parallel_env(task, actors[:m], threshold=0.1 if m else None)
+        samples = state_peers(task, 9, rng)
+        state_spec = ConstraintSpec(threshold=0.1, metric="state")
+        variants["ParallelEnv, 9 state peers"] = ipd_zoo.parallel_env(task, samples, constraint=state_spec)
         actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
         times: dict[str, list[float]] = {name: [] for name in variants}
         for r in range(args.rounds):
@@ -123,6 +148,12 @@ def main() -> None:
             f"SocialInfluenceVectorEnv, {k} copies, 9 peers": (
                 ipd_zoo.SocialInfluenceVectorEnv(
                     ipd_zoo.make_vector_task(task, k, keep_task_info=False), actors[:9], threshold=0.1
+                ),
+                True,
+            ),
+            f"SocialInfluenceVectorEnv, {k} copies, 9 state peers": (
+                ipd_zoo.SocialInfluenceVectorEnv(
+                    ipd_zoo.make_vector_task(task, k, keep_task_info=False), samples, constraint=state_spec
                 ),
                 True,
             ),
