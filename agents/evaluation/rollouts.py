@@ -7,8 +7,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ipd_zoo.core.constraint import ConstraintSpec
 from ipd_zoo.core.distances import uniqueness_matrix
+from ipd_zoo.core.metrics import get_metric
+from ipd_zoo.envs.pipeline import uniqueness_to_peers
 from ipd_zoo.envs.vector import make_vector_task
+from ipd_zoo.peers.states import MAX_STATES, StateSample
 
 __all__ = ["Evaluation", "evaluate_policy", "evaluation_seed", "population_uniqueness", "mean_pairwise_uniqueness"]
 
@@ -31,6 +35,9 @@ class Evaluation:
     returns: np.ndarray  #: ``(episodes,)`` undiscounted task returns
     lengths: np.ndarray  #: ``(episodes,)``
     states: np.ndarray  #: ``(N, obs_dim)`` observations the policy visited (its rho)
+    #: the states visited with their time steps (and ``qpos`` where the task has a MuJoCo
+    #: simulator), evenly thinned: what a frozen member carries for the ``"state"`` metric
+    sample: StateSample | None = None
 
 
 def evaluate_policy(
@@ -53,9 +60,14 @@ def evaluate_policy(
         running = np.ones(episodes, dtype=bool)
         returns = np.zeros(episodes)
         lengths = np.zeros(episodes, dtype=np.int64)
-        states = []
+        states, steps, positions = [], [], []
+        sims = [getattr(e.unwrapped, "data", None) for e in getattr(envs, "envs", ())]
+        has_qpos = bool(sims) and all(hasattr(d, "qpos") for d in sims)
         while running.any():
             states.append(obs[running])
+            steps.append(lengths[running])  # each running episode's time step, before this step
+            if has_qpos:
+                positions.append(np.stack([np.array(d.qpos) for d in sims])[running])
             actions = np.clip(policy(obs), low, high)
             obs, reward, terminated, truncated, _ = envs.step(actions)
             returns += reward * running
@@ -64,9 +76,12 @@ def evaluate_policy(
     finally:
         envs.close()
     visited = np.concatenate(states)
+    sample = StateSample.from_visits(
+        visited, np.concatenate(steps), np.concatenate(positions) if has_qpos else None, min(max_states, MAX_STATES)
+    ) if len(visited) >= 2 else None
     if len(visited) > max_states:
         visited = visited[np.linspace(0, len(visited) - 1, max_states).astype(np.int64)]
-    return Evaluation(returns, lengths, visited)
+    return Evaluation(returns, lengths, visited, sample)
 
 
 def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray], metric: str = "l2") -> np.ndarray:
@@ -74,8 +89,19 @@ def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndar
 
     :param policies: the members' policies.
     :param states: each member's own evaluation states.
-    :param metric: the action distance, the run's ``--metric`` (a registered metric's name).
+    :param metric: the run's ``--metric`` (a registered metric's name). Under ``"state"`` entry
+        ``[i, j]`` is the mean distance of member i's states to the states member j carries,
+        measured by the envs' pipeline (``policies`` must carry their state samples).
     """
+    if get_metric(metric).kind == "state":
+        spec = ConstraintSpec(metric=metric)
+        n = len(policies)
+        out = np.zeros((n, n))
+        for i, batch in enumerate(states):
+            for j in range(n):
+                if j != i:
+                    out[i, j] = uniqueness_to_peers(policies[i], [policies[j]], batch, spec)
+        return out
     return uniqueness_matrix(list(policies), list(states), metric=metric)
 
 

@@ -4,7 +4,9 @@ line's ``--metric`` look a metric up here by name (docs/mechanics.md, "Adding a 
 A metric is a :class:`Metric` record: a batched function ``fn(a, b)`` giving the distances
 between two arrays ``(..., A)`` along their last axis, and what it compares (its ``kind``).
 The built-ins ``l2``, ``l1``, ``tv`` and ``w2`` also carry the step pipeline's fast path; a
-metric added with :func:`register_metric` is computed by its ``fn`` everywhere.
+metric added with :func:`register_metric` is computed by its ``fn`` everywhere. The built-in
+``state`` (kind ``"state"``) compares the learner's *states* with the states each peer visited
+(:mod:`ipd_zoo.envs.state_scorer`); its ``fn`` is the distance between two standardised states.
 """
 
 from __future__ import annotations
@@ -40,11 +42,12 @@ __all__ = [
 #: constraint's ``metric`` is one of these); ``"probabilities"``: two action distributions of a
 #: Discrete task (``tv``, which Discrete tasks always use); ``"gaussian"``: two diagonal
 #: Gaussian policies on one state, each row ``[mean, std]`` (``(..., 2 A)``, see
-#: :func:`~ipd_zoo.core.gaussian.gaussian_rows`; ``w2``). Metrics that need other inputs (a
-#: learner's states) will be new kinds.
-KINDS = ("action", "probabilities", "gaussian")
+#: :func:`~ipd_zoo.core.gaussian.gaussian_rows`; ``w2``); ``"state"``: the learner's state and
+#: the states a peer visited (``state``: peers then carry a :class:`~ipd_zoo.peers.StateSample`
+#: and no policy is called).
+KINDS = ("action", "probabilities", "gaussian", "state")
 #: The kinds a Box task's constraint (``ConstraintSpec.metric``, ``--metric``) may use.
-CONSTRAINT_KINDS = ("action", "gaussian")
+CONSTRAINT_KINDS = ("action", "gaussian", "state")
 
 DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: The pipeline's layout: peer actions ``(M, K, A)`` and the learner's ``(K, A)`` -> ``(K, M)``.
@@ -113,18 +116,20 @@ _REGISTRY: dict[str, Metric] = {
     # W2 (not W2^2) between the Gaussian policies: with equal stds it is the l2 action distance,
     # so r0 keeps the action's units (docs/mechanics.md, "Wasserstein-2").
     "w2": Metric("w2", _w2, "gaussian", _l2_fast),
+    # nearest-state distance in the peer's standardised space: the pipeline's StateScorer computes it
+    "state": Metric("state", _l2, "state"),
 }
 _BUILTIN = frozenset(_REGISTRY)
 
 
-def _of_kind(metric: Metric, kind: str | tuple[str, ...] | None) -> bool:
-    return kind is None or metric.kind == kind or (isinstance(kind, tuple) and metric.kind in kind)
-
-
 def metric_names(kind: str | tuple[str, ...] | None = None) -> tuple[str, ...]:
-    """The registered metrics' names, in registration order (only those of ``kind``, one kind or
-    a tuple of kinds, if given)."""
-    return tuple(name for name, m in _REGISTRY.items() if _of_kind(m, kind))
+    """The registered metrics' names, in registration order (only those of ``kind`` if given,
+    a kind or a tuple of kinds)."""
+    return tuple(name for name, m in _REGISTRY.items() if kind is None or m.kind in _kinds(kind))
+
+
+def _kinds(kind: str | tuple[str, ...]) -> tuple[str, ...]:
+    return (kind,) if isinstance(kind, str) else tuple(kind)
 
 
 class MetricNames(Sequence):
@@ -166,8 +171,8 @@ def get_metric(name: str, kind: str | tuple[str, ...] | None = None) -> Metric:
         raise ValueError(
             f"unknown metric {name!r}; expected one of {metric_names(kind)} (add one with ipd_zoo.register_metric)"
         )
-    if not _of_kind(metric, kind):
-        wanted = " or ".join(_WHAT.get(k, k) for k in ((kind,) if isinstance(kind, str) else kind))
+    if kind is not None and metric.kind not in _kinds(kind):
+        wanted = " or ".join(_WHAT.get(k, k) for k in _kinds(kind))
         raise ValueError(
             f"metric {name!r} compares {_WHAT[metric.kind]}, not {wanted}; "
             f"expected one of {metric_names(kind)}"
@@ -184,6 +189,7 @@ _WHAT = {
     "action": "deterministic actions (Box tasks)",
     "probabilities": "action probabilities (Discrete tasks always use 'tv')",
     "gaussian": "Gaussian policies as [mean, std] rows (Box tasks)",
+    "state": "the learner's states with the states each peer visited",
 }
 
 
@@ -215,8 +221,9 @@ def register_metric(name: str, fn: DistanceFn, *, kind: str = "action", replace:
         raise ValueError(f"metric {name!r} is already registered; pass replace=True to replace it")
     if not callable(fn):
         raise TypeError(f"metric {name!r}: fn must be a callable fn(a, b) -> distances, got {type(fn).__name__}")
-    if kind not in KINDS:
-        raise ValueError(f"metric {name!r}: unknown kind {kind!r}; expected one of {KINDS}")
+    registrable = tuple(k for k in KINDS if k != "state")  # a state metric is the pipeline's own computation
+    if kind not in registrable:
+        raise ValueError(f"metric {name!r}: unknown kind {kind!r}; expected one of {registrable}")
     _check_function(name, fn, kind)
     metric = Metric(name, fn, kind)
     _REGISTRY[name] = metric

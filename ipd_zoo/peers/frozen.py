@@ -62,6 +62,9 @@ class FrozenMLP:
     :param action_std: optional ``(act_dim,)`` standard deviation of the Gaussian policy the
         network is the mean of (state-independent, as the project's actors' log-std parameter):
         positive and finite. Only ``metric="w2"`` reads it; it does not change the actions.
+    :param states: the :class:`~ipd_zoo.peers.states.StateSample` of states this policy
+        visited, which the ``"state"`` metric compares with (``None``: none recorded). Not part
+        of :meth:`to_arrays`: the store keeps it in a file of its own.
     """
 
     weights: tuple[np.ndarray, ...]
@@ -73,6 +76,7 @@ class FrozenMLP:
     action_scale: np.ndarray | None = None
     action_offset: np.ndarray | None = None
     action_std: np.ndarray | None = None
+    states: Any = None
     _fns: tuple[Callable[[np.ndarray], np.ndarray], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -112,6 +116,8 @@ class FrozenMLP:
         clip = None if self.obs_clip is None else float(self.obs_clip)
         if clip is not None and not clip > 0:
             raise ValueError(f"obs_clip must be positive, got {clip}")
+        if self.states is not None:
+            _check_states(self.states, obs_dim)
         scale = _optional_vector(self.action_scale, act_dim, "action_scale")
         offset = _optional_vector(self.action_offset, act_dim, "action_offset")
         action_std = _optional_vector(self.action_std, act_dim, "action_std")
@@ -243,6 +249,15 @@ class FrozenMLP:
             )
         weights, biases, activations = layers
         return cls(weights, biases, activations, obs_mean, obs_std, obs_clip, action_scale, action_offset, action_std)
+
+
+def _check_states(states: Any, obs_dim: int) -> None:
+    from .states import StateSample  # the sample's module imports nothing of this one
+
+    if not isinstance(states, StateSample):
+        raise TypeError(f"states must be a StateSample or None, got {type(states).__name__}")
+    if states.obs_dim != obs_dim:
+        raise ValueError(f"the state sample holds observations of size {states.obs_dim}, the policy takes {obs_dim}")
 
 
 def _optional_vector(value: Any, size: int, name: str) -> np.ndarray | None:
