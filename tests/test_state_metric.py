@@ -250,3 +250,32 @@ def test_the_command_line_refuses_state_peers_without_samples(tmp_path):
     assert_one_line_error(done, "--metric state", "'old_member'", "carries no state sample")
     assert not out.exists() or not any(out.iterdir())  # nothing written: the directory is reusable
     assert len(Population(tmp_path / "peers")) == 1
+
+
+@pytest.mark.slow
+def test_a_short_state_training_run_then_ipd_evaluate_against_a_reference(tmp_path):
+    """End to end: members trained with --metric state carry their samples, the second one is
+    measured against the first by the state metric, and ipd-evaluate --reference gives the envs'
+    number (a member against its own population: its own sample is its nearest)."""
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [PYTHON, "-m", "agents.apps.train", "--out", str(out), "--metric", "state", "--threshold", "0.1",
+         "--members", "2", "--timesteps", "256", "--num-envs", "2", "--num-steps", "128", "--eval-episodes", "1",
+         "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}'],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    members = Population(out / "population").members()
+    assert [m.policy.states is not None and len(m.policy.states.obs) > 0 for m in members] == [True, True]
+    assert members[1].metadata["constraint_spec"]["metric"] == "state"
+    assert 0 < members[1].metadata["uniqueness_to_peers"] < float("inf")
+    report = tmp_path / "eval.json"
+    done = subprocess.run(
+        [PYTHON, "-m", "agents.apps.evaluate", str(out / "population"), "--reference", str(out / "population"),
+         "--episodes", "1", "--json", str(report)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr[-2000:]
+    rows = json.loads(report.read_text())["members"]
+    for row in rows:  # the nearest reference member is the member itself: below its distance to the other
+        assert 0 <= row["uniqueness_to_reference"] < row["uniqueness_min"]
