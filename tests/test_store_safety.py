@@ -307,6 +307,7 @@ def to_format_1(store: Path, keep: tuple[str, ...] = ()) -> None:
         record = json.loads(path.read_text())
         record = {k: record[k] for k in ("name", "index", "architecture", "metadata")} | {"sha256": record["weights_sha256"]}
         path.write_text(json.dumps(record, indent=2) + "\n")
+        (path.parent / "states.npz").unlink(missing_ok=True)  # format 1 kept no state sample
     (store / "manifest.json").write_text(json.dumps(manifest | {"version": 1}, indent=2) + "\n")
 
 
