@@ -4,7 +4,8 @@ Trains ``--method ppo`` populations of 5 members with ``--seed 2`` and ``--seed 
 2000-2004 and 3000-3004, the ten-seed baseline of benchmarks/RESULTS.md 5c), one after the other,
 through the product's own command line, then prints one row per seed: the deterministic
 evaluation return (10 episodes) of the last iteration's policy, and the training return over the
-last 5 iterations. Rerun the same command to resume (each population is resumable).
+last 5 iterations. Rerun the same command to resume (each population is resumable);
+``--max-failures 2`` stops a setting as soon as it has missed the 9-of-10 target.
 
     python benchmarks/ppo_seed_screen.py --name logstd-0.7 --ppo '{"log_std_init": -0.7}' \\
         --out /work/runs/screen --timesteps 300000
@@ -23,18 +24,32 @@ SEEDS = (2, 3)
 MEMBERS = 5
 
 
-def train(name: str, ppo: str, out: Path, timesteps: int, env: str) -> None:
+def _returns(run_dir: Path) -> list[float]:
+    summary = run_dir / "summary.json"
+    if not summary.exists():
+        return []
+    return [m["eval_return_mean"] for m in json.loads(summary.read_text())["members"]]
+
+
+def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, max_failures: int | None) -> None:
+    """Grow each population one member at a time (the command adds members to a finished
+    population), so a setting that has already missed ``bar`` on ``max_failures`` seeds stops."""
     for seed in SEEDS:
         run_dir = out / f"{name}-s{seed}"
-        if (run_dir / "summary.json").exists():
-            continue
-        command = [sys.executable, "-m", "agents.apps.train", "--env", env, "--method", "ppo",
-                   "--members", str(MEMBERS), "--seed", str(seed), "--timesteps", str(timesteps),
-                   "--select", "last", "--out", str(run_dir), "--no-progress"]
-        if ppo:
-            command += ["--ppo", ppo]
-        print("+", " ".join(command), flush=True)
-        subprocess.run(command, check=True)
+        for members in range(1, MEMBERS + 1):
+            failures = sum(r < bar for s in SEEDS for r in _returns(out / f"{name}-s{s}"))
+            if max_failures is not None and failures >= max_failures:
+                print(f"{name}: {failures} seeds below {bar:g}: stopped (--max-failures {max_failures})", flush=True)
+                return
+            if len(_returns(run_dir)) >= members:
+                continue
+            command = [sys.executable, "-m", "agents.apps.train", "--env", env, "--method", "ppo",
+                       "--members", str(members), "--seed", str(seed), "--timesteps", str(timesteps),
+                       "--select", "last", "--out", str(run_dir), "--no-progress"]
+            if ppo:
+                command += ["--ppo", ppo]
+            print("+", " ".join(command), flush=True)
+            subprocess.run(command, check=True)
 
 
 def late_training_return(metrics_csv: Path, member: int, last: int = 5) -> float:
@@ -49,6 +64,8 @@ def report(name: str, out: Path, bar: float) -> None:
     good = total = 0
     for seed in SEEDS:
         run_dir = out / f"{name}-s{seed}"
+        if not (run_dir / "summary.json").exists():
+            continue
         summary = json.loads((run_dir / "summary.json").read_text())
         for member in summary["members"]:
             late = late_training_return(run_dir / "metrics.csv", member["index"])
@@ -67,10 +84,12 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=300_000)
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--bar", type=float, default=1000.0, help="return a seed must reach to count")
+    parser.add_argument("--max-failures", type=int, default=None,
+                        help="stop once this many seeds are below --bar (the target allows 1 of 10 at 300k: 2)")
     parser.add_argument("--report-only", action="store_true", help="print the table of finished runs")
     args = parser.parse_args()
     if not args.report_only:
-        train(args.name, args.ppo, args.out, args.timesteps, args.env)
+        train(args.name, args.ppo, args.out, args.timesteps, args.env, args.bar, args.max_failures)
     report(args.name, args.out, args.bar)
 
 

@@ -1,9 +1,11 @@
-"""Training throughput: ipd-zoo's PPO (plain and IPD with 9 peers) against Stable-Baselines3.
+"""Training throughput: ipd-zoo's PPO (plain, IPD with 9 action peers, IPD with 9 state peers) against Stable-Baselines3.
 
 Whole training loop, sampling and updates, in env-steps per second, measured side by side in
 one process and interleaved in rounds (the ratio per round is what is reported). SB3 runs
 with its defaults (``MlpPolicy``, 1 env, n_steps 2048, batch 64, 10 epochs) and torch's
-default thread count, as a user would run it. Needs ``pip install -e .[bench]``.
+default thread count, as a user would run it. The state peers (``metric="state"``) each carry
+a sample of the task's states as large as a member records (:func:`bench_env.state_peers`).
+Needs ``pip install -e .[bench]``.
 
     .venv/bin/python scripts/bench_train.py [--env Hopper-v5] [--steps 20480] [--rounds 3]
 
@@ -30,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+
+from bench_env import state_peers  # this folder is on sys.path when a script here runs
 
 from agents import PPO, PPOConfig
 from ipd_zoo import FrozenMLP, SocialInfluenceVectorEnv, make_vector_task
@@ -72,12 +76,13 @@ def random_peers(env_id: str, obs_dim: int, act_dim: int, count: int, hidden=(64
     ]
 
 
-def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str) -> float:
+def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str, metric: str = "l2") -> float:
     cfg = PPOConfig()
     envs = SocialInfluenceVectorEnv(
         make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False),
         peers,
-        constraint=ConstraintSpec(threshold=0.0),  # never fires: plain PPO's dynamics plus the peers' cost
+        # never fires: plain PPO's dynamics plus the peers' cost
+        constraint=ConstraintSpec(threshold=0.0, metric=metric),
     )
     ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed)
     t = time.perf_counter()
@@ -178,12 +183,15 @@ def main() -> None:
     obs_dim, act_dim = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
     peers = random_peers(args.env, obs_dim, act_dim, args.peers)
+    samples = state_peers(args.env, args.peers, np.random.default_rng(0))
     variants = {
         "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=args.sb3_threads or default_threads),
         "sync": lambda r: run_ours(args.env, args.steps, [], r, "sync"),
         "split": lambda r: run_ours(args.env, args.steps, [], r, "split"),
         "sync_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "sync"),
         "split_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "split"),
+        "sync_state": lambda r: run_ours(args.env, args.steps, samples, r, "sync", metric="state"),
+        "split_state": lambda r: run_ours(args.env, args.steps, samples, r, "split", metric="state"),
     }
     results: dict[str, list[float]] = {k: [] for k in variants}
     for r in range(args.rounds):
@@ -206,12 +214,15 @@ def main() -> None:
         "split": "ipd-zoo PPO, 8 envs split over 2 processes",
         "sync_ipd": f"ipd-zoo IPD, {args.peers} peers, one process",
         "split_ipd": f"ipd-zoo IPD, {args.peers} peers, 2 processes",
+        "sync_state": f"ipd-zoo state-IPD, {args.peers} state peers, one process",
+        "split_state": f"ipd-zoo state-IPD, {args.peers} state peers, 2 processes",
     }
     for name, label in labels.items():
         print(f"| {label} | {med[name]:.0f} | {ratio(name, 'sb3'):.2f} |")
     for mode in ("sync", "split"):
-        print(f"cost of {args.peers} peers over plain PPO ({mode}, median of per-round ratios): "
-              f"{100 * (1 - ratio(mode + '_ipd', mode)):.1f}%")
+        for kind, what in (("ipd", "action peers"), ("state", "state peers")):
+            print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
+                  f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")
     print(f"speed-up over SB3 (best mode, median of per-round ratios): {max(ratio('sync', 'sb3'), ratio('split', 'sb3')):.2f}x")
 
 

@@ -13,6 +13,8 @@ Fixtures (session-scoped factories, so hypothesis tests may use them too):
 
 from __future__ import annotations
 
+import functools
+
 from typing import Callable, Sequence
 
 import gymnasium as gym
@@ -66,14 +68,15 @@ class TinyTask(gym.Env):
         return self._obs(), reward, terminated, False, {"tiny_t": self.t}
 
 
+def _make_tiny(act_dim: int, terminate_at: int | None, max_steps: int | None) -> gym.Env:
+    task = TinyTask(act_dim, terminate_at)
+    return TimeLimit(task, max_episode_steps=max_steps) if max_steps else task
+
+
 def _tiny_factory(act_dim: int = 2, terminate_at: int | None = None, max_steps: int | None = None) -> Callable[[], gym.Env]:
-    """A zero-argument factory of :class:`TinyTask` (wrapped in ``TimeLimit`` if ``max_steps``)."""
-
-    def make() -> gym.Env:
-        task = TinyTask(act_dim, terminate_at)
-        return TimeLimit(task, max_episode_steps=max_steps) if max_steps else task
-
-    return make
+    """A zero-argument factory of :class:`TinyTask` (wrapped in ``TimeLimit`` if ``max_steps``);
+    picklable, so the split vector env's workers can take it whatever the start method."""
+    return functools.partial(_make_tiny, act_dim, terminate_at, max_steps)
 
 
 def _const_peer(action: Sequence[float]) -> Callable[[np.ndarray], np.ndarray]:

@@ -73,7 +73,8 @@ def test_bench_env_prints_every_variant():
 def test_bench_train_runs_side_by_side():
     pytest.importorskip("stable_baselines3")
     done = _script("bench_train.py", "--steps", "2048", "--rounds", "1", timeout=600)
-    assert "speed-up over SB3" in done.stdout and "cost of 9 peers" in done.stdout
+    assert "speed-up over SB3" in done.stdout and "cost of 9 action peers" in done.stdout
+    assert "cost of 9 state peers over plain PPO (sync" in done.stdout
 
 
 @pytest.mark.slow

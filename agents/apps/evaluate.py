@@ -20,7 +20,7 @@ from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
-from ipd_zoo import ConstraintSpec, Population, PopulationError
+from ipd_zoo import ConstraintSpec, Population, PopulationError, get_metric, population_distance
 from ipd_zoo.core.distances import METRICS
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
@@ -105,6 +105,7 @@ def _evaluate(store: Population, reference: list, args: argparse.Namespace, metr
     from ..evaluation.rollouts import evaluate_policy, mean_pairwise_uniqueness, population_uniqueness
 
     spec = ConstraintSpec(metric=metric)
+    by_state = get_metric(metric).kind == "state"
 
     members = store.members()
     print(f"{store.task}: {len(members)} members, {args.episodes} deterministic episodes each, metric {metric}",
@@ -125,8 +126,10 @@ def _evaluate(store: Population, reference: list, args: argparse.Namespace, metr
             "uniqueness_mean": float(matrix[i, others].mean()) if others else None,
         }
         if reference:
-            # the envs' own pipeline, so every metric (a state metric too) gives the envs' number
-            row["uniqueness_to_reference"] = uniqueness_to_peers(m.policy, reference, e.states, spec)
+            if by_state:  # the state metric is the envs' pipeline's own computation
+                row["uniqueness_to_reference"] = uniqueness_to_peers(m.policy, reference, e.states, spec)
+            else:
+                row["uniqueness_to_reference"] = min(population_distance(m.policy, r, e.states, metric) for r in reference)
         rows.append(row)
         line = f"{m.name:<12} {row['return_mean']:>10.1f} ± {row['return_std']:<6.1f}"
         line += f" {row['uniqueness_min'] or float('nan'):>8.3f} {row['uniqueness_mean'] or float('nan'):>8.3f}"
