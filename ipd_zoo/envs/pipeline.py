@@ -306,7 +306,7 @@ def state_scorer(peers: Sequence[Any], obs_dim: int) -> Any:
                 "they visited (members frozen with a sample, or an ipd_zoo.StateSample)"
             )
         samples.append(sample)
-    from .state_scorer import StateScorer  # scipy, imported only when the state metric is used
+    from .state_scorer import StateScorer  # imported only when the state metric is used
 
     return StateScorer(samples, obs_dim)
 

@@ -7,12 +7,16 @@ that peer's own sample (``z_j(s) = (s - mean_j) / scale_j``), as a root mean squ
 ``D`` dimensions, so a distance of 1 is one of the peer's standard deviations per dimension,
 whatever the task's size. Zero on a state the peer visited; it needs no peer policy at all.
 
-All peers' samples live in one scipy ``cKDTree``: peer ``j``'s standardised states sit at
-coordinate ``j * gap`` of an extra axis, far apart, and the learner's state is queried once per
-peer (in its standardisation, at that peer's coordinate), so a step is one batched query for
-every peer and every episode. A nearest state found in another peer's slab (only possible for a
-state farther than ``gap`` from every state of its own peer) is looked up again in that peer's
-own tree, so the result is exact.
+The search is an exact linear scan, batched over every peer and episode: one matrix product
+of the learner's standardised states with all the peers' (``||z - x||^2 = ||x||^2 - 2 z.x +
+||z||^2``, the last term the same for every ``x``), the nearest row per peer by ``argmin``, and
+its distance recomputed directly from the two vectors, so a state the peer visited scores
+exactly 0. Why not a kd-tree (scipy's ``cKDTree`` was the first version): in the 11 to 17
+dimensions of these tasks its query cost grows with the distance to the sample, and a learner
+far from its peers (the usual case once it has found its own gait) made a Hopper step with 9
+peers 7x a plain one (benchmarks/RESULTS.md, section 8); the scan's cost is set by the sample's
+size, wherever the learner is. (A float32 product with a float64 check of near ties measured
+slower here: the check's extra numpy calls cost more than the product saved.)
 """
 
 from __future__ import annotations
@@ -21,7 +25,6 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..peers.states import StateSample
 
@@ -43,6 +46,10 @@ def standardisation(sample: StateSample) -> tuple[np.ndarray, np.ndarray]:
     return mean, np.maximum(std, max(_RELATIVE_FLOOR * float(std.max()), _MIN_SCALE))
 
 
+#: Most entries of the ``(M, K, N)`` product made at once: larger batches (evaluation's) go in chunks.
+_CHUNK_ENTRIES = 1 << 22
+
+
 class StateScorer:
     """Distances ``(K, M)`` from ``K`` learner states to ``M`` peers' state samples.
 
@@ -62,32 +69,37 @@ class StateScorer:
         self._mean = np.stack([m for m, _ in stats])  # (M, D)
         self._inv_scale = 1.0 / np.stack([s for _, s in stats])  # (M, D)
         standardised = [(s.obs - m) * inv for s, m, inv in zip(samples, self._mean, self._inv_scale)]
-        self._trees = [cKDTree(z) for z in standardised]
-        # Slabs far apart: wider than the span of all the samples, so a state near its own peer's
-        # sample is always nearest to it; a power of two, so j * gap is exact.
-        span = max(float(np.abs(z).max()) for z in standardised)
-        self._gap = 2.0 ** math.ceil(math.log2(4.0 * span + 16.0))
-        slabs = [np.column_stack([z, np.full(len(z), j * self._gap)]) for j, z in enumerate(standardised)]
-        self._owner = np.concatenate([np.full(len(z), j) for j, z in enumerate(standardised)])
-        self._tree = cKDTree(np.concatenate(slabs))
-        self._offsets = (np.arange(self.num_peers) * self._gap)[:, None]  # (M, 1)
+        # Every peer's states in one (M, N, D) block, shorter samples padded with rows that are never
+        # nearest; and the same rows as [-2 x, ||x||^2] so that one product with [z, 1] gives
+        # ||x||^2 - 2 z.x, which orders the rows as their distance to z does.
+        n = max(len(z) for z in standardised)
+        self._states = np.zeros((self.num_peers, n, self.obs_dim))
+        self._rows = np.zeros((self.num_peers, self.obs_dim + 1, n))
+        for j, z in enumerate(standardised):
+            self._states[j, : len(z)] = z
+            self._rows[j, :-1, : len(z)] = -2.0 * z.T
+            self._rows[j, -1, : len(z)] = np.einsum("nd,nd->n", z, z)
+            self._rows[j, -1, len(z):] = np.inf
+        self._peer_index = np.arange(self.num_peers)[:, None]  # (M, 1)
         self._norm = 1.0 / math.sqrt(self.obs_dim)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """``(K, M)`` distances of the states ``obs`` ``(K, obs_dim)`` to each peer's sample."""
         if np.count_nonzero(np.isfinite(obs)) != obs.size:
             raise ValueError("the learner's observation holds NaN or infinite values: the state metric cannot place it")
+        k = obs.shape[0]
+        step = max(1, _CHUNK_ENTRIES // (self.num_peers * self._states.shape[1]))
+        if k <= step:
+            return self._distances(obs)
+        return np.concatenate([self._distances(obs[i : i + step]) for i in range(0, k, step)])
+
+    def _distances(self, obs: np.ndarray) -> np.ndarray:
         k, m = obs.shape[0], self.num_peers
-        queries = np.empty((m, k, self.obs_dim + 1))
+        queries = np.ones((m, k, self.obs_dim + 1))
         np.multiply(obs[None] - self._mean[:, None], self._inv_scale[:, None], out=queries[:, :, :-1])
-        queries[:, :, -1] = self._offsets
-        distances, index = self._tree.query(queries.reshape(m * k, -1))
-        distances = distances.reshape(m, k)
-        stray = self._owner[index].reshape(m, k) != np.arange(m)[:, None]
-        if stray.any():  # a state farther than the gap from its own peer's sample: exact lookup
-            for j, row in zip(*np.nonzero(stray)):
-                distances[j, row] = self._trees[j].query(queries[j, row, :-1])[0]
-        out = distances.T
+        nearest = np.matmul(queries, self._rows).argmin(axis=2)  # (M, K): ||x||^2 - 2 z.x is least there
+        diff = queries[:, :, :-1] - self._states[self._peer_index, nearest]
+        out = np.sqrt(np.einsum("mkd,mkd->km", diff, diff))
         out *= self._norm
         return out
 

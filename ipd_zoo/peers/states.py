@@ -17,7 +17,7 @@ import numpy as np
 __all__ = ["MAX_STATES", "StateSample", "state_sample_of"]
 
 #: States a sample keeps at most (evenly thinned over its episodes): bounds the file and the
-#: kd-tree, whose query cost grows with its size.
+#: state metric's scan, whose cost per step grows with it.
 MAX_STATES = 5000
 
 
