@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
-from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, env, parallel_env
+from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, StateSample, env, parallel_env
 from helpers import needs_gl
 
 TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
@@ -31,6 +32,23 @@ def _unexpected(caught) -> list[str]:
     ]
 
 
+def _every_checker(make_parallel, make_aec, seed_tests: bool = True) -> list[str]:
+    """PettingZoo's parallel_api_test, api_test (AEC) and (unless ``seed_tests`` is off) both
+    seed tests; the warnings they raised that are not the checkers' own notes."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        par = make_parallel()
+        parallel_api_test(par, num_cycles=60)
+        par.close()
+        aec = make_aec()
+        api_test(aec, num_cycles=20)
+        aec.close()
+        if seed_tests:
+            parallel_seed_test(make_parallel, num_cycles=20)
+            seed_test(make_aec, num_cycles=20)
+    return _unexpected(caught)
+
+
 @pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
 @pytest.mark.parametrize("num_peers", [0, 1, 3])
 @pytest.mark.parametrize("task", TASKS)
@@ -44,21 +62,11 @@ def test_pettingzoo_api(task, num_peers, threshold, peers_for, task_dims):
     def make_parallel():
         return parallel_env(task, peers, **kwargs)
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        par = make_parallel()
-        assert par.possible_agents == [LEARNER] + [f"peer_{j}" for j in range(num_peers)]
-        assert (par.obs_dim, par.act_dim) == task_dims[task]
-        parallel_api_test(par, num_cycles=60)
-        par.close()
-
-        aec = env(task, peers, **kwargs)
-        api_test(aec, num_cycles=20)
-        aec.close()
-
-        parallel_seed_test(make_parallel, num_cycles=20)
-        seed_test(lambda: env(task, peers, **kwargs), num_cycles=20)
-    assert _unexpected(caught) == []
+    probe = make_parallel()
+    assert probe.possible_agents == [LEARNER] + [f"peer_{j}" for j in range(num_peers)]
+    assert (probe.obs_dim, probe.act_dim) == task_dims[task]
+    probe.close()
+    assert _every_checker(make_parallel, lambda: env(task, peers, **kwargs)) == []
 
     if num_peers and threshold > 0:
         # The "fires-at-tS" variant really ends episodes by the constraint (so the checkers above
@@ -93,18 +101,8 @@ def test_pettingzoo_api_gaussian_metric(metric, channel, threshold, peers_for):
     def make_parallel():
         return parallel_env(task, peers, **kwargs)
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        par = make_parallel()
-        assert par.action_space(LEARNER).shape == ((9,) if channel == "paired_action" else (3,))
-        parallel_api_test(par, num_cycles=60)
-        par.close()
-        aec = env(task, peers, **kwargs)
-        api_test(aec, num_cycles=20)
-        aec.close()
-        parallel_seed_test(make_parallel, num_cycles=20)
-        seed_test(lambda: env(task, peers, **kwargs), num_cycles=20)
-    assert _unexpected(caught) == []
+    assert make_parallel().action_space(LEARNER).shape == ((9,) if channel == "paired_action" else (3,))
+    assert _every_checker(make_parallel, lambda: env(task, peers, **kwargs)) == []
 
     if threshold > 0:  # the checkers exercised constraint terminations: r0 = 10 ends it at t = tS = 5
         par = make_parallel()
@@ -113,6 +111,50 @@ def test_pettingzoo_api_gaussian_metric(metric, channel, threshold, peers_for):
         for t in range(6):
             assert par.agents, f"ended early at t={t - 1}"
             _, _, terms, _, infos = par.step({LEARNER: action.astype(np.float32)})
+        assert infos[LEARNER]["constraint_terminated"] and all(terms.values())
+        par.close()
+
+
+def _visited_states(task: str, count: int = 200) -> StateSample:
+    """States of short random episodes of ``task``, with their time steps."""
+    import gymnasium as gym
+
+    sim = gym.make(task)
+    obs, _ = sim.reset(seed=0)
+    visited, steps, t = [], [], 0
+    while len(visited) < count:
+        visited.append(obs)
+        steps.append(t)
+        obs, _, terminated, truncated, _ = sim.step(sim.action_space.sample() * 0.2)
+        t += 1
+        if terminated or truncated or t == 50:
+            obs, _ = sim.reset(seed=len(visited))
+            t = 0
+    sim.close()
+    return StateSample(np.array(visited), np.array(steps))
+
+
+@pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
+@pytest.mark.parametrize("num_peers", [1, 3])
+def test_pettingzoo_api_state_metric(num_peers, threshold, peers_for):
+    """Peers judged by the states they visited (``metric="state"``): no deterministic action is
+    needed, so the checkers' random actions are all the learner gives. Not the seed tests: they
+    compare infos with ``==``, and a state peer's ``action`` info is NaN (it runs no policy)."""
+    task = "Hopper-v5"
+    sample = _visited_states(task)
+    peers = [dataclasses.replace(p, states=sample) for p in peers_for(task, num_peers)]
+    spec = ConstraintSpec(threshold=threshold, start_step=5, metric="state")
+
+    def make_parallel():
+        return parallel_env(task, peers, constraint=spec)
+
+    assert _every_checker(make_parallel, lambda: env(task, peers, constraint=spec), seed_tests=False) == []
+    if threshold > 0:  # r0 = 10 standard deviations: the cumulative margin ends it at t = tS = 5
+        par = make_parallel()
+        par.reset(seed=0)
+        for t in range(6):
+            assert par.agents, f"ended early at t={t - 1}"
+            _, _, terms, _, infos = par.step({LEARNER: np.zeros(3, dtype=np.float32)})
         assert infos[LEARNER]["constraint_terminated"] and all(terms.values())
         par.close()
 

@@ -12,7 +12,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from pettingzoo.test import api_test, parallel_api_test
 
 import ipd_zoo
 from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, Population, PopulationError, StateSample
@@ -204,31 +203,6 @@ def test_the_state_metric_calls_no_peer_policy_and_asks_for_no_deterministic_act
         par.reset(seed=0)
         par.step({LEARNER: np.zeros(2, dtype=np.float32)})
     assert calls == []
-
-
-@pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
-@pytest.mark.parametrize("num_peers", [1, 3])
-def test_pettingzoo_api_with_state_peers(num_peers, threshold):
-    """parallel_api_test and the AEC api_test with peers judged by their states (Hopper)."""
-    task = gym.make("Hopper-v5")
-    obs, _ = task.reset(seed=0)
-    visited, steps = [], []
-    for t in range(200):
-        visited.append(obs)
-        steps.append(t % 50)
-        obs, *_ = task.step(task.action_space.sample() * 0.2)
-        if t % 50 == 49:
-            obs, _ = task.reset(seed=t)
-    peers = [dataclasses_replace(_mlp(11, 3, j), StateSample(np.array(visited), np.array(steps))) for j in range(num_peers)]
-    spec = ConstraintSpec(threshold=threshold, start_step=5, metric="state")
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*(recommend agents to be named|observation space value).*")
-        par = ipd_zoo.parallel_env("Hopper-v5", peers, constraint=spec)
-        parallel_api_test(par, num_cycles=60)
-        par.close()
-        aec = ipd_zoo.env("Hopper-v5", peers, constraint=spec)
-        api_test(aec, num_cycles=20)
-        aec.close()
 
 
 def dataclasses_replace(policy: FrozenMLP, states: StateSample) -> FrozenMLP:
