@@ -24,8 +24,12 @@ def assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str, st
 
 def interrupt_when(argv: list[str], started: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run ``argv``, press Ctrl-C (SIGINT) as soon as a stdout line contains ``started``, wait for the end."""
+    # A shell without job control starts background commands with SIGINT ignored, and Python
+    # then never raises KeyboardInterrupt: give the command the default disposition, as a
+    # terminal would, whatever launched the tests.
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen = []
     try:
         for line in proc.stdout:
