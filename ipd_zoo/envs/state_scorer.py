@@ -13,10 +13,9 @@ of the learner's standardised states with all the peers' (``||z - x||^2 = ||x||^
 its distance recomputed directly from the two vectors, so a state the peer visited scores
 exactly 0. Why not a kd-tree (scipy's ``cKDTree`` was the first version): in the 11 to 17
 dimensions of these tasks its query cost grows with the distance to the sample, and a learner
-far from its peers (the usual case once it has found its own gait) made a Hopper step with 9
-peers 7x a plain one (benchmarks/RESULTS.md, section 8); the scan's cost is set by the sample's
-size, wherever the learner is. (A float32 product with a float64 check of near ties measured
-slower here: the check's extra numpy calls cost more than the product saved.)
+far from its peers (the usual case once it has found its own gait) made its search 2.4 plain
+Hopper steps per step against the scan's 0.4 (benchmarks/RESULTS.md, section 8); the scan's
+cost is set by the sample's size, wherever the learner is.
 """
 
 from __future__ import annotations
