@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
@@ -19,25 +20,34 @@ FLOORS = {"fileio": 0, "core": 0, "versions": 0, "tasks": 1, "peers": 2, "store"
 
 
 def _module_name(path: Path) -> tuple[str, ...]:
+    """The dotted name of a module file of ``ipd_zoo`` or ``agents`` (both at the repository root)."""
     parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
     return parts[:-1] if parts[-1] == "__init__" else parts
 
 
-def _imported(path: Path) -> list[tuple[int, tuple[str, ...]]]:
-    """``(line, module)`` for every ipd_zoo module ``path`` imports, relative imports resolved."""
+def _import_statements(path: Path) -> Iterator[tuple[int, tuple[str, ...], list[str]]]:
+    """``(line, module, names)`` for every import in ``path``, lazy ones inside functions too,
+    relative imports resolved; ``names`` are what a ``from`` import takes (none for ``import m``)."""
     name = _module_name(path)
     package = name if path.name == "__init__.py" else name[:-1]
-    found = []
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
-            found += [(node.lineno, tuple(a.name.split("."))) for a in node.names]
+            for alias in node.names:
+                yield node.lineno, tuple(alias.name.split(".")), []
         elif isinstance(node, ast.ImportFrom):
             base = package[: len(package) - node.level + 1] if node.level else ()
             target = base + tuple(node.module.split(".")) if node.module else base
-            if target == ("ipd_zoo",):  # ``from .. import store``: the names are the modules
-                found += [(node.lineno, target + (a.name,)) for a in node.names]
-            else:
-                found.append((node.lineno, target))
+            yield node.lineno, target, [alias.name for alias in node.names]
+
+
+def _imported(path: Path) -> list[tuple[int, tuple[str, ...]]]:
+    """``(line, module)`` for every ipd_zoo module ``path`` imports, relative imports resolved."""
+    found = []
+    for line, target, names in _import_statements(path):
+        if target == ("ipd_zoo",) and names:  # ``from .. import store``: the names are the modules
+            found += [(line, target + (n,)) for n in names]
+        else:
+            found.append((line, target))
     return [(line, module) for line, module in found if module[:1] == ("ipd_zoo",)]
 
 
@@ -83,24 +93,12 @@ AGENT_FLOORS = {"learn": 0, "methods": 1, "evaluation": 2, "runs": 3, "training"
                 "reproduction": 5, "apps": 6, "": 7}
 
 
-def _agents_module(path: Path) -> tuple[str, ...]:
-    parts = path.relative_to(AGENTS.parent).with_suffix("").parts
-    return parts[:-1] if parts[-1] == "__init__" else parts
-
-
 def _agents_imports(path: Path) -> list[tuple[int, tuple[str, ...]]]:
     """``(line, module)`` for every agents module ``path`` imports (``from . import x``: the module x)."""
-    name = _agents_module(path)
-    package = name if path.name == "__init__.py" else name[:-1]
     found = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            found += [(node.lineno, tuple(a.name.split("."))) for a in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            base = package[: len(package) - node.level + 1] if node.level else ()
-            target = base + tuple(node.module.split(".")) if node.module else base
-            modules = [target + (a.name,) for a in node.names if _agents_file(target + (a.name,))]
-            found += [(node.lineno, m) for m in modules] or [(node.lineno, target)]
+    for line, target, names in _import_statements(path):
+        modules = [target + (n,) for n in names if _agents_file(target + (n,))]
+        found += [(line, m) for m in modules] or [(line, target)]
     return [(line, module) for line, module in found if module[:1] == ("agents",)]
 
 
@@ -121,7 +119,7 @@ def _agents_modules() -> list[Path]:
 
 
 def test_every_part_of_agents_has_a_floor_and_no_loose_files():
-    parts = {_agents_part(_agents_module(path)) for path in _agents_modules()}
+    parts = {_agents_part(_module_name(path)) for path in _agents_modules()}
     assert parts - set(AGENT_FLOORS) == set(), "place each new part of agents in AGENT_FLOORS"
     loose = [p.name for p in AGENTS.glob("*.py") if p.name != "__init__.py"]
     assert loose == [], f"modules at the top of agents/ (put each in its floor's folder): {loose}"
@@ -129,7 +127,7 @@ def test_every_part_of_agents_has_a_floor_and_no_loose_files():
 
 @pytest.mark.parametrize("path", _agents_modules(), ids=lambda p: str(p.relative_to(AGENTS.parent)))
 def test_no_agents_import_runs_up_a_floor(path):
-    here = _agents_part(_agents_module(path))
+    here = _agents_part(_module_name(path))
     climbing = [
         f"line {line}: {'.'.join(module)}"
         for line, module in _agents_imports(path)
@@ -142,7 +140,7 @@ def test_no_agents_modules_import_each_other_in_a_circle():
     """Within a floor too (lazy and type-checking imports included): no module reaches itself."""
     graph = {}
     for path in _agents_modules():
-        me = _agents_module(path)
+        me = _module_name(path)
         graph[me] = {m for _, m in _agents_imports(path) if _agents_file(m) and m != me and m != me[:len(m)]}
     state: dict[tuple, int] = {}
 
