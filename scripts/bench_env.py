@@ -61,6 +61,14 @@ def state_peers(task: str, count: int, rng: np.random.Generator) -> list[StateSa
     return [StateSample(visited[j::count][:MAX_STATES], steps[j::count][:MAX_STATES]) for j in range(count)]
 
 
+def thin(sample: StateSample, size: int) -> StateSample:
+    """``size`` of the sample's states, evenly spaced."""
+    if not 2 <= size <= len(sample):
+        raise SystemExit(f"--state-sizes: {size} is not between 2 and the sample's {len(sample)} states")
+    keep = np.linspace(0, len(sample) - 1, size).astype(np.int64)
+    return StateSample(sample.obs[keep], sample.steps[keep])
+
+
 def time_plain(env: gym.Env, actions: np.ndarray, seed: int) -> float:
     env.reset(seed=seed)
     total = 0.0
@@ -105,6 +113,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000, help="timed steps per variant per round")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved rounds (the median is reported)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="tasks to time")
+    parser.add_argument("--state-sizes", type=int, nargs="+", default=[MAX_STATES],
+                        help="states per peer for the ParallelEnv's state peers, each a variant (the samples "
+                             "thinned evenly; the scan's cost grows with it)")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     rng = np.random.default_rng(0)
@@ -123,7 +134,9 @@ def main() -> None:
             variants[f"ParallelEnv, {m} peers"] = ipd_zoo.parallel_env(task, actors[:m], threshold=0.1 if m else None)
         samples = state_peers(task, 9, rng)
         state_spec = ConstraintSpec(threshold=0.1, metric="state")
-        variants["ParallelEnv, 9 state peers"] = ipd_zoo.parallel_env(task, samples, constraint=state_spec)
+        for size in args.state_sizes:
+            thinned = [thin(sample, size) for sample in samples]
+            variants[f"ParallelEnv, 9 state peers of {size} states"] = ipd_zoo.parallel_env(task, thinned, constraint=state_spec)
         actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
         times: dict[str, list[float]] = {name: [] for name in variants}
         for r in range(args.rounds):

@@ -138,8 +138,8 @@ def _visited_states(task: str, count: int = 200) -> StateSample:
 @pytest.mark.parametrize("num_peers", [1, 3])
 def test_pettingzoo_api_state_metric(num_peers, threshold, peers_for):
     """Peers judged by the states they visited (``metric="state"``): no deterministic action is
-    needed, so the checkers' random actions are all the learner gives. Not the seed tests: they
-    compare infos with ``==``, and a state peer's ``action`` info is NaN (it runs no policy)."""
+    needed, so the checkers' random actions are all the learner gives. The seed tests run too:
+    a state peer's info has no ``action`` (it runs no policy), so equal infos compare equal."""
     task = "Hopper-v5"
     sample = _visited_states(task)
     peers = [dataclasses.replace(p, states=sample) for p in peers_for(task, num_peers)]
@@ -148,7 +148,7 @@ def test_pettingzoo_api_state_metric(num_peers, threshold, peers_for):
     def make_parallel():
         return parallel_env(task, peers, constraint=spec)
 
-    assert _every_checker(make_parallel, lambda: env(task, peers, constraint=spec), seed_tests=False) == []
+    assert _every_checker(make_parallel, lambda: env(task, peers, constraint=spec)) == []
     if threshold > 0:  # r0 = 10 standard deviations: the cumulative margin ends it at t = tS = 5
         par = make_parallel()
         par.reset(seed=0)

@@ -1,4 +1,4 @@
-"""The environment side runs on numpy, gymnasium and pettingzoo alone (torch, tqdm, matplotlib are extras)."""
+"""The environment side runs on numpy, gymnasium, pettingzoo and threadpoolctl alone (torch, tqdm, matplotlib are extras)."""
 
 from __future__ import annotations
 

@@ -63,9 +63,10 @@ def test_plot_and_summarise(tiny_run, tmp_path):
 
 @pytest.mark.slow
 def test_bench_env_prints_every_variant():
-    done = _script("bench_env.py", "--steps", "30", "--rounds", "1")
+    done = _script("bench_env.py", "--steps", "30", "--rounds", "1", "--state-sizes", "5000", "100")
     for task in ("Hopper-v5", "HalfCheetah-v5"):
-        for variant in ("plain gymnasium", "0 peers", "1 peers", "3 peers", "9 peers"):
+        for variant in ("plain gymnasium", "0 peers", "1 peers", "3 peers", "9 peers",
+                        "9 state peers of 5000 states", "9 state peers of 100 states", "8 copies, 9 state peers"):
             assert any(task in line and variant in line for line in done.stdout.splitlines()), (task, variant)
 
 

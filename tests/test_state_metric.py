@@ -200,9 +200,26 @@ def test_the_state_metric_calls_no_peer_policy_and_asks_for_no_deterministic_act
         warnings.simplefilter("error")  # no "compares the executed action" warning
         par = ipd_zoo.parallel_env(lambda: ReplayTask(np.zeros((10, OBS_DIM))), [Peer()],
                                    constraint=ConstraintSpec(metric="state"))
-        par.reset(seed=0)
-        par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        _, reset_infos = par.reset(seed=0)
+        _, _, _, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
     assert calls == []
+    # no action was computed, so none is reported (not a NaN placeholder, which no two infos equal)
+    assert set(reset_infos["peer_0"]) == set(infos["peer_0"]) == {"distance", "uniqueness", "vote"}
+
+
+def test_no_view_reports_a_peer_action_under_the_state_metric():
+    spec = ConstraintSpec(threshold=0.0, metric="state")
+    task = lambda: ReplayTask(np.zeros((10, OBS_DIM)))  # noqa: E731
+    single = ipd_zoo.parallel_env(task, [_sample()], constraint=spec, peers_as_agents=False)
+    _, reset_infos = single.reset(seed=0)
+    _, _, _, _, infos = single.step({LEARNER: np.zeros(2, dtype=np.float32)})
+    for summary in (reset_infos[LEARNER]["peers"], infos[LEARNER]["peers"]):
+        assert set(summary) == {"distance", "uniqueness", "vote"} and summary["distance"].shape == (1,)
+    vec = ipd_zoo.SocialInfluenceVectorEnv(
+        gym.vector.SyncVectorEnv([task] * 2, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP), [_sample()], constraint=spec)
+    vec.reset(seed=0)
+    _, _, _, _, vinfos = vec.step(np.zeros((2, 2), dtype=np.float32))
+    assert "peer_action" not in vinfos and vinfos["peer_distance"].shape == (2, 1)
 
 
 def dataclasses_replace(policy: FrozenMLP, states: StateSample) -> FrozenMLP:

@@ -6,10 +6,10 @@ Per-agent views (ParallelEnv, AEC):
   peers and at reset), ``constraint_terminated`` (the constraint ended the episode),
   ``constraint_violated`` (the rule fired, enforced or not) and ``task_terminated``;
 * ``infos["peer_j"]``: ``distance``, ``uniqueness``, ``vote`` and ``action`` (the peer's own
-  action on ``s_t``);
+  action on ``s_t``; absent under the state metric, which calls no peer policy);
 * learner-only views (``peers_as_agents=False``, the single-agent env) put the peers' figures
   into ``infos["learner"]["peers"]`` as arrays: ``distance`` ``(M,)``, ``uniqueness`` ``(M,)``,
-  ``vote`` ``(M,)`` and ``action`` ``(M, A)``.
+  ``vote`` ``(M,)`` and ``action`` ``(M, A)`` (again absent under the state metric).
 
 Reset infos carry the same keys as step infos, of the same types (placeholders: ``inf``
 distances and uniqueness, as nothing has been measured yet; no votes; the task's step-only
@@ -59,26 +59,30 @@ def learner_info(
 
 
 def peer_infos(names: Sequence[str], result: StepResult, k: int) -> dict[str, dict[str, Any]]:
+    rows = zip(
+        names,
+        result.distances.tolist()[k],  # the per-agent views have K = 1: no row view to make
+        result.peer_uniqueness.tolist()[k],
+        result.votes.tolist()[k],
+    )
+    if result.peer_actions is None:
+        return {name: {"distance": d, "uniqueness": u, "vote": v} for name, d, u, v in rows}
     actions = result.peer_actions[:, k].copy()  # one copy; each peer's row is a view of it
     return {
         name: {"distance": d, "uniqueness": u, "vote": v, "action": a}
-        for name, d, u, v, a in zip(
-            names,
-            result.distances.tolist()[k],  # the per-agent views have K = 1: no row view to make
-            result.peer_uniqueness.tolist()[k],
-            result.votes.tolist()[k],
-            actions,
-        )
+        for (name, d, u, v), a in zip(rows, actions)
     }
 
 
 def peers_summary(result: StepResult, k: int) -> dict[str, np.ndarray]:
-    return {
+    summary = {
         "distance": result.distances[k].copy(),
         "uniqueness": result.peer_uniqueness[k].copy(),
         "vote": result.votes[k].copy(),
-        "action": result.peer_actions[:, k].copy(),
     }
+    if result.peer_actions is not None:
+        summary["action"] = result.peer_actions[:, k].copy()
+    return summary
 
 
 def reset_learner_info(
@@ -95,22 +99,26 @@ def reset_learner_info(
     return info
 
 
-def reset_peer_infos(names: Sequence[str], peer_actions: np.ndarray) -> dict[str, dict[str, Any]]:
-    """``peer_actions`` ``(M, A)``: each peer's action on ``s_0``."""
-    return {
-        name: {"distance": math.inf, "uniqueness": math.inf, "vote": False, "action": action.copy()}
-        for name, action in zip(names, peer_actions)
+def reset_peer_infos(names: Sequence[str], peer_actions: np.ndarray | None) -> dict[str, dict[str, Any]]:
+    """``peer_actions`` ``(M, A)``: each peer's action on ``s_0`` (``None``: the state metric's)."""
+    infos: dict[str, dict[str, Any]] = {
+        name: {"distance": math.inf, "uniqueness": math.inf, "vote": False} for name in names
     }
+    if peer_actions is not None:
+        for name, action in zip(names, peer_actions):
+            infos[name]["action"] = action.copy()
+    return infos
 
 
-def reset_peers_summary(peer_actions: np.ndarray) -> dict[str, np.ndarray]:
-    m = peer_actions.shape[0]
-    return {
-        "distance": np.full(m, math.inf),
-        "uniqueness": np.full(m, math.inf),
-        "vote": np.zeros(m, dtype=bool),
-        "action": peer_actions.copy(),
+def reset_peers_summary(num_peers: int, peer_actions: np.ndarray | None) -> dict[str, np.ndarray]:
+    summary = {
+        "distance": np.full(num_peers, math.inf),
+        "uniqueness": np.full(num_peers, math.inf),
+        "vote": np.zeros(num_peers, dtype=bool),
     }
+    if peer_actions is not None:
+        summary["action"] = peer_actions.copy()
+    return summary
 
 
 #: keys :func:`vector_infos` adds, with their per-episode shapes
@@ -122,7 +130,7 @@ VECTOR_KEYS = (
     "peer_distance",  # (K, M)
     "peer_uniqueness",  # (K, M)
     "peer_vote",  # (K, M)
-    "peer_action",  # (K, M, A)
+    "peer_action",  # (K, M, A); absent under the state metric
 )
 
 
@@ -135,7 +143,8 @@ def vector_infos(infos: dict[str, Any], result: StepResult, task_terminated: np.
     infos["peer_distance"] = result.distances.copy()
     infos["peer_uniqueness"] = result.peer_uniqueness.copy()
     infos["peer_vote"] = result.votes.copy()
-    infos["peer_action"] = result.peer_actions.transpose(1, 0, 2).copy()
+    if result.peer_actions is not None:
+        infos["peer_action"] = result.peer_actions.transpose(1, 0, 2).copy()
     return infos
 
 

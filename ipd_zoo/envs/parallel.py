@@ -200,11 +200,13 @@ class SocialInfluenceEnv(ParallelEnv):
         observations = dict.fromkeys(self.agents, obs)
         learner = info_dicts.reset_learner_info(task_info, self._step_keys, self._widen)
         supplied = {j: np.full((1, self.act_dim), np.nan) for j in self._external_names.values()}
-        peer_actions = self._pipeline.peer_actions(self._obs_row, supplied)[:, 0]
+        peer_actions = self._pipeline.peer_actions(self._obs_row, supplied)
+        if peer_actions is not None:
+            peer_actions = peer_actions[:, 0]
         if self.peers_as_agents:
             infos = info_dicts.reset_peer_infos(self.peer_agents, peer_actions)
         else:
-            learner["peers"] = info_dicts.reset_peers_summary(peer_actions)
+            learner["peers"] = info_dicts.reset_peers_summary(self.num_peers, peer_actions)
             infos = {}
         infos[LEARNER] = learner
         return observations, infos

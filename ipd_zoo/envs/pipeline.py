@@ -57,7 +57,9 @@ class StepResult:
     what you keep.
     """
 
-    peer_actions: np.ndarray  #: ``(M, K, A)`` each peer's action on ``s_t`` (probabilities if Discrete)
+    #: ``(M, K, A)`` each peer's action on ``s_t`` (probabilities if Discrete); ``None`` under the
+    #: state metric, which calls no peer policy
+    peer_actions: np.ndarray | None
     distances: np.ndarray  #: ``(K, M)`` ``d_j,t``
     peer_uniqueness: np.ndarray  #: ``(K, M)`` ``u_j,t``
     uniqueness: np.ndarray  #: ``(K,)`` ``U_t`` (``inf`` with no peers)
@@ -139,8 +141,6 @@ class StepPipeline:
         self._forward = self._group.evaluate if self._all_held_box else None
         self._enforce = bool(spec.enforce)
         self._actions = np.zeros((m, k, self.act_dim))
-        if by_state:  # what infos show as the peers' actions: none was computed
-            self._actions[:] = np.nan
         self._no_terminations = np.zeros(k, dtype=bool)
         self._no_peers = StepResult(
             np.zeros((0, k, self.act_dim)),
@@ -162,8 +162,9 @@ class StepPipeline:
         """Start new episodes: all of them, or those where ``mask`` is true."""
         self.constraint.reset(mask)
 
-    def peer_actions(self, obs: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None) -> np.ndarray:
-        """``(M, K, A)`` actions of every peer on ``obs`` ``(K, obs_dim)``.
+    def peer_actions(self, obs: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None) -> np.ndarray | None:
+        """``(M, K, A)`` actions of every peer on ``obs`` ``(K, obs_dim)``; ``None`` under the state
+        metric (no peer policy is called, and the infos then carry no peer action).
 
         :param supplied: actions ``(K, A)`` of the :class:`~ipd_zoo.peers.ExternalPeer` peers,
             by peer index (already checked by the view); required for each of them.
@@ -172,7 +173,7 @@ class StepPipeline:
             return self._group(obs)
         out = self._actions
         if self._scorer is not None:
-            return out  # NaN: the state metric calls no peer policy
+            return None
         if self._group is not None:
             out[self.held_index] = self._group(obs)
         for j, peer in zip(self.held_index, self._discrete_peers):
@@ -196,8 +197,9 @@ class StepPipeline:
 
     def measure(
         self, obs: np.ndarray, mu: np.ndarray, supplied: Mapping[int, np.ndarray] | None = None
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The peers' actions ``(M, K, A)`` on ``obs`` and their distances ``(K, M)`` to ``mu``.
+    ) -> tuple[np.ndarray | None, np.ndarray] | None:
+        """The peers' actions ``(M, K, A)`` on ``obs`` (``None`` under the state metric) and their
+        distances ``(K, M)`` to ``mu``.
 
         Changes no state, so a view can measure, step the task, and only then :meth:`decide`:
         a step refused here (a peer that fails or gives non-finite actions, a distance that
@@ -209,7 +211,7 @@ class StepPipeline:
         if not self.num_peers:
             return None
         if self._scorer is not None:
-            return self._actions, self._scorer(obs)  # finite: the scorer refuses non-finite states
+            return None, self._scorer(obs)  # finite: the scorer refuses non-finite states
         forward = self._forward
         actions = forward(obs) if forward is not None else self.peer_actions(obs, supplied)  # (M, K, A)
         distances = self._distances(actions, mu)  # (K, M)
@@ -231,7 +233,7 @@ class StepPipeline:
         measured = self.measure(obs, mu, supplied)
         return np.zeros(0) if measured is None else measured[1].mean(axis=0)
 
-    def decide(self, measured: tuple[np.ndarray, np.ndarray] | None) -> StepResult:
+    def decide(self, measured: tuple[np.ndarray | None, np.ndarray] | None) -> StepResult:
         """Account for what :meth:`measure` returned and decide termination (the state changes here)."""
         if measured is None:
             self.constraint.step(None)

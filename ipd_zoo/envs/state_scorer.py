@@ -7,11 +7,12 @@ that peer's own sample (``z_j(s) = (s - mean_j) / scale_j``), as a root mean squ
 ``D`` dimensions, so a distance of 1 is one of the peer's standard deviations per dimension,
 whatever the task's size. Zero on a state the peer visited; it needs no peer policy at all.
 
-The search is an exact linear scan, batched over every peer and episode: one matrix product
-of the learner's standardised states with all the peers' (``||z - x||^2 = ||x||^2 - 2 z.x +
-||z||^2``, the last term the same for every ``x``), the nearest row per peer by ``argmin``, and
-its distance recomputed directly from the two vectors, so a state the peer visited scores
-exactly 0. Why not a kd-tree (scipy's ``cKDTree`` was the first version): in the 11 to 17
+The search is a linear scan, batched over every peer and episode: one float32 matrix product
+of the learner's states with all the peers' rows (each peer's standardisation folded into its
+rows, so one product serves every peer), the nearest row per peer by ``argmin``, and its
+distance recomputed in float64 directly from the two vectors, so a state the peer visited
+scores exactly 0 (unless the peer also visited a state within about 1e-3 of it, which float32
+cannot tell apart: then that state's distance, as small). Why not a kd-tree (scipy's ``cKDTree`` was the first version): in the 11 to 17
 dimensions of these tasks its query cost grows with the distance to the sample, and a learner
 far from its peers (the usual case once it has found its own gait) made its search 2.4 plain
 Hopper steps per step against the scan's 0.4 (benchmarks/RESULTS.md, section 8); the scan's
@@ -20,10 +21,12 @@ cost is set by the sample's size, wherever the learner is.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from ..peers.states import StateSample
 
@@ -44,6 +47,37 @@ def standardisation(sample: StateSample) -> tuple[np.ndarray, np.ndarray]:
     std = sample.obs.std(axis=0)
     return mean, np.maximum(std, max(_RELATIVE_FLOOR * float(std.max()), _MIN_SCALE))
 
+
+_blas: ThreadpoolController | None = None
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """Run the block with BLAS on one thread, then give the caller's setting back.
+
+    The scan's product is small (a few hundred thousand numbers a step): BLAS's threads only wait
+    on each other there, and on a busy machine far longer (a step's scan took 1.8 ms on two threads
+    beside other work against 0.08 ms on one, benchmarks/RESULTS.md section 8). Limited per call,
+    not for the process, so the learner's own BLAS setting is left alone.
+    """
+    global _blas
+    if _blas is None:
+        _blas = ThreadpoolController().select(user_api="blas")
+    changed = []
+    for lib in _blas.lib_controllers:
+        threads = lib.num_threads
+        if threads != 1:
+            lib.set_num_threads(1)
+            changed.append((lib, threads))
+    try:
+        yield
+    finally:
+        for lib, threads in changed:
+            lib.set_num_threads(threads)
+
+
+#: Batches of at most this many states (a vector env's step) keep their buffers between calls.
+_KEPT_BATCH = 64
 
 #: Most entries of the ``(M, K, N)`` product made at once: larger batches (evaluation's) go in chunks.
 _CHUNK_ENTRIES = 1 << 22
@@ -68,18 +102,28 @@ class StateScorer:
         self._mean = np.stack([m for m, _ in stats])  # (M, D)
         self._inv_scale = 1.0 / np.stack([s for _, s in stats])  # (M, D)
         standardised = [(s.obs - m) * inv for s, m, inv in zip(samples, self._mean, self._inv_scale)]
-        # Every peer's states in one (M, N, D) block, shorter samples padded with rows that are never
-        # nearest; and the same rows as [-2 x, ||x||^2] so that one product with [z, 1] gives
-        # ||x||^2 - 2 z.x, which orders the rows as their distance to z does.
         n = max(len(z) for z in standardised)
+        self._sample_rows = n
+        # Every peer's standardised states in one (M, N, D) block (for the exact distances), shorter
+        # samples padded with rows that are never nearest.
         self._states = np.zeros((self.num_peers, n, self.obs_dim))
-        self._rows = np.zeros((self.num_peers, self.obs_dim + 1, n))
+        # The search folds each peer's standardisation into its rows, so that one product with the
+        # learner's raw state serves every peer: with z = (s - m) * inv and w = inv * x,
+        # ||z - x||^2 = ||z||^2 + ||x||^2 - 2 z.x and z.x = (s - c).w - (m - c).w for any centre c;
+        # ||z||^2 is the same for all of a peer's rows, so [(s - c), 1] . [-2 w, ||x||^2 + 2 (m - c).w]
+        # orders the rows as their distance to z does. c (the peers' mean centre) keeps the two
+        # terms small, so that float32, which halves the bytes read per step, loses little.
+        self._centre = self._mean.mean(axis=0)
+        rows = np.zeros((self.obs_dim + 1, self.num_peers, n))
         for j, z in enumerate(standardised):
             self._states[j, : len(z)] = z
-            self._rows[j, :-1, : len(z)] = -2.0 * z.T
-            self._rows[j, -1, : len(z)] = np.einsum("nd,nd->n", z, z)
-            self._rows[j, -1, len(z):] = np.inf
-        self._peer_index = np.arange(self.num_peers)[:, None]  # (M, 1)
+            w = z * self._inv_scale[j]
+            rows[:-1, j, : len(z)] = -2.0 * w.T
+            rows[-1, j, : len(z)] = np.einsum("nd,nd->n", z, z) + 2.0 * (w @ (self._mean[j] - self._centre))
+            rows[-1, j, len(z):] = np.inf
+        self._rows = np.ascontiguousarray(rows.reshape(self.obs_dim + 1, self.num_peers * n), dtype=np.float32)
+        self._peer_index = np.arange(self.num_peers)[None, :]  # (1, M)
+        self._kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._norm = 1.0 / math.sqrt(self.obs_dim)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -87,18 +131,36 @@ class StateScorer:
         if np.count_nonzero(np.isfinite(obs)) != obs.size:
             raise ValueError("the learner's observation holds NaN or infinite values: the state metric cannot place it")
         k = obs.shape[0]
-        step = max(1, _CHUNK_ENTRIES // (self.num_peers * self._states.shape[1]))
+        step = max(1, _CHUNK_ENTRIES // (self.num_peers * self._sample_rows))
         if k <= step:
             return self._distances(obs)
         return np.concatenate([self._distances(obs[i : i + step]) for i in range(0, k, step)])
 
+    def _buffers(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The query and score arrays for ``k`` states, kept for the sizes a stepping env asks
+        for: a fresh score array each step is hundreds of kB, and its page faults cost more than
+        the product (benchmarks/RESULTS.md section 8)."""
+        buffers = self._kept.get(k)
+        if buffers is None:
+            buffers = (np.ones((k, self.obs_dim + 1), dtype=np.float32),
+                       np.empty((k, self.num_peers * self._sample_rows), dtype=np.float32))
+            if k <= _KEPT_BATCH:
+                self._kept[k] = buffers
+        return buffers
+
     def _distances(self, obs: np.ndarray) -> np.ndarray:
-        k, m = obs.shape[0], self.num_peers
-        queries = np.ones((m, k, self.obs_dim + 1))
-        np.multiply(obs[None] - self._mean[:, None], self._inv_scale[:, None], out=queries[:, :, :-1])
-        nearest = np.matmul(queries, self._rows).argmin(axis=2)  # (M, K): ||x||^2 - 2 z.x is least there
-        diff = queries[:, :, :-1] - self._states[self._peer_index, nearest]
-        out = np.sqrt(np.einsum("mkd,mkd->km", diff, diff))
+        k = obs.shape[0]
+        queries, scores = self._buffers(k)
+        np.subtract(obs, self._centre, out=queries[:, :-1], casting="unsafe")
+        with _one_blas_thread():
+            np.matmul(queries, self._rows, out=scores)
+        scores = scores.reshape(k, self.num_peers, self._sample_rows)
+        nearest = scores.argmin(axis=2)  # (K, M)
+        # The nearest row is picked in float32 (rows whose squared distances differ by less than
+        # about 1e-5 may swap); its distance is then computed exactly, in float64, from the two vectors.
+        diff = (obs[:, None, :] - self._mean[None]) * self._inv_scale[None]
+        diff -= self._states[self._peer_index, nearest]
+        out = np.sqrt(np.einsum("kmd,kmd->km", diff, diff))
         out *= self._norm
         return out
 
