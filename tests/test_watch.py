@@ -85,6 +85,40 @@ def test_watch_writes_a_video_and_a_strip(store):
 
 
 @needs_gl
+def test_the_w2_and_state_metrics_are_measured_as_the_envs_measure_them():
+    """ipd-watch's constraint goes through the envs' pipeline for the newer metrics too: W2 sees
+    the stds (a twin fires at tS, a peer that differs only in its std sits ||sigma - sigma_j||
+    away), the state metric sees where the learner goes (its own states: 0, fires at tS)."""
+    import dataclasses
+
+    import gymnasium as gym
+
+    from ipd_zoo import StateSample
+
+    still = dataclasses.replace(_still(), action_std=np.full(ACT, 0.5))
+    wider = dataclasses.replace(_still(), action_std=np.full(ACT, 0.8))
+    twin = rendering.record_episode(still, TASK, max_steps=24, every=24, peers=[still], threshold=0.1,
+                                    width=64, height=48, constraint={"metric": "w2"})
+    assert twin.fired_step == 20 and np.all(twin.uniqueness == 0.0)
+    apart = rendering.record_episode(still, TASK, max_steps=24, every=24, peers=[wider], threshold=0.1,
+                                     width=64, height=48, constraint={"metric": "w2"})
+    assert apart.fired_step is None
+    np.testing.assert_allclose(apart.uniqueness, np.sqrt(ACT * 0.3**2), rtol=1e-12)
+    # the states the still policy visits from the same reset, recorded as a peer's sample
+    sim = gym.make(TASK)
+    obs, _ = sim.reset(seed=0)
+    visited = [obs]
+    for _ in range(30):
+        obs, *_ = sim.step(np.zeros(ACT))
+        visited.append(obs)
+    sim.close()
+    sample = StateSample(np.array(visited), np.arange(len(visited)))
+    replay = rendering.record_episode(still, TASK, max_steps=24, every=24, peers=[dataclasses.replace(_still(), states=sample)],
+                                      threshold=0.1, width=64, height=48, constraint={"metric": "state"})
+    assert replay.fired_step == 20 and np.all(replay.uniqueness == 0.0)
+
+
+@needs_gl
 def test_episode_frames_positions_and_gif(store, tmp_path):
     policy = store[0].policy
     twin = store[1].policy
