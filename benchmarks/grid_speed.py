@@ -8,7 +8,7 @@ cores, no Ray) from what the grid adds on top of it.
     python benchmarks/grid_speed.py --timesteps 61440 --out /tmp/grid-speed
 
 Run it on an otherwise idle machine: every figure is steps per second of training (evaluation
-and set-up excluded), the median of the ``sps`` column over each run's iterations after the first.
+and set-up excluded), the median of the ``sps`` column over each run's iterations.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ TASK = "Hopper-v5"
 
 
 def _rate(metrics_csv: Path) -> float:
-    """Median ``sps`` of a run's iterations, the first (start-up) left out."""
+    """Median ``sps`` over a run's iterations (the median: the first, start-up iteration barely moves it)."""
     with metrics_csv.open() as f:
-        rates = [float(row["sps"]) for row in csv.DictReader(f) if int(row["iteration"]) > 0]
+        rates = [float(row["sps"]) for row in csv.DictReader(f)]
     if not rates:
-        raise SystemExit(f"{metrics_csv}: no iterations after the first; raise --timesteps")
+        raise SystemExit(f"{metrics_csv}: no iterations")
     return statistics.median(rates)
 
 

@@ -117,6 +117,9 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "wall_time_s": md.get("wall_time_s"),
         "selected_iteration": md.get("selected_iteration"),
         "seed": md.get("seed"),
+        # --retry-below: which training of the member was kept, and the returns of the others
+        "attempt": md.get("attempt", 0),
+        "missed_attempt_returns": [m["eval_return"] for m in md.get("missed_attempts", [])],
     }
 
 

@@ -51,12 +51,24 @@ class MetricsLog:
         :param member: the member about to (re)start training.
         :param last_iteration: the iteration its checkpoint reached (0 without one).
         """
-        rows = [row for row in self._complete_rows() if _keep(row, member, last_iteration)]
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, METRIC_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-        write_file(self.path, buf.getvalue().encode())
+        self._write([row for row in self._complete_rows() if _keep(row, member, last_iteration)])
+
+    def rows(self, member: int) -> bytes:
+        """The rows of ``member`` as CSV (with the header)."""
+        return _csv([row for row in self._complete_rows() if row["member"] == str(member)])
+
+    def take(self, member: int) -> None:
+        """Remove the rows of ``member`` (an attempt set aside, after :meth:`rows` has kept them)."""
+        self._write([row for row in self._complete_rows() if row["member"] != str(member)])
+
+    def restore(self, member: int, data: bytes) -> None:
+        """Replace the rows of ``member`` by ``data`` (from :meth:`rows`): the attempt brought back."""
+        kept = [row for row in self._complete_rows() if row["member"] != str(member)]
+        back = [row for row in csv.DictReader(io.StringIO(data.decode())) if row["member"] == str(member)]
+        self._write(kept + back)
+
+    def _write(self, rows: list[dict[str, str]]) -> None:
+        write_file(self.path, _csv(rows))
 
     def append(self, row: dict[str, Any]) -> None:
         """Write one iteration's row (floats with 6 significant digits; unknown keys ignored).
@@ -74,6 +86,14 @@ class MetricsLog:
     def _complete_rows(self) -> list[dict[str, str]]:
         with open(self.path, newline="") as fh:
             return [row for row in csv.DictReader(fh) if None not in row and None not in row.values()]
+
+
+def _csv(rows: list[dict[str, str]]) -> bytes:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, METRIC_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue().encode()
 
 
 def _keep(row: dict[str, str], member: int, last_iteration: int) -> bool:

@@ -11,6 +11,7 @@
                              :data:`RESUMABLE_CHANGES`: ``out``, so a moved directory resumes,
                              and ``members``, so a population can grow)
 ``auto_threshold.json``      r0 measured for ``--threshold auto``, reused on resume
+``attempts/``                the attempts that missed ``--retry-below`` (:mod:`agents.runs.attempts`)
 ``.lock``                    the writer's ``flock`` (:class:`~agents.runs.locks.DirectoryLock`)
 ===========================  ==================================================================
 
@@ -30,7 +31,8 @@ from ipd_zoo.fileio.atomic import TMP_PREFIX, atomic_write_bytes
 from ipd_zoo.fileio.jsonio import dumps
 
 __all__ = ["RunDirectory", "RunDirectoryError", "RunWriteError", "RESUMABLE_CHANGES", "write_file", "write_json",
-           "STORE", "METRICS", "SUMMARY", "SETTINGS", "AUTO_THRESHOLD", "CHECKPOINTS", "EVALUATIONS", "TENSORBOARD"]
+           "STORE", "METRICS", "SUMMARY", "SETTINGS", "AUTO_THRESHOLD", "CHECKPOINTS", "EVALUATIONS", "TENSORBOARD",
+           "ATTEMPTS", "attempt_name"]
 
 # The one place the run directory's names are written down: everything else asks RunDirectory.
 STORE = "population"
@@ -41,13 +43,20 @@ AUTO_THRESHOLD = "auto_threshold.json"
 CHECKPOINTS = "checkpoints"
 EVALUATIONS = "eval"
 TENSORBOARD = "tensorboard"
+ATTEMPTS = "attempts"
 
 #: Settings that may change between a run and its resumption without changing the members'
 #: results: ``out`` (the directory may be moved) and ``members`` (a population may grow; member
 #: ``i`` trains the same whatever the total).
 RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "out", "members")
 #: Folders whose interrupted writes (``.tmp-*``) the run's writer removes at start.
-_TMP_FOLDERS = (".", CHECKPOINTS, EVALUATIONS)
+_TMP_FOLDERS = (".", CHECKPOINTS, EVALUATIONS, ATTEMPTS)
+
+
+def attempt_name(name: str, attempt: int) -> str:
+    """What a member's attempt ``attempt`` (from 0) is filed under: the member's own name for the
+    first (so runs without retries look as before), ``member_NNN.attempt<a>`` for the others."""
+    return name if attempt == 0 else f"{name}.attempt{attempt}"
 
 
 class RunDirectoryError(ValueError):
@@ -91,6 +100,11 @@ class RunDirectory:
     def tensorboard(self, name: str) -> Path:
         """The member's TensorBoard log folder."""
         return self.path / TENSORBOARD / name
+
+    @property
+    def attempts(self) -> Path:
+        """The folder of the attempts that missed ``--retry-below``."""
+        return self.path / ATTEMPTS
 
     def remove_temporaries(self) -> list[Path]:
         """Delete the ``.tmp-*`` files interrupted writes left behind; call only holding the lock.

@@ -136,6 +136,11 @@ class PopulationConfig:
     select_min_steps: int = _setting(2048, "steps of whole finished episodes a checkpoint's score must rest on")
     select_min_episodes: int = _setting(10, "finished episodes a checkpoint's score must rest on")
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
+    retry_below: float | None = _setting(
+        None, "train a member again, from a fresh seed, while its deterministic evaluation return is below this "
+        "(at most --attempts times; the first attempt that reaches it is kept, else the best); the missed "
+        "attempts are recorded in attempts/ and in the member's record", parse=float, show="never")
+    attempts: int = _setting(3, "most trainings of one member under --retry-below, the first included")
     checkpoint_every: int = _setting(10, "PPO iterations between checkpoints")
     progress: bool = _setting(True, "progress bars")
     ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}",
@@ -221,7 +226,7 @@ class PopulationConfig:
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
         for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every",
-                     "select_min_episodes"):
+                     "select_min_episodes", "attempts"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{_flag(name)} must be positive, got {getattr(self, name)}")
         if self.timesteps < self.batch_size:
@@ -231,6 +236,9 @@ class PopulationConfig:
             )
         if self.select_min_steps < 0:
             raise ValueError(f"--select-min-steps must be >= 0, got {self.select_min_steps}")
+        if self.retry_below is not None and (isinstance(self.retry_below, bool) or not isinstance(
+                self.retry_below, (int, float)) or not math.isfinite(self.retry_below)):
+            raise ValueError(f"--retry-below must be a finite number, got {self.retry_below!r}")
         self._check_threshold()
         self._check_constraint()
         self._check_paths()
@@ -292,7 +300,7 @@ class PopulationConfig:
             data["hidden"] = ppo["actor_hidden"]
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
-                                                                      "threshold_seed"):
+                                                                      "threshold_seed", "retry_below", "attempts"):
                 data[f.name] = field_default(f)
         return data
 

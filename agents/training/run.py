@@ -43,8 +43,9 @@ from .config import PopulationConfig
 from ..runs.metrics_log import MetricsLog
 from .progress_bar import progress_bar
 from ..runs.locks import DirectoryLock
-from ..runs.run_dir import RunDirectory, RunDirectoryError, write_file, write_json
-from .seeds import member_seed
+from ..runs.attempts import AttemptLog
+from ..runs.run_dir import RunDirectory, RunDirectoryError, attempt_name, write_file, write_json
+from .seeds import attempt_seed, member_seed
 from .selection import BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, cache_matches, default_threshold, store_checksum
 
@@ -93,6 +94,7 @@ class PopulationRun:
             self.store = Population(self.dir.store, task=config.env, create=True)
             self.threshold = self._resolve_threshold()
             self.metrics = MetricsLog(self.dir.metrics)
+            self.attempts = AttemptLog(self.dir.attempts)
         except BaseException:
             self.close()
             raise
@@ -288,21 +290,61 @@ class PopulationRun:
         return "; ".join(parts)
 
     def train_member(self, index: int, name: str) -> None:
-        """Train member ``index`` (from its checkpoint if there is one), evaluate it, freeze it."""
+        """Train member ``index`` (from its checkpoint if there is one), evaluate it, freeze it;
+        under ``--retry-below``, again from a fresh seed while it misses the bar (:mod:`agents.runs.attempts`)."""
+        bar, most = self.cfg.retry_below, self.cfg.attempts if self.cfg.retry_below is not None else 1
+        missed = self.attempts.missed(name)
+        while len(missed) < most:
+            attempt = len(missed)
+            trained = self._train_attempt(index, name, attempt)
+            returns = trained[3].returns
+            if bar is None or returns.mean() >= bar:
+                self._freeze(index, name, attempt, *trained, missed=missed)
+                return
+            entry = {"attempt": attempt, "seed": attempt_seed(self.member_seed(index), attempt),
+                     "eval_return": float(returns.mean()), "eval_return_std": float(returns.std()),
+                     "steps": trained[0].global_step}
+            if attempt + 1 == most and all(entry["eval_return"] >= m["eval_return"] for m in missed):
+                # the last attempt is also the best: kept as it is
+                self.log(f"{name}: attempt {attempt + 1} of {most} (seed {entry['seed']}) returns "
+                         f"{entry['eval_return']:.1f} < {bar:g}: every attempt missed, this one is the best and is kept")
+                self._freeze(index, name, attempt, *trained, missed=missed)
+                return
+            self.attempts.record(name, entry, self.metrics.rows(index))
+            self.metrics.take(index)
+            missed = missed + [entry]
+            self.log(f"{name}: attempt {attempt + 1} of {most} (seed {entry['seed']}) returns "
+                     f"{entry['eval_return']:.1f} < {bar:g}" + ("; training it again from a fresh seed"
+                                                                if attempt + 1 < most else ""))
+        # Every attempt missed: the best one again, from its checkpoint (nothing left to train).
+        best = max(missed, key=lambda m: m["eval_return"])["attempt"]
+        self.log(f"{name}: every attempt missed {bar:g}; keeping attempt {best + 1}, the best")
+        self.metrics.restore(index, self.attempts.rows(name, best))
+        trained = self._train_attempt(index, name, best)
+        self._freeze(index, name, best, *trained, missed=[m for m in missed if m["attempt"] != best])
+
+    def _train_attempt(self, index: int, name: str, attempt: int) -> tuple[PPO, MemberState, list[FrozenMLP], Any, Any, Any]:
+        """Train one attempt of member ``index`` to the end (from its checkpoint if there is one), then
+        choose its policy and evaluate it: ``(ppo, state, peers, evaluation, policy, chosen)``."""
         peers = self.peers_for(index)
         envs = self.make_envs(peers)
+        filed = attempt_name(name, attempt)
         try:
-            ppo = self.make_learner(envs, self.member_seed(index), plain=self._trains_plain(name, peers))
-            state = load_checkpoint(self.dir.checkpoint(name), ppo)
-            self.in_progress = (name, ppo.iteration, ppo.num_iterations)
+            ppo = self.make_learner(envs, attempt_seed(self.member_seed(index), attempt),
+                                    plain=self._trains_plain(name, peers))
+            state = load_checkpoint(self.dir.checkpoint(filed), ppo)
+            self.in_progress = (filed, ppo.iteration, ppo.num_iterations)
             if ppo.iteration:
-                self.log(f"{name}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
+                self.log(f"{filed}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
             self.metrics.trim(index, ppo.iteration)
-            self._train(ppo, index, name, state)
+            self._train(ppo, index, filed, state)
         finally:
             envs.close()
-        self._freeze(ppo, index, name, state, peers)
         self.in_progress = None
+        policy, chosen = self._selection(state).choose(self.cfg.select, ppo.freeze())
+        seed = attempt_seed(self.member_seed(index), attempt)
+        evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
+        return ppo, state, peers, evaluation, policy, chosen
 
     def _train(self, ppo: PPO, index: int, name: str, state: MemberState) -> None:
         """The iterations left, each logged, scored and (every few) checkpointed."""
@@ -349,15 +391,16 @@ class PopulationRun:
         cfg = self.cfg
         return BestIteration(state.selection, min_steps=cfg.select_min_steps, min_episodes=cfg.select_min_episodes)
 
-    def _freeze(self, ppo: PPO, index: int, name: str, state: MemberState, peers: list[FrozenMLP]) -> None:
-        """Evaluate the selected policy and add it to the store with its metadata."""
+    def _freeze(self, index: int, name: str, attempt: int, ppo: PPO, state: MemberState, peers: list[FrozenMLP],
+                evaluation: Any, policy: FrozenMLP, chosen: dict[str, Any] | None,
+                missed: list[dict[str, Any]]) -> None:
+        """Add the evaluated policy of ``attempt`` to the store with its metadata (``missed``: the
+        other attempts, recorded beside it)."""
         cfg = self.cfg
         selection = self._selection(state)
-        policy, chosen = selection.choose(cfg.select, ppo.freeze())
         # The window behind the choice; for the last policy, the trailing one (as filled as it got).
         window = chosen["window"] if chosen else _as_dict(selection.window(partial=True))
-        seed = self.member_seed(index)
-        evaluation = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed))
+        seed = attempt_seed(self.member_seed(index), attempt)
         save_evaluation(self.dir.evaluation(name), evaluation)
         spec = cfg.constraint_spec(self.threshold)
         metadata = {
@@ -389,6 +432,9 @@ class PopulationRun:
             "hidden": list(cfg.hidden),
             "versions": installed_versions(),
         }
+        if cfg.retry_below is not None:
+            metadata["attempt"] = attempt
+            metadata["missed_attempts"] = missed
         method_state = ppo.hooks.metadata()
         if method_state:  # the method's own state at the end of training (Lagrangian IPD: its multiplier)
             metadata["method_state"] = method_state

@@ -2,6 +2,8 @@
 
 * A population run with ``--seed k`` trains member ``i`` at ``k * 1000 + i``
   (:func:`member_seed`); ``train_population.py --seed k`` keeps this rule.
+* A member trained again under ``--retry-below`` trains attempt ``a >= 1`` at
+  :func:`attempt_seed` of its member seed (attempt 0 is the member seed itself).
 * In a grid (``ipd-reproduce --seed k``) the plain-PPO baseline of each task keeps run seed
   ``k``; every other population gets a run seed of its own, :func:`population_seed` of the grid
   seed, the task, the method and the sweep cell, so no two populations of a grid train a member
@@ -12,7 +14,7 @@ from __future__ import annotations
 
 import hashlib
 
-__all__ = ["MEMBER_STRIDE", "POPULATION_SEEDS", "member_seed", "population_seed"]
+__all__ = ["MEMBER_STRIDE", "POPULATION_SEEDS", "attempt_seed", "member_seed", "population_seed"]
 
 #: Member ``i`` of a run seeded ``k`` trains at ``k * MEMBER_STRIDE + i`` (so up to 1000 members never overlap).
 MEMBER_STRIDE = 1000
@@ -47,3 +49,18 @@ def population_seed(grid_seed: int, task: str, method: str, cell: str = "") -> i
     key = f"ipd-zoo grid seed/{grid_seed}/{task}/{method}/{cell}".encode()
     value = int.from_bytes(hashlib.sha256(key).digest()[:8], "big") % POPULATION_SEEDS
     return value or 1
+
+
+def attempt_seed(seed: int, attempt: int) -> int:
+    """The training seed of a member's attempt ``attempt`` (``--retry-below``): ``seed`` itself for
+    the first, then the first 8 bytes of ``sha256("ipd-zoo attempt/<seed>/<attempt>")`` modulo
+    :data:`POPULATION_SEEDS` * :data:`MEMBER_STRIDE`, so a retried member meets no other member's seed
+    of the usual small run seeds.
+
+    :param seed: the member's seed (:func:`member_seed`).
+    :param attempt: 0, 1, ...
+    """
+    if attempt == 0:
+        return seed
+    key = f"ipd-zoo attempt/{seed}/{attempt}".encode()
+    return int.from_bytes(hashlib.sha256(key).digest()[:8], "big") % (POPULATION_SEEDS * MEMBER_STRIDE)
