@@ -8,16 +8,19 @@
 # minutes on a 2-core machine (measured: 525 s on a fresh clone, set-up included, RESULTS 5h);
 # at r0 = 0.5 the constraint ends some of the last member's
 # early training episodes and lets it learn past them (at 0.8 it ended most episodes and
-# held the members back). THRESHOLD=... and OUT=... change them.
+# held the members back). A member whose deterministic return is under 2000 (a PPO seed that
+# stands or falls early, RESULTS 6b) is trained again from a fresh seed, at most 3 times in all.
+# THRESHOLD=..., RETRY_BELOW=... and OUT=... change them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/hopper-ipd}
 THRESHOLD=${THRESHOLD:-0.5}
+RETRY_BELOW=${RETRY_BELOW:-2000}
 
 bash scripts/setup.sh
 .venv/bin/python scripts/train_population.py \
     --env Hopper-v5 --method ipd --members 3 --timesteps 500000 --threshold "$THRESHOLD" \
-    --out "$OUT" "$@"
+    --retry-below "$RETRY_BELOW" --attempts 3 --out "$OUT" "$@"
 
 echo
 echo "filming the members (one deterministic episode each, off-screen)..."
