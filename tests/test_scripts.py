@@ -183,3 +183,44 @@ def test_summarise_a_missing_directory(tmp_path):
     assert done.stdout == ""  # no half table
     (tmp_path / "unfinished").mkdir()
     assert_one_line_error(_fails("summarise_runs.py", str(tmp_path / "unfinished")), "has no summary.json")
+
+
+def _fake_run(run: Path, finished: bool = True) -> None:
+    for sub in ("population/members/member_000", "checkpoints", "eval", "tensorboard/member_000"):
+        (run / sub).mkdir(parents=True, exist_ok=True)
+    (run / "run_config.json").write_text("{}")
+    (run / "metrics.csv").write_text("member,iteration\n0,1\n")
+    (run / "population" / "manifest.json").write_text("{}")
+    (run / "population" / ".lock").write_text("")
+    (run / "population" / "members" / "member_000" / "weights.npz").write_bytes(b"w")
+    (run / "checkpoints" / "member_000.pt").write_bytes(b"c")
+    (run / "eval" / "member_000.npz").write_bytes(b"e")
+    if finished:
+        (run / "summary.json").write_text("{}")
+
+
+def test_archive_grid_copies_what_the_report_needs_and_no_checkpoints(tmp_path):
+    grid = tmp_path / "grid"
+    _fake_run(grid / "Hopper-v5" / "ppo")
+    _fake_run(grid / "r0=0.5" / "Hopper-v5" / "ipd")
+    (grid / "r0=0.5" / "Hopper-v5" / "ppo").symlink_to("../../Hopper-v5/ppo")
+    (grid / "grid.json").write_text("{}")
+    dest = tmp_path / "repo" / "data" / "grid"
+    done = _script("archive_grid.py", str(grid), str(dest))
+    assert "2 population runs copied" in done.stdout
+    files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file() and not p.is_symlink())
+    for run in ("Hopper-v5/ppo", "r0=0.5/Hopper-v5/ipd"):
+        for name in ("run_config.json", "summary.json", "metrics.csv", "population/manifest.json",
+                     "population/members/member_000/weights.npz"):
+            assert f"{run}/{name}" in files
+    assert not [f for f in files if f.startswith(("checkpoints", "eval", "tensorboard")) or "/checkpoints/" in f
+                or "/eval/" in f or "/tensorboard/" in f or f.endswith(".lock")]
+    link = dest / "r0=0.5" / "Hopper-v5" / "ppo"
+    assert link.is_symlink() and (link / "summary.json").is_file()  # relative: it still resolves in the copy
+    assert not (tmp_path / "repo" / "data" / "grid.partial").exists()
+    # an unfinished population is refused, and the earlier archive is left as it was
+    (grid / "r0=0.5" / "Hopper-v5" / "ipd" / "summary.json").unlink()
+    refused = subprocess.run([sys.executable, str(ROOT / "scripts" / "archive_grid.py"), str(grid), str(dest)],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "has not finished" in refused.stderr
+    assert (dest / "r0=0.5" / "Hopper-v5" / "ipd" / "summary.json").is_file()
