@@ -120,3 +120,20 @@ def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "5/5 populations complete" in again.stdout
+
+
+def test_a_grid_passes_retries_to_every_population_and_keeps_older_grids_as_they_were():
+    from agents.reproduction.grid import GridError, resolve_grid
+
+    plain = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default")
+    assert "retry_below" not in plain.to_dict()["common"]  # an older grid.json reads the same
+    grid = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", retry_below=2000, attempts=2)
+    assert grid.to_dict()["common"]["retry_below"] == 2000.0
+    for method in ("ppo", "ipd"):
+        config = grid.population_config("Hopper-v5", method, Path("/tmp/g"))
+        assert (config.retry_below, config.attempts) == (2000.0, 2)
+    assert plain.population_config("Hopper-v5", "ipd", Path("/tmp/g")).retry_below is None
+    with pytest.raises(GridError, match="--attempts"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", attempts=2)
+    with pytest.raises(GridError, match="--attempts must be positive"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", retry_below=1.0, attempts=0)

@@ -82,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-envs", type=int, default=None, help="parallel environments per member")
     parser.add_argument("--num-steps", type=int, default=None, help="steps per environment per PPO iteration")
     parser.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes per member")
+    parser.add_argument("--retry-below", type=float, default=None, metavar="RETURN",
+                        help="train a member of any population again, from a fresh seed, while its deterministic "
+                             "return is below RETURN (train_population.py's --retry-below; default: never)")
+    parser.add_argument("--attempts", type=int, default=None,
+                        help="most trainings of one member under --retry-below, the first included (default: 3)")
     parser.add_argument("--ppo", default=None, metavar="JSON",
                         help='PPO settings over the preset\'s, e.g. \'{"num_minibatches": 4}\'')
     parser.add_argument("--checkpoint-every", type=int, default=10,
@@ -169,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             timesteps=args.timesteps, preset=args.preset, seed=args.seed, num_envs=args.num_envs,
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
             thresholds=args.threshold, start_steps=args.start_step, seed_peers=args.seed_peers,
-            metric=args.metric,
+            metric=args.metric, retry_below=args.retry_below, attempts=args.attempts,
         )
         out = Path(args.out) if args.address else Path(args.out).resolve()
         interactive = sys.stdout.isatty()

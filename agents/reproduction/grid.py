@@ -27,6 +27,7 @@ from __future__ import annotations
 import difflib
 import itertools
 import json
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
@@ -165,7 +166,8 @@ class Grid:
     preset: str
     seed: int
     common: Mapping[str, Any]
-    """settings shared by all populations: num_envs, num_steps, eval_episodes"""
+    """settings shared by all populations: num_envs, num_steps, eval_episodes (and retry_below,
+    attempts when asked for)"""
     per_task: Mapping[str, Mapping[str, Any]]
     """settings by task: hidden, threshold, ppo"""
     baseline_added: bool = False
@@ -447,6 +449,8 @@ def resolve_grid(
     thresholds: Sequence[float | str] = (),
     start_steps: Sequence[int] = (),
     metric: str | None = None,
+    retry_below: float | None = None,
+    attempts: int | None = None,
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
@@ -471,6 +475,9 @@ def resolve_grid(
     :param start_steps: constraint start steps tS to sweep (one value: every population's).
     :param metric: the constraint's metric (``--metric``, e.g. ``w2``) of every population with
         peers; ``None``: the default.
+    :param retry_below: train a member of any population again from a fresh seed while its
+        deterministic return is below this (``PopulationConfig.retry_below``); ``None``: never.
+    :param attempts: most trainings of one member under ``retry_below`` (``None``: the default).
     """
     tasks, methods = tuple(tasks), tuple(methods)
     thresholds, start_steps = tuple(thresholds), tuple(start_steps)
@@ -513,6 +520,15 @@ def resolve_grid(
     for name, value in common.items():
         if value < 1:
             raise GridError(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if attempts is not None and retry_below is None:
+        raise GridError("--attempts counts the trainings of a member under --retry-below: give --retry-below too")
+    if retry_below is not None:  # only then in "common", so grids written before read the same
+        if not math.isfinite(retry_below):
+            raise GridError(f"--retry-below must be a finite number, got {retry_below}")
+        common["retry_below"] = float(retry_below)
+        common["attempts"] = defaults.attempts if attempts is None else attempts
+        if common["attempts"] < 1:
+            raise GridError(f"--attempts must be positive, got {common['attempts']}")
     batch = common["num_envs"] * common["num_steps"]
     chosen = PRESETS[preset]
     grid = Grid(
