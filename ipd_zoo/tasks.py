@@ -10,7 +10,22 @@ from typing import Any
 
 import gymnasium as gym
 
-__all__ = ["make_task"]
+__all__ = ["make_task", "reraise_interrupt"]
+
+
+def reraise_interrupt(exc: BaseException) -> None:
+    """Raise ``KeyboardInterrupt`` if one caused ``exc``; else return.
+
+    A Ctrl-C that lands while a compiled module initialises (MuJoCo's bindings, on the first
+    ``gymnasium.make`` of a task) comes back as an ``ImportError`` and then as Gymnasium's
+    "MuJoCo is not installed": a user who pressed Ctrl-C would be told to install MuJoCo.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            raise KeyboardInterrupt
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
 
 
 def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> gym.Env:
@@ -26,6 +41,7 @@ def make_task(task: Any, render_mode: str | None = None, **task_kwargs: Any) -> 
         try:
             return gym.make(task, render_mode=render_mode, **task_kwargs)
         except gym.error.Error as exc:
+            reraise_interrupt(exc)
             raise ValueError(f"cannot make task {task!r}: {exc}") from exc
     if callable(task):
         if task_kwargs:

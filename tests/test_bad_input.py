@@ -218,3 +218,31 @@ def test_a_peer_that_goes_wrong_mid_episode(tiny):
     with pytest.raises(ValueError, match=r"peer_0 returned actions of shape \(1, 5\)"):
         par.step({LEARNER: np.zeros(2)})
     assert par.task.num_steps == 2
+
+
+def test_a_ctrl_c_inside_a_failed_import_is_a_ctrl_c_not_a_missing_package(monkeypatch):
+    """A Ctrl-C while MuJoCo's bindings initialise surfaces as ImportError, then as Gymnasium's
+    "MuJoCo is not installed"; make_task gives the interrupt back instead."""
+    import gymnasium as gym
+
+    from ipd_zoo.tasks import make_task
+
+    def interrupted_import(*args, **kwargs):
+        try:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as exc:
+                raise ImportError("initialization failed") from exc
+        except ImportError as exc:
+            raise gym.error.DependencyNotInstalled("MuJoCo is not installed") from exc
+
+    monkeypatch.setattr(gym, "make", interrupted_import)
+    with pytest.raises(KeyboardInterrupt):
+        make_task("Hopper-v5")
+
+    def missing(*args, **kwargs):
+        raise gym.error.DependencyNotInstalled("MuJoCo is not installed")
+
+    monkeypatch.setattr(gym, "make", missing)
+    with pytest.raises(ValueError, match="MuJoCo is not installed"):
+        make_task("Hopper-v5")

@@ -152,14 +152,18 @@ class Episode:
 def _make_task(task: str, width: int, height: int) -> Any:
     import gymnasium as gym
 
+    from ipd_zoo.tasks import reraise_interrupt
+
     try:
         return gym.make(task, render_mode="rgb_array", width=width, height=height)
     except TypeError:  # a task whose constructor has no width/height
         try:
             return gym.make(task, render_mode="rgb_array")
         except gym.error.Error as exc:
+            reraise_interrupt(exc)
             raise RenderError(f"cannot make task {task!r}: {exc}") from None
     except gym.error.Error as exc:
+        reraise_interrupt(exc)
         raise RenderError(f"cannot make task {task!r}: {exc}") from None
 
 
@@ -172,9 +176,12 @@ def task_dims(task: str) -> tuple[int, int]:
     """
     import gymnasium as gym
 
+    from ipd_zoo.tasks import reraise_interrupt
+
     try:
         env = gym.make(task)
     except gym.error.Error as exc:
+        reraise_interrupt(exc)
         raise RenderError(f"cannot make task {task!r}: {exc}") from None
     try:
         act = env.action_space

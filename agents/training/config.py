@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import gymnasium as gym
 
 from ipd_zoo.core.constraint import ConstraintSpec, check_vote_rule
+from ipd_zoo.tasks import reraise_interrupt
 
 from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
@@ -311,8 +312,10 @@ def _check_task(env_id: str) -> None:
         gym.spec(env_id)
         task = gym.make(env_id)
     except gym.error.Error as exc:
+        reraise_interrupt(exc)
         raise ValueError(f"unknown environment {env_id!r}: {exc}") from None
     except Exception as exc:  # a registered task whose dependencies are missing, for one
+        reraise_interrupt(exc)
         raise ValueError(f"cannot make environment {env_id!r}: {exc}") from None
     try:
         space = task.action_space
