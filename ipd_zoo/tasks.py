@@ -14,7 +14,7 @@ __all__ = ["make_task", "reraise_interrupt"]
 
 
 def reraise_interrupt(exc: BaseException) -> None:
-    """Raise ``KeyboardInterrupt`` if one caused ``exc``; else return.
+    """Raise the ``KeyboardInterrupt`` (or subclass) that caused ``exc``, if one did; else return.
 
     A Ctrl-C that lands while a compiled module initialises (MuJoCo's bindings, on the first
     ``gymnasium.make`` of a task) comes back as an ``ImportError`` and then as Gymnasium's
@@ -23,7 +23,7 @@ def reraise_interrupt(exc: BaseException) -> None:
     seen = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, KeyboardInterrupt):
-            raise KeyboardInterrupt
+            raise exc
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
 

@@ -6,20 +6,26 @@ each member again, with the same seed, where the evaluation file is missing.
 
     python scripts/archive_grid.py /work/runs/paper-hopper benchmarks/data/repro/hopper-paper
 
-The destination must not exist yet, or must hold an earlier archive of a grid (it is then
-replaced, once the new copy is whole); a population without ``summary.json`` (not finished) is
-refused.
+The destination must not exist yet, or must be an earlier archive (it holds the marker file
+``ARCHIVE``; it is then replaced, once the new copy is whole); it may not be the grid itself, lie
+inside it or hold it. A population without ``summary.json`` (not finished), whose summary does
+not list every member of its store, or that a training run holds (its lock) is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
 from pathlib import Path
 
+from agents.runs.locks import DirectoryLock, LockedError
 from agents.runs.run_dir import ATTEMPTS, AUTO_THRESHOLD, METRICS, SETTINGS, STORE, SUMMARY
+
+#: Marks a folder as an archive this script wrote (only such a folder is ever replaced).
+MARKER = "ARCHIVE"
 
 GRID_FILES = ("grid.json",)
 RUN_FILES = (SETTINGS, SUMMARY, METRICS, AUTO_THRESHOLD)
@@ -47,33 +53,50 @@ def archive(grid: Path, dest: Path) -> list[Path]:
     runs, links = population_runs(grid)
     if not runs:
         raise SystemExit(f"{grid}: no population runs (no {SETTINGS} under it)")
+    source, target = grid.resolve(), dest.resolve()
+    if target == source or target.is_relative_to(source) or source.is_relative_to(target):
+        raise SystemExit(f"{dest}: the archive may not be the grid, lie inside it or hold it")
+    if dest.exists() and not (dest / MARKER).is_file():
+        raise SystemExit(f"{dest} exists and is not an archive this script wrote (no {MARKER} file); pick another folder")
     for run in runs:
         if not (run / SUMMARY).is_file():
             raise SystemExit(f"{run}: no {SUMMARY}: the population has not finished; archive the grid when it has")
-    if dest.exists() and not (dest / "grid.json").is_file():
-        raise SystemExit(f"{dest} exists and is not an earlier archive of a grid (no grid.json); pick another folder")
+        listed = len(json.loads((run / SUMMARY).read_text()).get("members", []))
+        stored = len(list((run / STORE / "members").glob("member_*"))) if (run / STORE).is_dir() else listed
+        if listed != stored:
+            raise SystemExit(f"{run}: {SUMMARY} lists {listed} members, its store holds {stored}: still training?")
     staging = dest.with_name(dest.name + ".partial")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     for name in GRID_FILES:
         if (grid / name).is_file():
             shutil.copy2(grid / name, staging / name)
+    (staging / MARKER).write_text(f"archived by scripts/archive_grid.py from {grid}\n")
     for run in runs:
-        target = staging / run.relative_to(grid)
-        target.mkdir(parents=True, exist_ok=True)
-        for name in RUN_FILES:
-            if (run / name).is_file():
-                shutil.copy2(run / name, target / name)
-        for folder in (STORE, ATTEMPTS):
-            if (run / folder).is_dir():
-                shutil.copytree(run / folder, target / folder, ignore=shutil.ignore_patterns(".lock", ".tmp-*"))
+        copy = staging / run.relative_to(grid)
+        copy.mkdir(parents=True, exist_ok=True)
+        lock = DirectoryLock(run, what="population run")
+        try:  # no training run may write it while it is copied
+            lock.acquire(orphan_wait_s=0)
+        except LockedError as exc:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise SystemExit(f"{run}: {exc}") from None
+        try:
+            for name in RUN_FILES:
+                if (run / name).is_file():
+                    shutil.copy2(run / name, copy / name)
+            for folder in (STORE, ATTEMPTS):
+                if (run / folder).is_dir():
+                    shutil.copytree(run / folder, copy / folder, ignore=shutil.ignore_patterns(".lock", ".tmp-*"))
+        finally:
+            lock.release()
     for link in links:  # again a link, relative, so the archive reads as the grid did wherever it lies
         target = link.resolve()
         if not target.is_relative_to(grid.resolve()):
             raise SystemExit(f"{link} points outside the grid ({target}): cannot archive it")
-        copy = staging / link.relative_to(grid)
-        copy.parent.mkdir(parents=True, exist_ok=True)
-        copy.symlink_to(os.path.relpath(staging / target.relative_to(grid.resolve()), copy.parent))
+        linked = staging / link.relative_to(grid)
+        linked.parent.mkdir(parents=True, exist_ok=True)
+        linked.symlink_to(os.path.relpath(staging / target.relative_to(grid.resolve()), linked.parent))
     # the copy is whole before it replaces an earlier one
     if dest.exists():
         shutil.rmtree(dest)

@@ -10,17 +10,21 @@
 # early training episodes and lets it learn past them (at 0.8 it ended most episodes and
 # held the members back). A member whose deterministic return is under 2000 (a PPO seed that
 # stands or falls early, RESULTS 6b) is trained again from a fresh seed, at most 3 times in all.
-# THRESHOLD=..., RETRY_BELOW=... and OUT=... change them.
+# THRESHOLD=..., RETRY_BELOW=... (none: no retries; a run directory made before retries
+# resumes only with RETRY_BELOW=none) and OUT=... change them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/hopper-ipd}
 THRESHOLD=${THRESHOLD:-0.5}
 RETRY_BELOW=${RETRY_BELOW:-2000}
 
+retry=(--retry-below "$RETRY_BELOW" --attempts 3)
+case "$RETRY_BELOW" in none | "") retry=() ;; esac
+
 bash scripts/setup.sh
 .venv/bin/python scripts/train_population.py \
     --env Hopper-v5 --method ipd --members 3 --timesteps 500000 --threshold "$THRESHOLD" \
-    --retry-below "$RETRY_BELOW" --attempts 3 --out "$OUT" "$@"
+    "${retry[@]}" --out "$OUT" "$@"
 
 echo
 echo "filming the members (one deterministic episode each, off-screen)..."

@@ -100,9 +100,14 @@ def test_a_run_killed_between_attempts_resumes_to_the_same_members(tmp_path, mon
     assert not [r for r in _metrics(cut) if r["member"] == "0"]  # set aside, not left in metrics.csv
     monkeypatch.setattr(PPO, "train_iteration", original)
     assert main(["--out", str(cut), *flags]) == 0
-    drop = ("sps", "wall_time_s", "versions")
-    assert [{k: v for k, v in m.items() if k not in drop} for m in _members(cut)] == \
-           [{k: v for k, v in m.items() if k not in drop} for m in _members(whole)]
+    assert [_timeless(m) for m in _members(cut)] == [_timeless(m) for m in _members(whole)]
+
+
+def _timeless(metadata: dict) -> dict:
+    """A member's record without what the clock sets (its own and its missed attempts' wall times)."""
+    kept = {k: v for k, v in metadata.items() if k not in ("wall_time_s", "versions")}
+    kept["missed_attempts"] = [{k: v for k, v in m.items() if k != "wall_time_s"} for m in metadata["missed_attempts"]]
+    return kept
 
 
 def test_a_corrupt_attempt_record_is_named(tmp_path):

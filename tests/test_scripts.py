@@ -196,7 +196,7 @@ def _fake_run(run: Path, finished: bool = True) -> None:
     (run / "checkpoints" / "member_000.pt").write_bytes(b"c")
     (run / "eval" / "member_000.npz").write_bytes(b"e")
     if finished:
-        (run / "summary.json").write_text("{}")
+        (run / "summary.json").write_text(json.dumps({"members": [{"name": "member_000"}]}))
 
 
 def test_archive_grid_copies_what_the_report_needs_and_no_checkpoints(tmp_path):
@@ -218,6 +218,14 @@ def test_archive_grid_copies_what_the_report_needs_and_no_checkpoints(tmp_path):
     link = dest / "r0=0.5" / "Hopper-v5" / "ppo"
     assert link.is_symlink() and (link / "summary.json").is_file()  # relative: it still resolves in the copy
     assert not (tmp_path / "repo" / "data" / "grid.partial").exists()
+    assert (dest / "ARCHIVE").is_file()
+    # the grid itself, a folder inside it, or a folder that is not an archive is never replaced
+    for bad, fragment in ((grid, "may not be the grid"), (grid / "Hopper-v5" / "copy", "may not be the grid"),
+                          (tmp_path / "repo", "not an archive")):
+        done = subprocess.run([sys.executable, str(ROOT / "scripts" / "archive_grid.py"), str(grid), str(bad)],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode != 0 and fragment in done.stderr, done.stderr
+    assert (grid / "Hopper-v5" / "ppo" / "checkpoints" / "member_000.pt").is_file()
     # an unfinished population is refused, and the earlier archive is left as it was
     (grid / "r0=0.5" / "Hopper-v5" / "ipd" / "summary.json").unlink()
     refused = subprocess.run([sys.executable, str(ROOT / "scripts" / "archive_grid.py"), str(grid), str(dest)],

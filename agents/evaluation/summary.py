@@ -117,9 +117,11 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "wall_time_s": md.get("wall_time_s"),
         "selected_iteration": md.get("selected_iteration"),
         "seed": md.get("seed"),
-        # --retry-below: which training of the member was kept, and the returns of the others
-        "attempt": md.get("attempt", 0),
-        "missed_attempt_returns": [m["eval_return"] for m in md.get("missed_attempts", [])],
+        # --retry-below only: which training of the member was kept, and what the others cost
+        **({"attempt": md["attempt"],
+            "missed_attempt_returns": [m["eval_return"] for m in md.get("missed_attempts", [])],
+            "missed_attempt_wall_time_s": sum(m.get("wall_time_s", 0.0) for m in md.get("missed_attempts", []))}
+           if "attempt" in md else {}),
     }
 
 

@@ -7,12 +7,13 @@ attempt leaves, in ``attempts/`` of the run directory:
 
 ================================  ===========================================================
 ``member_NNN.json``               one entry per missed attempt, in order: ``attempt``, ``seed``,
-                                  ``eval_return``, ``eval_return_std``, ``steps``
+                                  ``eval_return``, ``eval_return_std``, ``steps``, ``wall_time_s``
 ``member_NNN.attempt<a>.csv``     that attempt's ``metrics.csv`` rows, moved out so that
                                   ``metrics.csv`` holds the kept attempt's rows only
 ================================  ===========================================================
 
-Each attempt keeps its own checkpoint (``checkpoints/member_NNN.pt`` for the first,
+When every attempt misses, the best of them is kept but stays listed here too (the member's own
+record, ``missed_attempts``, leaves it out). Each attempt keeps its own checkpoint (``checkpoints/member_NNN.pt`` for the first,
 ``member_NNN.attempt<a>.pt`` after), so the best one can still be frozen when every attempt
 misses. The rows are written before the entry, and the entry before the rows leave
 ``metrics.csv``: a crash at any point resumes to the same state (an attempt whose entry is
@@ -29,7 +30,11 @@ from .run_dir import RunDirectoryError, attempt_name, write_file, write_json
 
 __all__ = ["AttemptLog"]
 
-_KEYS = ("attempt", "seed", "eval_return", "eval_return_std", "steps")
+#: How to start a member over when its record is broken (its attempts' files all go).
+_AFRESH = ("to train {name} afresh, remove attempts/{name}.*, checkpoints/{name}.pt and "
+           "checkpoints/{name}.attempt*.pt, and its rows of metrics.csv")
+
+_KEYS = ("attempt", "seed", "eval_return", "eval_return_std", "steps", "wall_time_s")
 
 
 class AttemptLog:
@@ -52,11 +57,12 @@ class AttemptLog:
         try:
             entries = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
-            raise RunDirectoryError(f"{path} is corrupt ({exc}); remove it to train {name} from its first attempt") from None
+            raise RunDirectoryError(f"{path} is corrupt ({exc}); {_AFRESH.format(name=name)}") from None
         if not isinstance(entries, list) or any(
             not isinstance(e, dict) or set(e) != set(_KEYS) or e["attempt"] != i for i, e in enumerate(entries)
         ):
-            raise RunDirectoryError(f"{path} is not a list of attempts 0, 1, ... with keys {', '.join(_KEYS)}")
+            raise RunDirectoryError(f"{path} is not a list of attempts 0, 1, ... with keys {', '.join(_KEYS)}; "
+                                    f"{_AFRESH.format(name=name)}")
         return entries
 
     def record(self, name: str, entry: dict[str, Any], rows: bytes) -> None:

@@ -95,6 +95,8 @@ class PopulationRun:
             self.threshold = self._resolve_threshold()
             self.metrics = MetricsLog(self.dir.metrics)
             self.attempts = AttemptLog(self.dir.attempts)
+            for index in range(config.members):  # a broken record is refused now, not mid-run
+                self.attempts.missed(f"member_{index:03d}")
         except BaseException:
             self.close()
             raise
@@ -303,7 +305,7 @@ class PopulationRun:
                 return
             entry = {"attempt": attempt, "seed": attempt_seed(self.member_seed(index), attempt),
                      "eval_return": float(returns.mean()), "eval_return_std": float(returns.std()),
-                     "steps": trained[0].global_step}
+                     "steps": trained[0].global_step, "wall_time_s": trained[1].wall_time_s}
             if attempt + 1 == most and all(entry["eval_return"] >= m["eval_return"] for m in missed):
                 # the last attempt is also the best: kept as it is
                 self.log(f"{name}: attempt {attempt + 1} of {most} (seed {entry['seed']}) returns "
@@ -331,7 +333,7 @@ class PopulationRun:
         filed = attempt_name(name, attempt)
         try:
             ppo = self.make_learner(envs, attempt_seed(self.member_seed(index), attempt),
-                                    plain=self._trains_plain(name, peers))
+                                    plain=self._trains_plain(filed, peers))
             state = load_checkpoint(self.dir.checkpoint(filed), ppo)
             self.in_progress = (filed, ppo.iteration, ppo.num_iterations)
             if ppo.iteration:
@@ -340,7 +342,6 @@ class PopulationRun:
             self._train(ppo, index, filed, state)
         finally:
             envs.close()
-        self.in_progress = None
         policy, chosen = self._selection(state).choose(self.cfg.select, ppo.freeze())
         seed = attempt_seed(self.member_seed(index), attempt)
         evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
@@ -350,6 +351,8 @@ class PopulationRun:
         """The iterations left, each logged, scored and (every few) checkpointed."""
         from torch.utils.tensorboard import SummaryWriter  # slow to import: only when training
 
+        if ppo.iteration >= ppo.num_iterations:  # a finished attempt, brought back: nothing to train or log
+            return
         cfg, batch = self.cfg, ppo.cfg.batch_size
         best = self._selection(state)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
@@ -441,6 +444,7 @@ class PopulationRun:
         # Every member carries the states it visited, whatever the method: a later run may judge
         # its learners by them (--metric state).
         self.store.freeze(policy, metadata=metadata, promote=True, name=name, states=evaluation.sample)
+        self.in_progress = None
         self.log(
             f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "
             f"({ppo.global_step} steps, {state.wall_time_s:.0f} s)"

@@ -56,25 +56,30 @@ def _one_blas_thread() -> Iterator[None]:
     """Run the block with BLAS on one thread, then give the caller's setting back.
 
     The scan's product is small (a few hundred thousand numbers a step): BLAS's threads only wait
-    on each other there, and on a busy machine far longer (a step's scan took 1.8 ms on two threads
-    beside other work against 0.08 ms on one, benchmarks/RESULTS.md section 8). Limited per call,
-    not for the process, so the learner's own BLAS setting is left alone.
+    on each other there, and on a busy machine far longer (on the project's 2-vCPU VM, beside other
+    work, two threads made the scan many times slower than one). Limited for the product only (the
+    setting is process-wide while it runs) and given back after, so the learner's own BLAS setting
+    stands between steps.
     """
     global _blas
     if _blas is None:
         _blas = ThreadpoolController().select(user_api="blas")
     changed = []
-    for lib in _blas.lib_controllers:
-        threads = lib.num_threads
-        if threads != 1:
-            lib.set_num_threads(1)
-            changed.append((lib, threads))
     try:
+        for lib in _blas.lib_controllers:
+            threads = lib.num_threads
+            if threads != 1:
+                changed.append((lib, threads))
+                lib.set_num_threads(1)
         yield
     finally:
         for lib, threads in changed:
             lib.set_num_threads(threads)
 
+
+#: The score of a padding row: finite (an inf makes float32 BLAS raise its invalid-value flag) and
+#: beyond any real row's (a few hundred for standardised states; 1e8 for a state 1e7 away).
+_NEVER_NEAREST = 1e30
 
 #: Batches of at most this many states (a vector env's step) keep their buffers between calls.
 _KEPT_BATCH = 64
@@ -120,7 +125,7 @@ class StateScorer:
             w = z * self._inv_scale[j]
             rows[:-1, j, : len(z)] = -2.0 * w.T
             rows[-1, j, : len(z)] = np.einsum("nd,nd->n", z, z) + 2.0 * (w @ (self._mean[j] - self._centre))
-            rows[-1, j, len(z):] = np.inf
+            rows[-1, j, len(z):] = _NEVER_NEAREST
         self._rows = np.ascontiguousarray(rows.reshape(self.obs_dim + 1, self.num_peers * n), dtype=np.float32)
         self._peer_index = np.arange(self.num_peers)[None, :]  # (1, M)
         self._kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
