@@ -3,6 +3,7 @@ grids resume with theirs, and --threshold / --start-step lists sweep one populat
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -120,6 +121,29 @@ def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "5/5 populations complete" in again.stdout
+
+    # ipd-report on the sweep's root: a report per cell and the cells side by side
+    report = tmp_path / "report"
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), str(out), "--out", str(report),
+                           "--no-render", "--gait-episodes", "0"], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    with open(report / "sweep.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["cell"], r["method"]) for r in rows] == [(c, m) for c in ("r0=0.6", "r0=1") for m in ("ipd", "wsr")]
+    for r in rows:
+        assert float(r["r0"]) == float(r["cell"][3:]) and r["tS"] == ""  # tS is not swept here
+        summary = json.loads((out / r["cell"] / "Hopper-v5" / r["method"] / "summary.json").read_text())
+        member = summary["members"][0]
+        assert float(r["eval_return"]) == pytest.approx(member["eval_return_mean"])  # one member: the mean is its return
+        with open(report / r["cell"] / "members.csv", newline="") as fh:
+            cell_members = {m["method"]: m for m in csv.DictReader(fh)}
+        assert set(cell_members) == {"ppo", "ipd", "wsr"}  # the cell's report holds its baseline
+        assert float(cell_members[r["method"]]["eval_return"]) == pytest.approx(float(r["eval_return"]))
+        assert (report / r["cell"] / "distances_Hopper-v5.npz").is_file()
+    assert (report / "sweep_Hopper-v5.png").stat().st_size > 10_000
+    text = (report / "sweep.md").read_text()
+    assert "| r0=0.6 | ipd |" in text and "Default the sweep supports for ipd" in text
 
 
 def test_a_grid_passes_retries_to_every_population_and_keeps_older_grids_as_they_were():

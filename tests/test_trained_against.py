@@ -86,6 +86,7 @@ def test_summary_records_the_versions(grid):
     summary = json.loads((grid / TASK / "ppo" / "summary.json").read_text())
     assert {k: summary["versions"][k] for k in RECORDED} == {k: installed_versions()[k] for k in RECORDED}
     assert all(summary["versions"][k] for k in RECORDED)
+    assert summary["versions"]["cpu"] and summary["versions"]["torch_cpu_capability"]  # the kernels it ran
 
 
 @pytest.mark.slow

@@ -2,7 +2,9 @@
 
     ipd-report runs/repro --out runs/repro/report
 
-The report itself is :func:`agents.reporting.report.write_report`. Bad input is one line on
+The report itself is :func:`agents.reporting.report.write_report`; a sweep's grid (its
+``grid.json`` lists several thresholds or start steps) gets a report per cell and the cells side
+by side (:func:`agents.reporting.sweep.write_sweep_report`). Bad input is one line on
 stderr and exit status 2.
 """
 
@@ -14,6 +16,7 @@ from typing import NoReturn, Sequence
 
 from ..reporting.behaviour import GAIT_EPISODES
 from ..reporting.report import RenderSettings, write_report
+from ..reporting.sweep import is_sweep, write_sweep_report
 from ..runs.grid_results import GridResultsError
 from .arguments import non_negative_int, positive_int
 from .command import OneLineParser, fail, guarded
@@ -34,7 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(
         prog=PROG,
         description="Write the report of a grid of population runs (RUN_DIR/<task>/<method>/): Table 1, "
-        "the paper's figures, motion strips and what the numbers show.",
+        "the paper's figures, motion strips and what the numbers show. For a sweep (ipd-reproduce with several "
+        "--threshold or --start-step values), a report per cell in OUT/<cell>/ and sweep.md, sweep.csv and "
+        "sweep_<task>.png: the cells' return against their relative state diversity.",
     )
     p.add_argument("run_dir", type=Path, help="grid directory, RUN_DIR/<task>/<method>/ (as ipd-reproduce writes)")
     p.add_argument("--out", type=Path, default=None, help="report folder (default: RUN_DIR/report)")
@@ -72,7 +77,11 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     with guarded(PROG):
         try:
-            write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
+            if is_sweep(args.run_dir):
+                write_sweep_report(args.run_dir, out, write_cell=lambda cell, cell_out: write_report(
+                    cell, cell_out, render=render, gait_episodes=args.gait_episodes))
+            else:
+                write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
         except (GridResultsError, RenderError) as exc:
             _fail(str(exc))
 

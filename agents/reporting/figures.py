@@ -5,6 +5,7 @@
 * :func:`learning_curves` - training return (rolling mean) with the early-termination ratio;
 * :func:`uniqueness_heatmap` - ``D^rho`` between every pair of members of a task;
 * :func:`behaviour_map` - every member of every method in gait-descriptor space;
+* :func:`sweep_cells_figure` - a sweep's cells: return against relative state diversity, with intervals;
 * :func:`population_overview` - ``ipd-plot``'s figure of a few runs: each member at (uniqueness,
   return) and its learning curve, a colour per member.
 
@@ -43,6 +44,7 @@ __all__ = [
     "behaviour_map",
     "PRINT_DPI",
     "save_figure",
+    "sweep_cells_figure",
     "compact_png",
 ]
 
@@ -411,3 +413,57 @@ def population_overview(runs: Sequence[RunPoints], path: Path | str, *, task: st
         curves.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     return save_figure(fig, path, dpi=120, close=False)
+
+
+#: A sweep cell's point: (cell, method, x, x_low, x_high, {form: (y, y_low, y_high)}); ``None``: not measured.
+SweepPoint = tuple[str, str, "float | None", "float | None", "float | None", Mapping[str, tuple]]
+
+
+def sweep_cells_figure(
+    points: Sequence[SweepPoint],
+    baseline: Mapping[str, tuple[float, float, float]],
+    path: Path | str,
+    *,
+    task: str,
+) -> Path:
+    """A sweep's cells: each at (relative state diversity, return), both 95 % intervals drawn;
+    one panel for the evaluation return, one for the final training return (the paper's form).
+
+    PPO sits at x = 1 by definition; its return interval is the grey band. A point right of the
+    dashed line is more diverse in state than PPO's seeds are; above the band, it returns more.
+
+    :param points: one per cell and method: ``(cell, method, x, x_low, x_high, {form: (y, low, high)})``,
+        ``form`` ``"eval_return"`` or ``"final_return"``.
+    :param baseline: ``{form: (y, low, high)}`` of PPO.
+    :param path: the PNG to write.
+    :param task: the task, for the title.
+    """
+    forms = (("eval_return", "evaluation return (kept checkpoint)"), ("final_return", "final training return"))
+    cells = list(dict.fromkeys(p[0] for p in points))
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(cells), 1)))
+    with plt.rc_context({"font.size": 11}):
+        fig, axes = _panels(2, width=7.0, height=5.5, max_cols=2)
+        for ax, (form, label) in zip(axes, forms):
+            if form in baseline:
+                y, y0, y1 = baseline[form]
+                ax.axhspan(y0, y1, color=method_color("ppo"), alpha=0.15, lw=0, label="PPO, 95 % interval")
+                ax.axhline(y, color=method_color("ppo"), lw=1)
+            ax.axvline(1.0, color="black", ls="--", lw=1, label="PPO's state diversity (x = 1)")
+            for cell, method, x, x0, x1, ys in points:
+                y, y0, y1 = ys.get(form, (None, None, None))
+                if x is None or y is None:
+                    continue
+                colour = colours[cells.index(cell)]
+                ax.errorbar([x], [y], xerr=[[x - x0], [x1 - x]], yerr=[[y - y0], [y1 - y]], fmt="o", ms=7,
+                            color=colour, mec="black", capsize=3, lw=1.2, zorder=3, alpha=0.9)
+                ax.annotate(cell if len({p[1] for p in points}) == 1 else f"{cell} {method}", (x, y),
+                            textcoords="offset points", xytext=(5, 5), fontsize=8)
+            ax.set_xlabel("relative state diversity (min state distance to own population / PPO's)")
+            ax.set_ylabel(label)
+            ax.set_title(f"{task}: {label}")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=9, loc="best")
+        fig.suptitle("A point per sweep cell (population mean); bars: bootstrap 95 % intervals over members",
+                     fontsize=11)
+        fig.tight_layout()
+    return save_figure(fig, path, dpi=PRINT_DPI // 2 + 20)

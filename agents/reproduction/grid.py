@@ -37,7 +37,7 @@ from ipd_zoo.fileio.atomic import atomic_write_bytes
 
 from ..methods import METHODS
 from ..methods.roles import BASELINE
-from ..runs.grid_layout import GRID_FILE, population_directory
+from ..runs.grid_layout import GRID_FILE, population_directory, sweep_cells
 from ..runs.run_dir import RunDirectory
 from ..training.config import PopulationConfig
 from ..training.seeds import population_seed
@@ -193,12 +193,7 @@ class Grid:
         """``(name, r0, tS)`` of every sweep cell (one unnamed cell without a sweep); ``None``: not swept."""
         if not self.swept:
             return [("", None, self.start_steps[0] if self.start_steps else None)]
-        cells = []
-        for r0, ts in itertools.product(self.thresholds or (None,), self.start_steps or (None,)):
-            parts = ([f"r0={_number_text(r0)}"] if len(self.thresholds) > 1 else []) + (
-                [f"tS={ts}"] if len(self.start_steps) > 1 else [])
-            cells.append((",".join(parts), r0, ts))
-        return cells
+        return sweep_cells(self.thresholds, self.start_steps)
 
     def populations(self) -> list[Population]:
         """Every population to train, the longest first (so they start first); PPO once per task."""

@@ -8,9 +8,11 @@ the report reads.
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
+from typing import Any, Sequence
 
-__all__ = ["GRID_FILE", "population_directory"]
+__all__ = ["GRID_FILE", "population_directory", "sweep_cells"]
 
 #: The grid's settings file, at the top of the grid directory.
 GRID_FILE = "grid.json"
@@ -25,3 +27,27 @@ def population_directory(out: Path | str, task: str, method: str, cell: str = ""
     :param cell: the sweep cell (empty: none).
     """
     return Path(out, *([cell] if cell else []), task, method)
+
+
+def _number_text(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def sweep_cells(
+    thresholds: Sequence[float | str], start_steps: Sequence[int]
+) -> list[tuple[str, float | str | None, int | None]]:
+    """``(name, r0, tS)`` of every cell of a sweep, in the order the grid trains them.
+
+    A cell's name lists only the swept settings: ``r0=0.6,tS=100`` when both are swept,
+    ``r0=0.6`` when only r0 is (a single tS then applies to every cell and is returned with
+    each). ``None`` stands for a setting with no value given.
+
+    :param thresholds: the r0 values (two or more to sweep r0).
+    :param start_steps: the start steps tS (two or more to sweep tS).
+    """
+    cells = []
+    for r0, ts in itertools.product(thresholds or (None,), start_steps or (None,)):
+        parts = ([f"r0={_number_text(r0)}"] if len(thresholds) > 1 else []) + (
+            [f"tS={ts}"] if len(start_steps) > 1 else [])
+        cells.append((",".join(parts), r0, ts))
+    return cells
