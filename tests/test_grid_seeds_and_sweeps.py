@@ -98,7 +98,7 @@ def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "sweep"
     argv = [sys.executable, str(ROOT / "scripts" / "reproduce.py"), "--out", str(out), "--tasks", "Hopper-v5",
-            "--methods", "ipd,wsr", "--members", "1", "--num-cpus", "2", "--refresh", "1", "--seed-peers", "ppo",
+            "--methods", "ipd,wsr", "--members", "2", "--num-cpus", "2", "--refresh", "1", "--seed-peers", "ppo",
             "--threshold", "0.6,1.0", "--timesteps", "256", "--num-envs", "2", "--num-steps", "128",
             "--eval-episodes", "1", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']
     done = subprocess.run(argv, capture_output=True, text=True, timeout=400, cwd=ROOT)
@@ -134,16 +134,19 @@ def test_a_tiny_swept_grid_trains_every_cell_and_resumes(tmp_path):
     for r in rows:
         assert float(r["r0"]) == float(r["cell"][3:]) and r["tS"] == ""  # tS is not swept here
         summary = json.loads((out / r["cell"] / "Hopper-v5" / r["method"] / "summary.json").read_text())
-        member = summary["members"][0]
-        assert float(r["eval_return"]) == pytest.approx(member["eval_return_mean"])  # one member: the mean is its return
+        returns = [m["eval_return_mean"] for m in summary["members"]]
+        assert float(r["eval_return"]) == pytest.approx(sum(returns) / len(returns))  # the members' mean
+        assert r["members"] == "2" and float(r["state_div_vs_ppo"]) > 0  # two members: a state distance each
         with open(report / r["cell"] / "members.csv", newline="") as fh:
-            cell_members = {m["method"]: m for m in csv.DictReader(fh)}
-        assert set(cell_members) == {"ppo", "ipd", "wsr"}  # the cell's report holds its baseline
-        assert float(cell_members[r["method"]]["eval_return"]) == pytest.approx(float(r["eval_return"]))
+            cell_members = list(csv.DictReader(fh))
+        assert {m["method"] for m in cell_members} == {"ppo", "ipd", "wsr"}  # the cell's report holds its baseline
+        mine = [float(m["eval_return"]) for m in cell_members if m["method"] == r["method"]]
+        assert sum(mine) / len(mine) == pytest.approx(float(r["eval_return"]))
         assert (report / r["cell"] / "distances_Hopper-v5.npz").is_file()
     assert (report / "sweep_Hopper-v5.png").stat().st_size > 10_000
     text = (report / "sweep.md").read_text()
     assert "| r0=0.6 | ipd |" in text and "Default the sweep supports for ipd" in text
+    assert "too few members" in text  # two members a side: no return verdict, so no default (the rule says why)
 
 
 def test_a_grid_passes_retries_to_every_population_and_keeps_older_grids_as_they_were():

@@ -72,7 +72,18 @@ def test_the_supported_default_is_the_most_diverse_cell_that_loses_neither_retur
     best, why = supported_cell([r for r in rows if r.cell == "r0=1"] + apart, "Hopper-v5")
     assert best.cell == "r0=1" and "point estimate" not in why
     none, why = supported_cell([r for r in rows if r.cell in ("r0=1.2", "r0=1.4")], "Hopper-v5")
-    assert none is None and "supports no default" in why
+    assert none is None and "has every member at the success bar" in why and "closest: r0=1.4, 2 of 3" in why
+    none, why = supported_cell([r for r in rows if r.cell == "r0=1.2"], "Hopper-v5")
+    assert none is None and "returns below PPO" in why
+    # too few members for a verdict: no default, even with a return that looks fine
+    _write_cell(tmp_path / "small", ret=2600, ret_verdict="", state=1.6, state_low=1.1, state_high=2.2,
+                success=1.0, early=0.1)
+    none, why = supported_cell(read_cell(tmp_path / "small", "small", 0.6, None), "Hopper-v5")
+    assert none is None and "has a return verdict against PPO (too few members" in why
+    unmeasured = read_cell(tmp_path / "r0=1", "r0=1", 1.0, None)
+    unmeasured[0].values["state_div_vs_ppo"] = None
+    none, why = supported_cell(unmeasured, "Hopper-v5")
+    assert none is None and "state diversity" in why and "not measured" in why
 
 
 def test_only_a_grid_with_several_cells_is_a_sweep(tmp_path):

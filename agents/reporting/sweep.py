@@ -18,7 +18,8 @@ peers and a link to the task's PPO population), so each gets the full report
 * ``sweep.md``: the table, and the cell each task's figures support as its default, by the rule
   of :func:`supported_cell`.
 
-A cell that has not finished (no ``summary.json`` yet) is listed as missing, not reported.
+A cell, or a method of a cell, that has not finished (no ``summary.json`` yet) is listed as not
+reported.
 """
 
 from __future__ import annotations
@@ -123,7 +124,8 @@ def read_cell(report: Path | str, cell: str, r0: float | str | None, start_step:
         if c["method"] == BASELINE:
             continue
         key = (c["task"], c["method"])
-        row = found.setdefault(key, SweepRow(cell, r0, start_step, c["task"], c["method"], int(c["n"])))
+        row = found.setdefault(key, SweepRow(cell, r0, start_step, c["task"], c["method"], 0))
+        row.members = max(row.members, int(c["n"]))  # a figure a member lacks has a smaller n
         if c["quantity"] in ("success_project", "success_official"):
             row.values[c["quantity"]] = _number(c["estimate"])
             continue
@@ -144,9 +146,11 @@ def read_cell(report: Path | str, cell: str, r0: float | str | None, start_step:
 def supported_cell(rows: Sequence[SweepRow], task: str, method: str = "ipd") -> tuple[SweepRow | None, str]:
     """The cell a task's sweep supports as the default of ``method``, and why.
 
-    The rule: among the cells whose evaluation return is not *below* PPO's (by its interval)
-    and whose every member reaches the project's success bar, the one with the highest
-    relative state-space diversity (min form). With a few members per cell, cells are mostly
+    The rule: among the cells whose evaluation return has a verdict against PPO's that is not
+    *below* (by its interval; a cell too small for a verdict does not qualify), whose every
+    member reaches the project's success bar and whose state diversity was measured, the one
+    with the highest relative state-space diversity (min form). Where nothing qualifies, the
+    reason names the filter that left no cell. With a few members per cell, cells are mostly
     indistinguishable from each other, so the pick among candidates is a point estimate: the
     reason says so, and how many candidates there were.
 
@@ -157,15 +161,25 @@ def supported_cell(rows: Sequence[SweepRow], task: str, method: str = "ipd") -> 
     mine = [r for r in rows if r.task == task and r.method == method]
     if not mine:
         return None, f"no {method} cell of {task} finished"
-    candidates = [r for r in mine if r.get("eval_return_verdict") != "below" and r.get("success_project") == 1.0
-                  and r.get("state_div_vs_ppo") is not None]
+    # Three filters in turn, so that the reason names the one that left nothing.
+    judged = [r for r in mine if r.get("eval_return_verdict") in ("above", "indistinguishable")]
+    if not judged:
+        if all(r.get("eval_return_verdict") is None for r in mine):
+            return None, (f"no {method} cell of {task} has a return verdict against PPO (too few members on a "
+                          f"side): the sweep supports no default")
+        return None, f"every {method} cell of {task} returns below PPO: the sweep supports no default"
+    succeeding = [r for r in judged if r.get("success_project") == 1.0]
+    if not succeeding:
+        near = max(judged, key=lambda r: (r.get("success_project") or 0.0, r.get("eval_return") or -math.inf))
+        return None, (f"no {method} cell of {task} with a return not below PPO's has every member at the success "
+                      f"bar: the sweep supports no default (closest: {near.cell}, "
+                      f"{_count(near.get('success_project'), near.members)} members at the bar)")
+    candidates = [r for r in succeeding if r.get("state_div_vs_ppo") is not None]
     if not candidates:
-        near = max(mine, key=lambda r: (r.get("success_project") or 0.0, r.get("eval_return") or -math.inf))
-        return None, (f"no {method} cell of {task} has every member at the success bar with a return not below "
-                      f"PPO's: the sweep supports no default (closest: {near.cell}, "
-                      f"{(near.get('success_project') or 0.0) * near.members:.0f} of {near.members} members at the bar)")
+        return None, (f"the state diversity of {task}'s {method} cells is not measured (no population stores, or "
+                      f"too few members): the sweep supports no default")
     best = max(candidates, key=lambda r: r.get("state_div_vs_ppo"))
-    why = (f"{len(candidates)} of {len(mine)} cells have every member at the success bar and a return not below "
+    why = (f"{len(succeeding)} of {len(mine)} cells have every member at the success bar and a return not below "
            f"PPO's; {best.cell} has the highest relative state diversity of them "
            f"({best.get('state_div_vs_ppo'):.2f} [{best.get('state_div_vs_ppo_low'):.2f}, "
            f"{best.get('state_div_vs_ppo_high'):.2f}]")
@@ -174,6 +188,10 @@ def supported_cell(rows: Sequence[SweepRow], task: str, method: str = "ipd") -> 
     if close:
         why += f"; its interval overlaps that of {', '.join(close)}, so the pick over those is a point estimate"
     return best, why + ")"
+
+
+def _count(rate: float | None, members: int) -> str:
+    return "—" if rate is None else f"{rate * members:.0f} of {members}"
 
 
 def sweep_csv(rows: Sequence[SweepRow]) -> bytes:
@@ -222,7 +240,7 @@ def sweep_markdown(root: Path, rows: Sequence[SweepRow], missing: Sequence[str])
                 f"| {r.cell} | {r.method} | {_interval(r, 'eval_return', 0)} | {_against(r, 'eval_return', 0, True)} "
                 f"| {_interval(r, 'final_return', 0)} | {_against(r, 'final_return', 0, True)} "
                 f"| {_against(r, 'state_div', 2, False)} | {_against(r, 'action_div', 2, False)} "
-                f"| {'—' if success is None else f'{success * r.members:.0f} of {r.members}'} "
+                f"| {_count(success, r.members)} "
                 f"| {'—' if early is None else f'{early:.3f}'} |")
         for method in dict.fromkeys(r.method for r in rows if r.task == task):
             best, why = supported_cell(rows, task, method)
@@ -287,8 +305,11 @@ def write_sweep_report(
             missing.append(f"{name}: {exc}")
             continue
         cell_rows = read_cell(out / name, name, r0, ts)
-        if not cell_rows:
-            missing.append(f"{name}: no finished population with peers")
+        reported = {(r.task, r.method) for r in cell_rows}
+        expected = [(t, m) for t in spec.get("tasks") or () for m in spec.get("methods") or () if m != BASELINE]
+        absent = [f"{t} {m}" for t, m in expected if (t, m) not in reported]
+        if absent:
+            missing.append(f"{name}: {', '.join(absent)} not finished")
         rows += cell_rows
         for task in {r.task for r in cell_rows} - set(baselines):
             baselines[task] = _baseline_returns(out / name, task)

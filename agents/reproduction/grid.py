@@ -25,7 +25,6 @@ the same grid.
 from __future__ import annotations
 
 import difflib
-import itertools
 import json
 import math
 from dataclasses import dataclass, field, replace
@@ -91,10 +90,6 @@ class Population(NamedTuple):
     def directory(self, out: Path | str) -> Path:
         """``out/<task>/<method>`` or ``out/<cell>/<task>/<method>``."""
         return population_directory(out, self.task, self.method, self.cell)
-
-
-def _number_text(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 class GridError(ValueError):
