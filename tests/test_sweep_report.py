@@ -70,7 +70,15 @@ def test_the_supported_default_is_the_most_diverse_cell_that_loses_neither_retur
                 state_high=1.05, success=1.0, early=0.1)
     apart = read_cell(tmp_path / "apart", "apart", 0.6, None)
     best, why = supported_cell([r for r in rows if r.cell == "r0=1"] + apart, "Hopper-v5")
-    assert best.cell == "r0=1" and "point estimate" not in why
+    assert best.cell == "r0=1" and "point estimate" not in why and "plain PPO" not in why
+    _write_cell(tmp_path / "idle", ret=2600, ret_verdict="indistinguishable", state=1.7, state_low=1.2,
+                state_high=2.3, success=1.0, early=0.0)  # the constraint never acted
+    best, why = supported_cell(read_cell(tmp_path / "idle", "idle", 0.6, None), "Hopper-v5")
+    assert best.cell == "idle" and why.startswith("1 of 1 cells has") and "plain PPO in effect" in why
+    assert why.endswith("no cell whose constraint acted passes the rule")
+    both = read_cell(tmp_path / "idle", "idle", 0.6, None) + [r for r in rows if r.cell == "r0=1"]
+    best, why = supported_cell(both, "Hopper-v5")
+    assert best.cell == "idle" and why.endswith("of the cells whose constraint acted, r0=1 ranks first")
     none, why = supported_cell([r for r in rows if r.cell in ("r0=1.2", "r0=1.4")], "Hopper-v5")
     assert none is None and "has every member at the success bar" in why and "closest: r0=1.4, 2 of 3" in why
     none, why = supported_cell([r for r in rows if r.cell == "r0=1.2"], "Hopper-v5")

@@ -150,7 +150,8 @@ def supported_cell(rows: Sequence[SweepRow], task: str, method: str = "ipd") -> 
     *below* (by its interval; a cell too small for a verdict does not qualify), whose every
     member reaches the project's success bar and whose state diversity was measured, the one
     with the highest relative state-space diversity (min form). Where nothing qualifies, the
-    reason names the filter that left no cell. With a few members per cell, cells are mostly
+    reason names the filter that left no cell; where the pick's constraint ended no training
+    episode, the reason says its members are plain PPO in effect. With a few members per cell, cells are mostly
     indistinguishable from each other, so the pick among candidates is a point estimate: the
     reason says so, and how many candidates there were.
 
@@ -179,15 +180,21 @@ def supported_cell(rows: Sequence[SweepRow], task: str, method: str = "ipd") -> 
         return None, (f"the state diversity of {task}'s {method} cells is not measured (no population stores, or "
                       f"too few members): the sweep supports no default")
     best = max(candidates, key=lambda r: r.get("state_div_vs_ppo"))
-    why = (f"{len(succeeding)} of {len(mine)} cells have every member at the success bar and a return not below "
-           f"PPO's; {best.cell} has the highest relative state diversity of them "
+    why = (f"{len(succeeding)} of {len(mine)} cells {'has' if len(succeeding) == 1 else 'have'} every member at the "
+           f"success bar and a return not below PPO's; {best.cell} has the highest relative state diversity of them "
            f"({best.get('state_div_vs_ppo'):.2f} [{best.get('state_div_vs_ppo_low'):.2f}, "
            f"{best.get('state_div_vs_ppo_high'):.2f}]")
     others = [r for r in candidates if r is not best]
     close = [r.cell for r in others if (r.get("state_div_vs_ppo_high") or 0.0) >= (best.get("state_div_vs_ppo_low") or 0.0)]
     if close:
         why += f"; its interval overlaps that of {', '.join(close)}, so the pick over those is a point estimate"
-    return best, why + ")"
+    why += ")"
+    if best.get("early_ratio") == 0.0:  # a default whose constraint never acted is plain PPO under another name
+        why += "; but its constraint ended none of the training episodes: its members are plain PPO in effect"
+        binding = [r for r in candidates if (r.get("early_ratio") or 0.0) > 0.0]
+        why += (f"; of the cells whose constraint acted, {max(binding, key=lambda r: r.get('state_div_vs_ppo')).cell} "
+                f"ranks first" if binding else "; no cell whose constraint acted passes the rule")
+    return best, why
 
 
 def _count(rate: float | None, members: int) -> str:
