@@ -105,3 +105,14 @@ def test_only_a_grid_with_several_cells_is_a_sweep(tmp_path):
     # cell names list only what is swept; a single tS rides along with every cell
     assert sweep_cells([0.6, 1.0], [20]) == [("r0=0.6", 0.6, 20), ("r0=1", 1.0, 20)]
     assert [name for name, _, _ in sweep_cells([0.6], [20, 100])] == ["tS=20", "tS=100"]
+
+
+def test_the_sweep_figure_draws_many_cells_with_a_key(tmp_path):
+    from agents.reporting.figures import sweep_cells_figure
+
+    points = [(f"r0={r},tS={t}", "ipd", 1.0 + 0.1 * i, 0.9 + 0.1 * i, 1.2 + 0.1 * i,
+               {"eval_return": (1000.0 + 100 * i, 800.0, 1500.0 + 100 * i), "final_return": (None, None, None)})
+              for i, (r, t) in enumerate((r, t) for r in (0.6, 1.0, 1.2) for t in (20, 100, 200))]
+    path = sweep_cells_figure(points, {"eval_return": (1800.0, 1100.0, 3000.0)}, tmp_path / "sweep.png",
+                              task="Hopper-v5")
+    assert path.stat().st_size > 10_000  # nine cells: numbered points and a key, no final-return points

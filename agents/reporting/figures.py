@@ -415,6 +415,9 @@ def population_overview(runs: Sequence[RunPoints], path: Path | str, *, task: st
     return save_figure(fig, path, dpi=120, close=False)
 
 
+#: Up to this many cells, each point is labelled with its cell's name; beyond, with its number and a key.
+_NAMED_CELLS = 6
+
 #: A sweep cell's point: (cell, method, x, x_low, x_high, {form: (y, y_low, y_high)}); ``None``: not measured.
 SweepPoint = tuple[str, str, "float | None", "float | None", "float | None", Mapping[str, tuple]]
 
@@ -456,8 +459,11 @@ def sweep_cells_figure(
                 colour = colours[cells.index(cell)]
                 ax.errorbar([x], [y], xerr=[[x - x0], [x1 - x]], yerr=[[y - y0], [y1 - y]], fmt="o", ms=7,
                             color=colour, mec="black", capsize=3, lw=1.2, zorder=3, alpha=0.9)
-                ax.annotate(cell if len({p[1] for p in points}) == 1 else f"{cell} {method}", (x, y),
-                            textcoords="offset points", xytext=(5, 5), fontsize=8)
+                name = cell if len({p[1] for p in points}) == 1 else f"{cell} {method}"
+                # Many cells' names overlap: then each point gets its number, and the key names them.
+                ax.annotate(name if len(cells) <= _NAMED_CELLS else str(cells.index(cell) + 1), (x, y),
+                            textcoords="offset points", xytext=(5, 5), fontsize=8 if len(cells) <= _NAMED_CELLS else 9,
+                            fontweight="normal" if len(cells) <= _NAMED_CELLS else "bold")
             ax.set_xlabel("relative state diversity (min state distance to own population / PPO's)")
             ax.set_ylabel(label)
             ax.set_title(f"{task}: {label}")
@@ -465,5 +471,12 @@ def sweep_cells_figure(
             ax.legend(fontsize=9, loc="best")
         fig.suptitle("A point per sweep cell (population mean); bars: bootstrap 95 % intervals over members",
                      fontsize=11)
-        fig.tight_layout()
+        if len(cells) > _NAMED_CELLS:
+            names = [f"{i + 1}: {cell}" for i, cell in enumerate(cells)]
+            per_line = math.ceil(len(names) / math.ceil(len(names) / 6))
+            key = "\n".join("   ".join(names[i:i + per_line]) for i in range(0, len(names), per_line))
+            fig.text(0.5, 0.01, key, ha="center", va="bottom", fontsize=9)
+            fig.tight_layout(rect=(0, 0.06, 1, 1))
+        else:
+            fig.tight_layout()
     return save_figure(fig, path, dpi=PRINT_DPI // 2 + 20)
