@@ -3,8 +3,8 @@
 Trains ``--method ppo`` populations of 5 members with ``--seed 2`` and ``--seed 3`` (member seeds
 2000-2004 and 3000-3004, the ten-seed baseline of benchmarks/RESULTS.md 5c), one after the other,
 through the product's own command line, then prints one row per seed: the deterministic
-evaluation return (10 episodes) of the last iteration's policy, and the training return over the
-last 5 iterations. Rerun the same command to resume (each population is resumable);
+evaluation return (10 episodes) of the kept policy (``--select``; the last iteration's by
+default), and the training return over the last 5 iterations. Rerun the same command to resume (each population is resumable);
 ``--max-failures 2`` stops a setting as soon as it has missed the 9-of-10 target.
 
     python benchmarks/ppo_seed_screen.py --name logstd-0.7 --ppo '{"log_std_init": -0.7}' \\
@@ -31,7 +31,8 @@ def _returns(run_dir: Path) -> list[float]:
     return [m["eval_return_mean"] for m in json.loads(summary.read_text())["members"]]
 
 
-def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, max_failures: int | None) -> None:
+def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, max_failures: int | None,
+          select: str = "last") -> None:
     """Grow each population one member at a time (the command adds members to a finished
     population), so a setting that has already missed ``bar`` on ``max_failures`` seeds stops."""
     for seed in SEEDS:
@@ -45,7 +46,7 @@ def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, 
                 continue
             command = [sys.executable, "-m", "agents.apps.train", "--env", env, "--method", "ppo",
                        "--members", str(members), "--seed", str(seed), "--timesteps", str(timesteps),
-                       "--select", "last", "--out", str(run_dir), "--no-progress"]
+                       "--select", select, "--out", str(run_dir), "--no-progress"]
             if ppo:
                 command += ["--ppo", ppo]
             print("+", " ".join(command), flush=True)
@@ -86,10 +87,13 @@ def main() -> None:
     parser.add_argument("--bar", type=float, default=1000.0, help="return a seed must reach to count")
     parser.add_argument("--max-failures", type=int, default=None,
                         help="stop once this many seeds are below --bar (the target allows 1 of 10 at 300k: 2)")
+    parser.add_argument("--select", default="last", choices=("best", "eval", "last"),
+                        help="the members' --select: which iteration's policy is kept and evaluated (training is "
+                        "the same under every choice, so two screens of one setting differ only in the kept policy)")
     parser.add_argument("--report-only", action="store_true", help="print the table of finished runs")
     args = parser.parse_args()
     if not args.report_only:
-        train(args.name, args.ppo, args.out, args.timesteps, args.env, args.bar, args.max_failures)
+        train(args.name, args.ppo, args.out, args.timesteps, args.env, args.bar, args.max_failures, args.select)
     report(args.name, args.out, args.bar)
 
 

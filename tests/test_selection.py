@@ -120,3 +120,97 @@ def test_a_checkpoint_with_the_policy_flattened_to_a_dict_is_repaired(tmp_path, 
     policy = loaded.selection["best"]["policy"]
     obs = np.random.default_rng(0).normal(size=(5, 11))
     assert isinstance(policy, FrozenMLP) and np.array_equal(policy(obs), mlp(obs))
+
+
+def _evaluated(returns: dict[int, float], **kw) -> tuple[BestIteration, list[int]]:
+    """A ``--select eval`` rule whose 'evaluation' of policy ``i`` returns ``returns[i]``."""
+    from agents.training.selection import BestEvaluated
+
+    seen: list[int] = []
+
+    def evaluate(policy):
+        seen.append(policy)
+        return returns[policy]
+
+    settings = dict(every=2, start=3, last=8, min_steps=0, min_episodes=1)
+    settings.update(kw)
+    return BestEvaluated(evaluate=evaluate, **settings), seen
+
+
+def test_eval_selection_keeps_the_iteration_whose_mean_action_does_best():
+    """Training returns rise to the end; the mean action is best at iteration 5. The training score
+    keeps 8, the evaluation keeps 5; only iterations 3, 5, 7 (every 2 from 3) and 8 (the last) are played."""
+    eval_returns = {3: 400.0, 5: 1500.0, 7: 260.0, 8: 270.0}
+    best, seen = _evaluated(eval_returns)
+    for i in range(1, 9):
+        best.offer(_row(i, 10, 100.0 * i), lambda i=i: i)
+    assert seen == [3, 5, 7, 8]
+    policy, chosen = best.choose("eval", last_policy="last")
+    assert policy == 5 and chosen["eval_return"] == 1500.0 and chosen["score"] == 1500.0
+    assert chosen["window"]["mean_return"] == 500.0  # the training window it was picked beside
+    by_training = BestIteration(min_steps=0, min_episodes=1)
+    for i in range(1, 9):
+        by_training.offer(_row(i, 10, 100.0 * i), lambda i=i: i)
+    assert by_training.choose("best", last_policy="last")[0] == 8
+
+
+def test_eval_selection_discounts_a_policy_the_constraint_keeps_ending():
+    """Score = evaluation return x (1 - the training window's early ratio), the official score's form."""
+    best, _ = _evaluated({3: 1000.0, 5: 900.0, 7: 10.0, 8: 10.0})
+    for i, early in zip(range(1, 9), (0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)):
+        best.offer(_row(i, 10, 100.0, early=early), lambda i=i: i)
+    policy, chosen = best.choose("eval", last_policy="last")
+    assert policy == 5 and chosen["score"] == 900.0  # iteration 3 scored 1000 x 0.5
+
+
+def test_eval_selection_resumes_from_its_state_and_always_plays_the_last_iteration():
+    from agents.training.selection import BestEvaluated
+
+    returns = {3: 100.0, 5: 300.0, 7: 200.0, 8: 250.0}
+    first, _ = _evaluated(returns)
+    for i in range(1, 6):
+        first.offer(_row(i, 10, 50.0), lambda i=i: i)
+    resumed, seen = _evaluated(returns)
+    resumed = BestEvaluated(first.state(), evaluate=resumed.evaluate, every=2, start=3, last=8,
+                            min_steps=0, min_episodes=1)
+    for i in range(6, 9):
+        resumed.offer(_row(i, 10, 50.0), lambda i=i: i)
+    assert seen == [7, 8] and resumed.choose("eval", "last")[0] == 5
+    assert [i for i in range(1, 12) if BestEvaluated(evaluate=float, every=4, start=0, last=11).due(i)] == [1, 5, 9, 11]
+    with pytest.raises(ValueError, match="every"):
+        BestEvaluated(evaluate=float, every=0, start=1, last=2)
+
+
+def test_eval_selection_config_is_checked():
+    from agents.training.config import PopulationConfig
+
+    with pytest.raises(ValueError, match="--select-from"):
+        small_population_config("unused", select="eval", select_from=1.5).validate()
+    with pytest.raises(ValueError, match="--select-every"):
+        small_population_config("unused", select="eval", select_every=0).validate()
+    with pytest.raises(ValueError, match="--select must be one of best, eval, last"):
+        small_population_config("unused", select="mean").validate()
+    saved = PopulationConfig.from_saved({"env": "Hopper-v5"})  # a run_config.json from before --select eval
+    assert (saved["select_every"], saved["select_from"], saved["select_episodes"]) == (5, 0.5, 3)
+
+
+@pytest.mark.slow
+def test_eval_selection_trains_the_same_rows_and_records_its_pick(tmp_path):
+    """--select eval only adds evaluations beside training: metrics.csv is --select best's row for row
+    (but the clock), and each member records the evaluation return it was picked on."""
+    common = dict(method="ppo", members=1, timesteps=6 * 1024, num_steps=256, select_min_steps=0,
+                  select_min_episodes=1)
+    best = train_population(small_population_config(tmp_path / "best", **common), log=lambda _: None)
+    picked = train_population(small_population_config(tmp_path / "eval", select="eval", select_every=2,
+                                                      select_from=0.0, select_episodes=2, **common),
+                              log=lambda _: None)
+
+    def rows(run):
+        with open(tmp_path / run / "metrics.csv", newline="") as fh:
+            return [{k: v for k, v in r.items() if k != "sps"} for r in csv.DictReader(fh)]
+
+    assert rows("best") == rows("eval") and len(rows("eval")) == 6
+    member = picked["members"][0]
+    assert member["selected"] == "eval" and member["selected_iteration"] in (1, 3, 5, 6)  # every 2 from 1, and the last
+    assert member["selection_eval_return"] == pytest.approx(member["selection_score"])  # PPO: no early ends
+    assert best["members"][0]["selection_eval_return"] is None

@@ -28,6 +28,18 @@ def evaluation_seed(member_seed: int) -> int:
     return EVALUATION_SEED_OFFSET + int(member_seed)
 
 
+#: ``--select eval``'s episodes start here: never the seeds of the member's final evaluation.
+SELECTION_SEED_OFFSET = 20_000
+
+
+def selection_seed(member_seed: int) -> int:
+    """The seed of the deterministic episodes ``--select eval`` picks a member's checkpoint by.
+
+    :param member_seed: the seed the member trained with.
+    """
+    return SELECTION_SEED_OFFSET + int(member_seed)
+
+
 @dataclass
 class Evaluation:
     """What :func:`evaluate_policy` saw."""

@@ -112,6 +112,7 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "early_ratio_training": md.get("early_ratio_training"),
         "selection_episodes": md.get("selection_episodes"),
         "selection_score": md.get("selection_score"),
+        "selection_eval_return": md.get("selection_eval_return"),  # --select eval: what it was picked on
         "selected": md.get("selected"),
         "steps": md.get("steps"),
         "wall_time_s": md.get("wall_time_s"),

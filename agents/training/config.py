@@ -131,11 +131,18 @@ class PopulationConfig:
         "best",
         "checkpoint kept per member: best = the iteration with the best mean_return x (1 - early_ratio) over its "
         "trailing window of whole episodes (the official rule; see --select-min-steps/--select-min-episodes), "
-        "or the last",
-        choices=("best", "last"),
+        "or the last; eval = the iteration whose mean action returns most over --select-episodes "
+        "deterministic episodes (x (1 - early_ratio) of its training window), evaluated every --select-every "
+        "iterations from --select-from of training on",
+        choices=("best", "eval", "last"),
     )
     select_min_steps: int = _setting(2048, "steps of whole finished episodes a checkpoint's score must rest on")
     select_min_episodes: int = _setting(10, "finished episodes a checkpoint's score must rest on")
+    select_every: int = _setting(5, "--select eval: PPO iterations between deterministic evaluations")
+    select_from: float = _setting(0.5, "--select eval: the share of training, in [0, 1], after which evaluations "
+                                  "start (the last iteration is always evaluated)")
+    select_episodes: int = _setting(3, "--select eval: deterministic episodes per evaluation, on seeds of their "
+                                    "own (not the final evaluation's)")
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
     retry_below: float | None = _setting(
         None, "train a member again, from a fresh seed, while its deterministic evaluation return is below this "
@@ -227,7 +234,7 @@ class PopulationConfig:
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
         for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every",
-                     "select_min_episodes", "attempts"):
+                     "select_min_episodes", "select_every", "select_episodes", "attempts"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{_flag(name)} must be positive, got {getattr(self, name)}")
         if self.timesteps < self.batch_size:
@@ -237,6 +244,8 @@ class PopulationConfig:
             )
         if self.select_min_steps < 0:
             raise ValueError(f"--select-min-steps must be >= 0, got {self.select_min_steps}")
+        if not (isinstance(self.select_from, (int, float)) and 0.0 <= self.select_from <= 1.0):
+            raise ValueError(f"--select-from must be in [0, 1], got {self.select_from!r}")
         if self.retry_below is not None and (isinstance(self.retry_below, bool) or not isinstance(
                 self.retry_below, (int, float)) or not math.isfinite(self.retry_below)):
             raise ValueError(f"--retry-below must be a finite number, got {self.retry_below!r}")
@@ -301,6 +310,7 @@ class PopulationConfig:
             data["hidden"] = ppo["actor_hidden"]
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
+                                                                      "select_every", "select_from", "select_episodes",
                                                                       "threshold_seed", "retry_below", "attempts"):
                 data[f.name] = field_default(f)
         return data

@@ -34,7 +34,7 @@ from ipd_zoo.store.population import Member, Population
 from ipd_zoo.versions import installed_versions
 
 from ..learn.ppo import PPO
-from ..evaluation.rollouts import evaluate_policy, evaluation_seed
+from ..evaluation.rollouts import evaluate_policy, evaluation_seed, selection_seed
 from ..evaluation.summary import summarise
 from ..runs.member_record import TRAINED_AGAINST, peer_entries
 from ..runs.checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
@@ -46,7 +46,7 @@ from ..runs.locks import DirectoryLock
 from ..runs.attempts import AttemptLog
 from ..runs.run_dir import RunDirectory, RunDirectoryError, attempt_name, write_file, write_json
 from .seeds import attempt_seed, member_seed
-from .selection import BestIteration
+from .selection import BestEvaluated, BestIteration
 from .thresholds import AUTO_QUANTILE, auto_threshold, cache_matches, default_threshold, store_checksum
 
 __all__ = ["PopulationRun", "train_population", "member_seed"]
@@ -339,22 +339,22 @@ class PopulationRun:
             if ppo.iteration:
                 self.log(f"{filed}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
             self.metrics.trim(index, ppo.iteration)
-            self._train(ppo, index, filed, state)
+            self._train(ppo, index, filed, state, attempt_seed(self.member_seed(index), attempt))
         finally:
             envs.close()
-        policy, chosen = self._selection(state).choose(self.cfg.select, ppo.freeze())
         seed = attempt_seed(self.member_seed(index), attempt)
+        policy, chosen = self._selection(state, seed).choose(self.cfg.select, ppo.freeze())
         evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
         return ppo, state, peers, evaluation, policy, chosen
 
-    def _train(self, ppo: PPO, index: int, name: str, state: MemberState) -> None:
-        """The iterations left, each logged, scored and (every few) checkpointed."""
+    def _train(self, ppo: PPO, index: int, name: str, state: MemberState, seed: int) -> None:
+        """The iterations left, each logged, scored and (every few) checkpointed (``seed``: the attempt's)."""
         from torch.utils.tensorboard import SummaryWriter  # slow to import: only when training
 
         if ppo.iteration >= ppo.num_iterations:  # a finished attempt, brought back: nothing to train or log
             return
         cfg, batch = self.cfg, ppo.cfg.batch_size
-        best = self._selection(state)
+        best = self._selection(state, seed)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
         path = self.dir.checkpoint(name)
@@ -390,9 +390,21 @@ class PopulationRun:
         write_file(path, data)
         self.in_progress = (name, iteration, self.cfg.iterations)
 
-    def _selection(self, state: MemberState) -> BestIteration:
+    def _selection(self, state: MemberState, seed: int | None = None) -> BestIteration:
+        """The member's checkpoint rule, from its checkpointed state (``seed``: the attempt's
+        training seed, which ``--select eval`` draws its episodes' seeds from)."""
         cfg = self.cfg
-        return BestIteration(state.selection, min_steps=cfg.select_min_steps, min_episodes=cfg.select_min_episodes)
+        window = {"min_steps": cfg.select_min_steps, "min_episodes": cfg.select_min_episodes}
+        if cfg.select != "eval" or seed is None:
+            return BestIteration(state.selection, **window)
+        episodes, env = cfg.select_episodes, cfg.env
+
+        def evaluate(policy: FrozenMLP) -> float:
+            return float(evaluate_policy(policy, env, episodes, seed=selection_seed(seed), max_states=2).returns.mean())
+
+        last = cfg.iterations
+        return BestEvaluated(state.selection, evaluate=evaluate, every=cfg.select_every,
+                             start=math.ceil(cfg.select_from * last), last=last, **window)
 
     def _freeze(self, index: int, name: str, attempt: int, ppo: PPO, state: MemberState, peers: list[FrozenMLP],
                 evaluation: Any, policy: FrozenMLP, chosen: dict[str, Any] | None,
@@ -419,7 +431,8 @@ class PopulationRun:
             "eval_return_std": float(evaluation.returns.std()),
             "selected": cfg.select if chosen is not None else "last",
             "selected_iteration": chosen["iteration"] if chosen else ppo.iteration,
-            "selection_score": window["score"] if window else None,
+            "selection_score": chosen["score"] if chosen else window["score"] if window else None,
+            "selection_eval_return": chosen.get("eval_return") if chosen else None,
             "selection_episodes": window["episodes"] if window else 0,
             "selection_steps": window["steps"] if window else 0,
             "early_ratio": window["early_ratio"] if window else None,
