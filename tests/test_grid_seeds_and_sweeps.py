@@ -164,3 +164,21 @@ def test_a_grid_passes_retries_to_every_population_and_keeps_older_grids_as_they
         resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", attempts=2)
     with pytest.raises(GridError, match="--attempts must be positive"):
         resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", retry_below=1.0, attempts=0)
+
+
+def test_a_grid_passes_the_checkpoint_rule_and_the_peer_bar_to_every_population():
+    from agents.reproduction.grid import GridError, resolve_grid
+
+    plain = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default")
+    assert not {"select", "peers_min_return"} & set(plain.to_dict()["common"])  # older grids read the same
+    grid = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", select="eval",
+                        peers_min_return=2000)
+    for method in ("ppo", "ipd"):
+        config = grid.population_config("Hopper-v5", method, Path("/tmp/g"))
+        assert (config.select, config.peers_min_return) == ("eval", 2000.0)
+    default = plain.population_config("Hopper-v5", "ipd", Path("/tmp/g"))
+    assert (default.select, default.peers_min_return) == ("best", None)
+    with pytest.raises(GridError, match="--select must be one of"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", select="mean")
+    with pytest.raises(GridError, match="--peers-min-return must be a finite number"):
+        resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", peers_min_return=float("inf"))

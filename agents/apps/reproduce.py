@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "return is below RETURN (train_population.py's --retry-below; default: never)")
     parser.add_argument("--attempts", type=int, default=None,
                         help="most trainings of one member under --retry-below, the first included (default: 3)")
+    parser.add_argument("--select", choices=("best", "eval", "last"), default=None,
+                        help="every member's checkpoint rule (train_population.py's --select; default: best)")
+    parser.add_argument("--peers-min-return", type=float, default=None, metavar="RETURN",
+                        help="keep a policy whose deterministic return is below RETURN out of every peer set: a "
+                             "seeded PPO member is skipped, a member is not promoted (default: every member is a peer)")
     parser.add_argument("--ppo", default=None, metavar="JSON",
                         help='PPO settings over the preset\'s, e.g. \'{"num_minibatches": 4}\'')
     parser.add_argument("--checkpoint-every", type=int, default=10,
@@ -175,6 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             num_steps=args.num_steps, eval_episodes=args.eval_episodes, ppo=_ppo_json(args.ppo),
             thresholds=args.threshold, start_steps=args.start_step, seed_peers=args.seed_peers,
             metric=args.metric, retry_below=args.retry_below, attempts=args.attempts,
+            select=args.select, peers_min_return=args.peers_min_return,
         )
         out = Path(args.out) if args.address else Path(args.out).resolve()
         interactive = sys.stdout.isatty()

@@ -114,6 +114,7 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "selection_score": md.get("selection_score"),
         "selection_eval_return": md.get("selection_eval_return"),  # --select eval: what it was picked on
         "selected": md.get("selected"),
+        "promoted": member.promoted,  # in the peer set of later learners (see --peers-min-return)
         "steps": md.get("steps"),
         "wall_time_s": md.get("wall_time_s"),
         "selected_iteration": md.get("selected_iteration"),

@@ -162,7 +162,7 @@ class Grid:
     seed: int
     common: Mapping[str, Any]
     """settings shared by all populations: num_envs, num_steps, eval_episodes (and retry_below,
-    attempts when asked for)"""
+    attempts, select, peers_min_return when asked for)"""
     per_task: Mapping[str, Mapping[str, Any]]
     """settings by task: hidden, threshold, ppo"""
     baseline_added: bool = False
@@ -441,6 +441,8 @@ def resolve_grid(
     metric: str | None = None,
     retry_below: float | None = None,
     attempts: int | None = None,
+    select: str | None = None,
+    peers_min_return: float | None = None,
 ) -> Grid:
     """The grid the flags ask for; raises :class:`GridError` naming the first bad one.
 
@@ -468,6 +470,9 @@ def resolve_grid(
     :param retry_below: train a member of any population again from a fresh seed while its
         deterministic return is below this (``PopulationConfig.retry_below``); ``None``: never.
     :param attempts: most trainings of one member under ``retry_below`` (``None``: the default).
+    :param select: every member's checkpoint rule (``PopulationConfig.select``); ``None``: the default.
+    :param peers_min_return: keep policies whose deterministic return is below this out of every
+        peer set (``PopulationConfig.peers_min_return``); ``None``: every member is a peer.
     """
     tasks, methods = tuple(tasks), tuple(methods)
     thresholds, start_steps = tuple(thresholds), tuple(start_steps)
@@ -519,6 +524,15 @@ def resolve_grid(
         common["attempts"] = defaults.attempts if attempts is None else attempts
         if common["attempts"] < 1:
             raise GridError(f"--attempts must be positive, got {common['attempts']}")
+    # Like retry_below: in "common" only when given, so grids written before read the same.
+    if select is not None:
+        if select not in ("best", "eval", "last"):
+            raise GridError(f"--select must be one of best, eval, last, got {select!r}")
+        common["select"] = select
+    if peers_min_return is not None:
+        if not math.isfinite(peers_min_return):
+            raise GridError(f"--peers-min-return must be a finite number, got {peers_min_return}")
+        common["peers_min_return"] = float(peers_min_return)
     batch = common["num_envs"] * common["num_steps"]
     chosen = PRESETS[preset]
     grid = Grid(

@@ -149,6 +149,12 @@ class PopulationConfig:
         "(at most --attempts times; the first attempt that reaches it is kept, else the best); the missed "
         "attempts are recorded in attempts/ and in the member's record", parse=float, show="never")
     attempts: int = _setting(3, "most trainings of one member under --retry-below, the first included")
+    peers_min_return: float | None = _setting(
+        None, "keep a policy out of the peer set while its deterministic evaluation return (final_return in its "
+        "record) is below this: a --peers-from member is skipped, a member of this run stays in the population "
+        "but is not promoted, so later members do not train against it (a member that falls early covers the "
+        "start of every gait and, with --metric state, ends every later learner's episodes there)",
+        parse=float, show="never")
     checkpoint_every: int = _setting(10, "PPO iterations between checkpoints")
     progress: bool = _setting(True, "progress bars")
     ppo: dict = _setting(dict, 'extra PPO settings as JSON, e.g. \'{"ent_coef": 0.01, "gamma": 0.995}\'', show="{}",
@@ -246,9 +252,11 @@ class PopulationConfig:
             raise ValueError(f"--select-min-steps must be >= 0, got {self.select_min_steps}")
         if not (isinstance(self.select_from, (int, float)) and 0.0 <= self.select_from <= 1.0):
             raise ValueError(f"--select-from must be in [0, 1], got {self.select_from!r}")
-        if self.retry_below is not None and (isinstance(self.retry_below, bool) or not isinstance(
-                self.retry_below, (int, float)) or not math.isfinite(self.retry_below)):
-            raise ValueError(f"--retry-below must be a finite number, got {self.retry_below!r}")
+        for name in ("retry_below", "peers_min_return"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not math.isfinite(value)):
+                raise ValueError(f"--{_flag(name)} must be a finite number, got {value!r}")
         self._check_threshold()
         self._check_constraint()
         self._check_paths()
@@ -311,7 +319,8 @@ class PopulationConfig:
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "select_every", "select_from", "select_episodes",
-                                                                      "threshold_seed", "retry_below", "attempts"):
+                                                                      "threshold_seed", "retry_below", "attempts",
+                                                                      "peers_min_return"):
                 data[f.name] = field_default(f)
         return data
 

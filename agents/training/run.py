@@ -118,8 +118,22 @@ class PopulationRun:
             raise ValueError(f"--peers-from {cfg.peers_from!r} holds a population of {source.task}, not {cfg.env}")
         if cfg.threshold == "auto" and len(source) < 2 and not self.dir.auto_threshold.exists():
             raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}, found {len(source)}")
-        promoted = [m.name for m in source.members() if m.promoted]
-        return source.peers(), peer_entries(source, promoted, cfg.peers_from)
+        kept = [m for m in source.members() if m.promoted and self._good_enough(m, cfg.peers_from)]
+        return [m.policy for m in kept], peer_entries(source, [m.name for m in kept], cfg.peers_from)
+
+    def _good_enough(self, member: Member, store: str) -> bool:
+        """Whether a seeded peer clears ``--peers-min-return`` (always, without the flag)."""
+        bar = self.cfg.peers_min_return
+        if bar is None:
+            return True
+        value = member.metadata.get("final_return")
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"--peers-min-return: peer {member.name!r} of {store} records no evaluation return "
+                             "(final_return, which a training run records): set it with Population.update_metadata, or run without the flag")
+        if value < bar:
+            self.log(f"--peers-min-return {bar:g}: peer {member.name} of {store} returned {value:.1f}: left out")
+            return False
+        return True
 
     def _check_vote_rule(self) -> None:
         """An integer vote rule k needs k peers for every member that has peers."""
@@ -456,8 +470,12 @@ class PopulationRun:
             metadata["method_state"] = method_state
         # Every member carries the states it visited, whatever the method: a later run may judge
         # its learners by them (--metric state).
-        self.store.freeze(policy, metadata=metadata, promote=True, name=name, states=evaluation.sample)
+        promote = cfg.peers_min_return is None or metadata["final_return"] >= cfg.peers_min_return
+        self.store.freeze(policy, metadata=metadata, promote=promote, name=name, states=evaluation.sample)
         self.in_progress = None
+        if not promote:
+            self.log(f"{name}: eval return {metadata['final_return']:.1f} is below --peers-min-return "
+                     f"{cfg.peers_min_return:g}: kept in the population, not a peer of later members")
         self.log(
             f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "
             f"({ppo.global_step} steps, {state.wall_time_s:.0f} s)"
