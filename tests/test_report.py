@@ -340,13 +340,18 @@ def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path)
 
 
 @pytest.mark.slow  # shares the module's grid
-def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tmp_path):
+@pytest.mark.parametrize("rule, shown", [
+    ({"select": "last"}, "last"),
+    ({"select": "eval", "select_every": 5, "select_from": 0.5, "select_episodes": 3},
+     "eval (3 episodes every 5 iterations from 50% of training)"),
+])
+def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tmp_path, rule, shown):
     mixed = tmp_path / "mixed"
     for method in ("ppo", "ipd"):
         shutil.copytree(grid / TASK / method, mixed / TASK / method,
                         ignore=shutil.ignore_patterns("checkpoints", "tensorboard"))
     settings = mixed / TASK / "ipd" / "run_config.json"
-    settings.write_text(json.dumps({**json.loads(settings.read_text()), "select": "last"}))
+    settings.write_text(json.dumps({**json.loads(settings.read_text()), **rule}))
     write_report(mixed, tmp_path / "out", render=None, log=lambda line: None)
     text = (tmp_path / "out" / "report.md").read_text().split("## Both forms")[0]  # Table 1 alone
     assert "**the methods differ**, see the *Selection* column" in text
@@ -354,7 +359,7 @@ def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tm
     column = [cell.strip() for cell in header.strip("|").split("|")].index("Selection")
     cells = {line.split("|")[2].strip(): line.strip("|").split("|")[column].strip()
              for line in text.splitlines() if line.startswith(f"| {TASK} |")}
-    assert cells["IPD"] == "last" and cells["PPO"].startswith("best (window")
+    assert cells["IPD"] == shown and cells["PPO"].startswith("best (window")
 
 
 def _gl_missing() -> str | None:

@@ -38,6 +38,7 @@ WINDOW = 5
 
 _SELECTION_RULES = {
     "best": "the iteration with the best training score mean_return × (1 − early_ratio)",
+    "eval": "the iteration whose mean action returns most on deterministic selection episodes",
     "last": "the policy at the end of training",
 }
 
@@ -48,6 +49,9 @@ def selection_rule(pop: PopulationRuns) -> str | None:
     :param pop: the population (its ``run_config.json``).
     """
     select = pop.setting("select")
+    if select == "eval":
+        every, share, episodes = (pop.setting(k) for k in ("select_every", "select_from", "select_episodes"))
+        return f"eval ({episodes} episodes every {every} iterations from {share:.0%} of training)"
     if select != "best":
         return select
     steps, episodes = pop.setting("select_min_steps"), pop.setting("select_min_episodes")
