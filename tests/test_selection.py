@@ -214,3 +214,49 @@ def test_eval_selection_trains_the_same_rows_and_records_its_pick(tmp_path):
     assert member["selected"] == "eval" and member["selected_iteration"] in (1, 3, 5, 6)  # every 2 from 1, and the last
     assert member["selection_eval_return"] == pytest.approx(member["selection_score"])  # PPO: no early ends
     assert best["members"][0]["selection_eval_return"] is None
+
+
+@pytest.mark.slow
+def test_an_eval_run_killed_mid_training_keeps_its_best_across_the_resume(tmp_path, monkeypatch):
+    """Killed after iteration 3 of 6 (checkpoints every iteration), the run resumes with the best
+    evaluated before the kill (iterations 1 and 3) and evaluates on at 5 and 6. (A resumed member is
+    not bit-identical to an uninterrupted one: the envs restart their episodes.)"""
+    import torch
+
+    from agents import PPO
+
+    settings = dict(method="ppo", members=1, timesteps=6 * 1024, num_steps=256, select="eval", select_every=2,
+                    select_from=0.0, select_episodes=2)
+    calls = {"n": 0}
+    original = PPO.train_iteration
+
+    def crashing(self):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(PPO, "train_iteration", crashing)
+    with pytest.raises(KeyboardInterrupt):
+        train_population(small_population_config(tmp_path, **settings), log=lambda _: None)
+    saved = torch.load(tmp_path / "checkpoints" / "member_000.pt", weights_only=False)["selection"]["best"]
+    assert saved["iteration"] in (1, 3) and saved["eval_return"] > 0
+    monkeypatch.setattr(PPO, "train_iteration", original)
+    played = []
+    from agents.training import selection
+
+    offer = selection.BestEvaluated.offer
+
+    def spying(self, metrics, freeze):
+        if self.due(int(metrics["iteration"])):
+            played.append(int(metrics["iteration"]))
+        return offer(self, metrics, freeze)
+
+    monkeypatch.setattr(selection.BestEvaluated, "offer", spying)
+    logs: list[str] = []
+    member = train_population(small_population_config(tmp_path, **settings), log=logs.append)["members"][0]
+    assert any("resuming at iteration 3/6" in line for line in logs) and played == [5, 6]
+    assert member["selection_eval_return"] >= saved["eval_return"]  # the saved best is still in the running
+    if member["selected_iteration"] == saved["iteration"]:
+        assert member["selection_eval_return"] == saved["eval_return"]
+    assert member["selection_time_s"] > 0

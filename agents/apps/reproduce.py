@@ -10,7 +10,7 @@ from typing import Sequence
 from .arguments import json_object
 from .extras import require
 from ..methods import METHODS, PAPER_METHODS
-from ..training.config import parse_threshold
+from ..training.config import SELECT_CHOICES, parse_threshold
 from ..methods.roles import BASELINE
 from ..reproduction.grid import PAPER_BUDGETS, PAPER_TASKS, PRESETS, GridError, parse_list, resolve_grid
 
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "return is below RETURN (train_population.py's --retry-below; default: never)")
     parser.add_argument("--attempts", type=int, default=None,
                         help="most trainings of one member under --retry-below, the first included (default: 3)")
-    parser.add_argument("--select", choices=("best", "eval", "last"), default=None,
+    parser.add_argument("--select", choices=SELECT_CHOICES, default=None,
                         help="every member's checkpoint rule (train_population.py's --select; default: best)")
     parser.add_argument("--peers-min-return", type=float, default=None, metavar="RETURN",
                         help="keep a policy whose deterministic return is below RETURN out of every peer set: a "

@@ -117,6 +117,7 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "promoted": member.promoted,  # in the peer set of later learners (see --peers-min-return)
         "steps": md.get("steps"),
         "wall_time_s": md.get("wall_time_s"),
+        "selection_time_s": md.get("selection_time_s"),  # the checkpoint rule's own time (--select eval)
         "selected_iteration": md.get("selected_iteration"),
         "seed": md.get("seed"),
         # --retry-below only: which training of the member was kept, and what the others cost

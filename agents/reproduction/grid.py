@@ -38,7 +38,7 @@ from ..methods import METHODS
 from ..methods.roles import BASELINE
 from ..runs.grid_layout import GRID_FILE, population_directory, sweep_cells
 from ..runs.run_dir import RunDirectory
-from ..training.config import PopulationConfig
+from ..training.config import SELECT_CHOICES, PopulationConfig
 from ..training.seeds import population_seed
 from ..training.paper import PAPER, family
 from ..training.thresholds import default_threshold
@@ -526,8 +526,8 @@ def resolve_grid(
             raise GridError(f"--attempts must be positive, got {common['attempts']}")
     # Like retry_below: in "common" only when given, so grids written before read the same.
     if select is not None:
-        if select not in ("best", "eval", "last"):
-            raise GridError(f"--select must be one of best, eval, last, got {select!r}")
+        if select not in SELECT_CHOICES:
+            raise GridError(f"--select must be one of {', '.join(SELECT_CHOICES)}, got {select!r}")
         common["select"] = select
     if peers_min_return is not None:
         if not math.isfinite(peers_min_return):

@@ -42,6 +42,9 @@ class MemberState:
     would_be_episodes: float = 0.0
     """of which the constraint's rule fired (would have ended them, had it been enforced)"""
     wall_time_s: float = 0.0
+    """time in PPO's iterations (collection and update)"""
+    selection_time_s: float = 0.0
+    """time in the checkpoint rule (``--select eval``'s deterministic episodes; ~0 otherwise)"""
 
     def count(self, metrics: dict[str, Any]) -> None:
         """Add an iteration's finished episodes (for the early ratio over the whole training)."""

@@ -88,6 +88,10 @@ def _threshold_help() -> str:
     )
 
 
+#: ``--select``: the checkpoint rules (:mod:`agents.training.selection`).
+SELECT_CHOICES = ("best", "eval", "last")
+
+
 @dataclass
 class PopulationConfig:
     """Settings of a population run (the command-line flags of ``train_population``)."""
@@ -134,7 +138,7 @@ class PopulationConfig:
         "or the last; eval = the iteration whose mean action returns most over --select-episodes "
         "deterministic episodes (x (1 - early_ratio) of its training window), evaluated every --select-every "
         "iterations from --select-from of training on",
-        choices=("best", "eval", "last"),
+        choices=SELECT_CHOICES,
     )
     select_min_steps: int = _setting(2048, "steps of whole finished episodes a checkpoint's score must rest on")
     select_min_episodes: int = _setting(10, "finished episodes a checkpoint's score must rest on")

@@ -111,14 +111,20 @@ class PopulationRun:
     def _seed_peers(self) -> tuple[list[FrozenMLP], list[dict[str, str]]]:
         """The ``--peers-from`` peers and their ``trained_against`` entries."""
         cfg = self.cfg
+        self._seed_members: list[Member] = []
         if not cfg.peers_from:
             return [], []
         source = Population(cfg.peers_from, create=False)
         if source.task is not None and source.task != cfg.env:
             raise ValueError(f"--peers-from {cfg.peers_from!r} holds a population of {source.task}, not {cfg.env}")
-        if cfg.threshold == "auto" and len(source) < 2 and not self.dir.auto_threshold.exists():
-            raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}, found {len(source)}")
         kept = [m for m in source.members() if m.promoted and self._good_enough(m, cfg.peers_from)]
+        #: the --peers-from members that are peers (all promoted ones without --peers-min-return)
+        self._seed_members = kept
+        measured = kept if cfg.peers_min_return is not None else source.members()
+        if cfg.threshold == "auto" and len(measured) < 2 and not self.dir.auto_threshold.exists():
+            raise ValueError(f"--threshold auto needs at least 2 members in {cfg.peers_from}"
+                             + (" at or above --peers-min-return" if cfg.peers_min_return is not None else "")
+                             + f", found {len(measured)}")
         return [m.policy for m in kept], peer_entries(source, [m.name for m in kept], cfg.peers_from)
 
     def _good_enough(self, member: Member, store: str) -> bool:
@@ -152,16 +158,15 @@ class PopulationRun:
         """``--metric state`` needs every peer to carry its states: name the first that does not."""
         if not self.method.has_peers or get_metric(self.cfg.metric).kind != "state":
             return
-        stores = [self.cfg.peers_from] if self.cfg.peers_from else []
+        checked = [(self.cfg.peers_from, m) for m in self._seed_members]
         if (self.dir.store / "manifest.json").exists():
-            stores.append(self.dir.store)
-        for path in stores:
-            for member in Population(path, create=False).members():
-                if member.promoted and member.policy.states is None:
-                    raise ValueError(
-                        f"--metric state: peer {member.name!r} of {path} carries no state sample (frozen before "
-                        "members recorded the states they visited); use peers frozen by this version, or an action metric"
-                    )
+            checked += [(self.dir.store, m) for m in Population(self.dir.store, create=False).members()]
+        for path, member in checked:
+            if member.promoted and member.policy.states is None:
+                raise ValueError(
+                    f"--metric state: peer {member.name!r} of {path} carries no state sample (frozen before "
+                    "members recorded the states they visited); use peers frozen by this version, or an action metric"
+                )
 
     def _trained_members(self) -> int:
         """Members already in the directory's store (0 without one). Reads only."""
@@ -202,7 +207,9 @@ class PopulationRun:
             return float(cached["threshold"])
         checksum = store_checksum(cfg.peers_from)
         seed = cfg.seed if cfg.threshold_seed is None else cfg.threshold_seed
-        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed, metric=cfg.metric)
+        keep = {m.name for m in self._seed_members} if cfg.peers_min_return is not None else None
+        value = auto_threshold(Population(cfg.peers_from, create=False), cfg.env, seed=seed, metric=cfg.metric,
+                               names=keep)
         write_json(
             self.dir.auto_threshold,
             {"threshold": value, "peers_from": cfg.peers_from, "peers_checksum": checksum, "quantile": AUTO_QUANTILE},
@@ -357,7 +364,7 @@ class PopulationRun:
         finally:
             envs.close()
         seed = attempt_seed(self.member_seed(index), attempt)
-        policy, chosen = self._selection(state, seed).choose(self.cfg.select, ppo.freeze())
+        policy, chosen = self._selection(state, seed, ppo.num_iterations).choose(self.cfg.select, ppo.freeze())
         evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
         return ppo, state, peers, evaluation, policy, chosen
 
@@ -368,7 +375,7 @@ class PopulationRun:
         if ppo.iteration >= ppo.num_iterations:  # a finished attempt, brought back: nothing to train or log
             return
         cfg, batch = self.cfg, ppo.cfg.batch_size
-        best = self._selection(state, seed)
+        best = self._selection(state, seed, ppo.num_iterations)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
         path = self.dir.checkpoint(name)
@@ -383,7 +390,9 @@ class PopulationRun:
                 for key in TENSORBOARD_KEYS:
                     if math.isfinite(m[key]):
                         writer.add_scalar(f"train/{key}", m[key], m["global_step"])
+                t1 = time.perf_counter()
                 best.offer(m, ppo.freeze)
+                state.selection_time_s += time.perf_counter() - t1
                 state.selection = best.state()
                 state.count(m)
                 bar.update(batch)
@@ -404,9 +413,10 @@ class PopulationRun:
         write_file(path, data)
         self.in_progress = (name, iteration, self.cfg.iterations)
 
-    def _selection(self, state: MemberState, seed: int | None = None) -> BestIteration:
+    def _selection(self, state: MemberState, seed: int | None = None, last: int | None = None) -> BestIteration:
         """The member's checkpoint rule, from its checkpointed state (``seed``: the attempt's
-        training seed, which ``--select eval`` draws its episodes' seeds from)."""
+        training seed, which ``--select eval`` draws its episodes' seeds from; ``last``: the
+        learner's last iteration)."""
         cfg = self.cfg
         window = {"min_steps": cfg.select_min_steps, "min_episodes": cfg.select_min_episodes}
         if cfg.select != "eval" or seed is None:
@@ -416,7 +426,7 @@ class PopulationRun:
         def evaluate(policy: FrozenMLP) -> float:
             return float(evaluate_policy(policy, env, episodes, seed=selection_seed(seed), max_states=2).returns.mean())
 
-        last = cfg.iterations
+        last = cfg.iterations if last is None else last
         return BestEvaluated(state.selection, evaluate=evaluate, every=cfg.select_every,
                              start=math.ceil(cfg.select_from * last), last=last, **window)
 
@@ -441,6 +451,7 @@ class PopulationRun:
             "seed": seed,
             "steps": ppo.global_step,
             "wall_time_s": state.wall_time_s,
+            "selection_time_s": state.selection_time_s,
             "final_return": float(evaluation.returns.mean()),
             "eval_return_std": float(evaluation.returns.std()),
             "selected": cfg.select if chosen is not None else "last",

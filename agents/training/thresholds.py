@@ -44,7 +44,7 @@ AUTO_QUANTILE = 0.25
 
 def auto_threshold(
     peers_store: Population, env_id: str, episodes: int = 3, seed: int = 0, quantile: float = AUTO_QUANTILE,
-    metric: str = "l2",
+    metric: str = "l2", names: set[str] | None = None,
 ) -> float:
     """r0 measured on a (plain-PPO) reference population: feasible by construction.
 
@@ -61,10 +61,11 @@ def auto_threshold(
     :param seed: member ``i`` is evaluated with ``seed + i``.
     :param quantile: in ``[0, 1]``; 0 is the closest pair, 0.5 the median member.
     :param metric: the action distance the run's constraint uses (its ``--metric``).
+    :param names: measure only these members (``--peers-min-return``'s kept ones); ``None``: all.
     """
     if not 0.0 <= quantile <= 1.0:
         raise ValueError(f"quantile must be in [0, 1], got {quantile}")
-    members = peers_store.members()
+    members = [m for m in peers_store.members() if names is None or m.name in names]
     if len(members) < 2:
         raise ValueError(f"--threshold auto needs at least 2 members in {peers_store.path}, found {len(members)}")
     policies = [m.policy for m in members]
