@@ -105,7 +105,7 @@ def test_a_run_killed_between_attempts_resumes_to_the_same_members(tmp_path, mon
 
 def _timeless(metadata: dict) -> dict:
     """A member's record without what the clock sets (its own and its missed attempts' wall times)."""
-    kept = {k: v for k, v in metadata.items() if k not in ("wall_time_s", "versions")}
+    kept = {k: v for k, v in metadata.items() if k not in ("wall_time_s", "selection_time_s", "versions")}
     kept["missed_attempts"] = [{k: v for k, v in m.items() if k != "wall_time_s"} for m in metadata["missed_attempts"]]
     return kept
 
