@@ -352,18 +352,17 @@ class PopulationRun:
         peers = self.peers_for(index)
         envs = self.make_envs(peers)
         filed = attempt_name(name, attempt)
+        seed = attempt_seed(self.member_seed(index), attempt)
         try:
-            ppo = self.make_learner(envs, attempt_seed(self.member_seed(index), attempt),
-                                    plain=self._trains_plain(filed, peers))
+            ppo = self.make_learner(envs, seed, plain=self._trains_plain(filed, peers))
             state = load_checkpoint(self.dir.checkpoint(filed), ppo)
             self.in_progress = (filed, ppo.iteration, ppo.num_iterations)
             if ppo.iteration:
                 self.log(f"{filed}: resuming at iteration {ppo.iteration}/{ppo.num_iterations}")
             self.metrics.trim(index, ppo.iteration)
-            self._train(ppo, index, filed, state, attempt_seed(self.member_seed(index), attempt))
+            self._train(ppo, index, filed, state, seed)
         finally:
             envs.close()
-        seed = attempt_seed(self.member_seed(index), attempt)
         policy, chosen = self._selection(state, seed, ppo.num_iterations).choose(self.cfg.select, ppo.freeze())
         evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
         return ppo, state, peers, evaluation, policy, chosen
