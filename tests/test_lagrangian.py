@@ -29,7 +29,8 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def test_the_reward_is_r_plus_lambda_times_the_margin_and_lambda_follows_the_violation():
-    hooks = LagrangianHooks(threshold=0.5, settings=LagrangianSettings(lagrange_init=2.0, lagrange_lr=0.1))
+    hooks = LagrangianHooks(threshold=0.5, settings=LagrangianSettings(lagrange_init=2.0, lagrange_lr=0.1,
+                                                                       lagrange_offset="r0"))
     reward = np.array([1.0, 1.0, 1.0])
     (stream,) = hooks.streams(StepSignals.of(reward, np.array([0.2, np.inf, 0.9])))
     np.testing.assert_allclose(stream, [1.0 + 2.0 * (0.2 - 0.5), 1.0, 1.0 + 2.0 * 0.4])  # no U: no term
@@ -42,6 +43,41 @@ def test_the_reward_is_r_plus_lambda_times_the_margin_and_lambda_follows_the_vio
     restored = LagrangianHooks(0.5, LagrangianSettings())
     restored.load_state_dict({"lagrange_multiplier": 1.25})
     assert restored.state_dict() == {"lagrange_multiplier": 1.25} and restored.metadata() == restored.state_dict()
+
+
+def test_by_default_the_term_is_lambda_times_u_a_bonus_that_never_pays_a_learner_to_end_its_episode():
+    """Offset 0: ``r + lambda U`` (>= r wherever U is measured), while lambda still follows r0 - U."""
+    default = LagrangianHooks(threshold=0.5, settings=LagrangianSettings(lagrange_init=2.0, lagrange_lr=0.1))
+    assert default.offset == 0.0
+    reward = np.array([1.0, 1.0, 1.0])
+    u = np.array([0.2, np.inf, 0.9])
+    (stream,) = default.streams(StepSignals.of(reward, u))
+    np.testing.assert_allclose(stream, [1.0 + 2.0 * 0.2, 1.0, 1.0 + 2.0 * 0.9])
+    assert default.end_iteration()["lagrange_multiplier"] == pytest.approx(2.0 + 0.1 * ((0.3 - 0.4) / 2))
+    other = LagrangianHooks(threshold=0.5, settings=LagrangianSettings(lagrange_init=1.0, lagrange_offset=0.25))
+    np.testing.assert_allclose(other.streams(StepSignals.of(reward, u))[0], [0.95, 1.0, 1.65])
+    for bad in ("zero", float("nan"), True):
+        with pytest.raises(ValueError, match="--lagrange-offset must be a finite number or 'r0'"):
+            LagrangianSettings(lagrange_offset=bad)
+
+
+def test_a_lagrangian_run_from_before_the_offset_reads_back_as_r0_so_resuming_it_needs_that_form(tmp_path):
+    """Its run_config.json lacks ``lagrange_offset``: it trained with U - r0, so a resume with the new
+    default (0) is refused, naming the setting, and one with --lagrange-offset r0 is not."""
+    from agents.runs.run_dir import RunDirectory
+    from agents.training.config import PopulationConfig
+
+    old = small_population_config(tmp_path, method="lagrangian", threshold=0.6, method_settings={"lagrange_offset": "r0"})
+    saved = old.to_dict()
+    assert saved["method_settings"] == {"lagrange_init": 0.0, "lagrange_lr": 0.05, "lagrange_offset": "r0"}
+    del saved["method_settings"]["lagrange_offset"]
+    run = RunDirectory(old.out)
+    run.create(saved)
+    new = small_population_config(tmp_path, method="lagrangian", threshold=0.6)
+    with pytest.raises(ValueError, match="other settings \\(method_settings: .*'lagrange_offset': 'r0'.*'lagrange_offset': 0.0"):
+        run.check_settings(new.to_dict(), PopulationConfig.from_saved)
+    run.check_settings(old.to_dict(), PopulationConfig.from_saved)
+    assert PopulationConfig.from_saved({"method": "ipd", "method_settings": {}})["method_settings"] == {}
 
 
 def test_the_entry_is_whole_and_found_by_the_registry():
@@ -61,7 +97,7 @@ def test_train_population_lagrangian_logs_and_records_lambda(tmp_path):
     args = [sys.executable, str(ROOT / "scripts" / "train_population.py"), "--method", "lagrangian",
             "--out", str(out), "--members", "2", "--timesteps", "1024", "--num-envs", "2", "--num-steps", "256",
             "--eval-episodes", "1", "--no-progress", "--num-minibatches", "2", "--update-epochs", "1",
-            "--lagrange-init", "0.5", "--lagrange-lr", "0.2", "--threshold", "0.6"]
+            "--lagrange-init", "0.5", "--lagrange-lr", "0.2", "--lagrange-offset", "r0", "--threshold", "0.6"]
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     rows = _rows(out / "metrics.csv")
@@ -72,7 +108,7 @@ def test_train_population_lagrangian_logs_and_records_lambda(tmp_path):
     member = json.loads((out / "population" / "members" / "member_001" / "member.json").read_text())
     assert member["metadata"]["method_state"]["lagrange_multiplier"] == pytest.approx(lambdas[-1], rel=1e-5)
     saved = json.loads((out / "run_config.json").read_text())
-    assert saved["method_settings"] == {"lagrange_init": 0.5, "lagrange_lr": 0.2}
+    assert saved["method_settings"] == {"lagrange_init": 0.5, "lagrange_lr": 0.2, "lagrange_offset": "r0"}
     checkpoint = torch.load(out / "checkpoints" / "member_001.pt", weights_only=False)
     assert checkpoint["ppo"]["method"]["lagrange_multiplier"] == pytest.approx(lambdas[-1], rel=1e-5)
     # A setting of the method is refused for another one, before anything is written.

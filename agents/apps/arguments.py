@@ -87,7 +87,8 @@ def _shown(value: Any) -> str:
 
 def add_field_flags(parser: argparse._ActionsContainer, cls: type, prefix: str,
                     exclude: Collection[str] = ()) -> dict[str, str]:
-    """One ``--flag`` per field of the dataclass ``cls``, its help from ``metadata["help"]``.
+    """One ``--flag`` per field of the dataclass ``cls``, its help from ``metadata["help"]`` (and, where
+    the field has them, its parser from ``metadata["parse"]`` and its metavar from ``metadata["metavar"]``).
 
     The flags default to "not given" (:data:`argparse.SUPPRESS`), so that only what was typed
     reaches ``vars(args)``, under ``prefix + field name``; a ``bool`` field gets ``--name`` and
@@ -111,8 +112,9 @@ def add_field_flags(parser: argparse._ActionsContainer, cls: type, prefix: str,
             kwargs["action"] = argparse.BooleanOptionalAction
         else:
             parse, metavar = _PARSERS.get(str(f.type), (type(default), None))
-            kwargs["type"] = argparse_type(parse)
-            kwargs["metavar"] = metavar
+            # a field may name its own parser (a number or a word, say) and metavar
+            kwargs["type"] = argparse_type(f.metadata.get("parse", parse))
+            kwargs["metavar"] = f.metadata.get("metavar", metavar)
         parser.add_argument(flag, **kwargs)
         flags[f.name] = flag
     return flags

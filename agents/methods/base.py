@@ -36,6 +36,8 @@ __all__ = [
     "MethodHooks",
     "Method",
     "novelty",
+    "OFFSET_R0",
+    "parse_offset",
 ]
 
 #: What a method does with the uniqueness, for the report (which groups and colours by role, not by name):
@@ -43,6 +45,20 @@ __all__ = [
 #: reward; ``gradient`` learns novelty as a second objective and combines the gradients;
 #: ``multiplier`` weighs the constraint's margin by a learned Lagrange multiplier.
 ROLES = ("baseline", "constraint", "shaping", "gradient", "multiplier")
+
+
+#: A novelty offset set to the run's threshold (the paper's ``U - r0``), recorded as this string.
+OFFSET_R0 = "r0"
+
+
+def parse_offset(text: str) -> float | str:
+    """A number, or ``r0`` (the run's threshold: the paper's ``U - r0``), from the command line."""
+    if text == OFFSET_R0:
+        return OFFSET_R0
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected a number or 'r0', got {text!r}") from None
 
 
 @dataclass(frozen=True)

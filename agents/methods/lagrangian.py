@@ -4,7 +4,7 @@ Constrained RL's dual ascent (Reward Constrained Policy Optimization, Tessler, M
 Mannor 2019; the PPO-Lagrangian baseline of Safety Gym, Ray, Achiam and Amodei 2019) applied to
 IPD's constraint. PPO learns from one reward stream,
 
-    ``r + lambda (U - r0)``  (the novelty term is 0 where ``U`` is not finite: nothing to be novel against),
+    ``r + lambda (U - offset)``  (the term is 0 where ``U`` is not finite: nothing to be novel against),
 
 and after each iteration the multiplier follows the measured violation,
 
@@ -16,19 +16,31 @@ lambda shrinks back towards 0 and the task reward takes over again (the dual of 
 constraint; the negative part would only ever raise it). An iteration without a finite ``U``
 leaves lambda as it is.
 
+**The reward's offset** (``--lagrange-offset``, default 0). The Lagrangian of the average
+constraint has the margin ``U - r0`` in the reward (``--lagrange-offset r0``). On a task whose
+episodes end when the agent falls, that form pays a learner to fall: every step below r0
+costs ``lambda (r0 - U)``, so once lambda outweighs the task's per-step reward a shorter episode
+is worth more. It did so on Hopper with the state metric (r0 = 1.0 against five PPO members: lambda
+rose to 2.0-4.9 and the members returned 783-1928 with episodes of about 260 steps;
+benchmarks/REPRODUCTION.md, run 10). With offset 0 the term is ``lambda U >= 0``, a bonus for
+distance like WSR's (whose official offset is 0 too), so staying alive is never penalised, while
+lambda still rises until the member clears r0 on average: an adaptive WSR weight.
+
 Episodes are never ended by the constraint (``enforce=False``, as WSR and TNB): it is only
 measured, and ``would_be_early_ratio`` says how often it would have ended them.
 
-Settings (``--lagrange-init``, ``--lagrange-lr``): lambda starts at 0, so a member starts as
-plain PPO and pays for novelty only once it violates the constraint, as in RCPO. The step 0.05
-per iteration: uniqueness is an action distance of order r0 (0.6 to 1.3 on the paper's tasks),
-so a member that stays 0.5 below r0 raises lambda by 0.025 an iteration and reaches WSR's
-weight 0.5 in 20 iterations (40k steps of a 1M budget), fast enough to act within a run and
-slow enough not to swamp the task reward after one bad batch.
+Settings (``--lagrange-init``, ``--lagrange-lr``, ``--lagrange-offset``): lambda starts at 0, so a
+member starts as plain PPO and pays for novelty only once it violates the constraint, as in RCPO.
+The step 0.05 per iteration: uniqueness is an action distance of order r0 (0.6 to 1.3 on the
+paper's tasks), so a member that stays 0.5 below r0 raises lambda by 0.025 an iteration and
+reaches WSR's weight 0.5 in 20 iterations (40k steps of a 1M budget), fast enough to act within
+a run and slow enough not to swamp the task reward after one bad batch.
 
 Its state (lambda) is saved in checkpoints and restored on resume, logged per iteration as
 ``metrics.csv``'s ``lagrange_multiplier`` (after that iteration's update) and recorded in the
-member's metadata (``method_state``) when it is frozen.
+member's metadata (``method_state``) when it is frozen. A run started before the offset existed
+trained with ``U - r0``; its ``run_config.json`` is read so (``reward_offset: "r0"``), and
+resuming it needs ``--lagrange-offset r0``.
 """
 
 from __future__ import annotations
@@ -39,21 +51,31 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .base import Method, MethodContext, MethodHooks, StepSignals
+from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, parse_offset
 
 __all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
 
 
 @dataclass(frozen=True)
 class LagrangianSettings:
-    """The multiplier's start and step (``train_population --lagrange-init/--lagrange-lr``)."""
+    """The multiplier's start and step, and the reward's offset (``train_population --lagrange-init``,
+    ``--lagrange-lr``, ``--lagrange-offset``)."""
 
     lagrange_init: float = field(default=0.0, metadata={
         "help": "Lagrangian IPD: the multiplier lambda at the start of each member (>= 0; 0: start as plain PPO)"})
     lagrange_lr: float = field(default=0.05, metadata={
         "help": "Lagrangian IPD: lambda's step per iteration, times the mean violation r0 - U (> 0)"})
+    lagrange_offset: float | str = field(default=0.0, metadata={
+        "help": "Lagrangian IPD: subtracted from U in the reward's term lambda (U - offset): 0 rewards distance "
+                "and never pays a learner to end its episode; 'r0' is constrained RL's margin U - r0, which does "
+                "once lambda outweighs the task's per-step reward",
+        "parse": parse_offset, "metavar": "X|r0"})
 
     def __post_init__(self) -> None:
+        offset = self.lagrange_offset
+        if offset != OFFSET_R0 and (isinstance(offset, bool) or not isinstance(offset, (int, float))
+                                    or not math.isfinite(offset)):
+            raise ValueError(f"--lagrange-offset must be a finite number or 'r0', got {offset!r}")
         for name, value, low in (("lagrange_init", self.lagrange_init, "0"), ("lagrange_lr", self.lagrange_lr, "0")):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {value!r}")
@@ -64,15 +86,16 @@ class LagrangianSettings:
 
 
 class LagrangianHooks(MethodHooks):
-    """One member's multiplier: the reward's weight of ``U - r0``, raised by violations.
+    """One member's multiplier: the reward's weight of ``U - offset``, raised by violations of ``U >= r0``.
 
     :param threshold: r0.
-    :param settings: lambda's start and step.
+    :param settings: lambda's start and step, and the reward's offset (``"r0"``: the threshold).
     """
 
     def __init__(self, threshold: float, settings: LagrangianSettings):
         super().__init__()
         self.threshold = float(threshold)
+        self.offset = self.threshold if settings.lagrange_offset == OFFSET_R0 else float(settings.lagrange_offset)
         self.lr = float(settings.lagrange_lr)
         self.multiplier = float(settings.lagrange_init)
         self._margin_sum = 0.0  # of r0 - U over this iteration's steps with a finite U
@@ -85,8 +108,8 @@ class LagrangianHooks(MethodHooks):
             self._margin_count += int(finite.sum())
         if self.multiplier == 0.0:
             return [step.reward]
-        margin = np.where(finite, step.uniqueness - self.threshold, 0.0)
-        return [step.reward + self.multiplier * margin]
+        term = np.where(finite, step.uniqueness - self.offset, 0.0)
+        return [step.reward + self.multiplier * term]
 
     def end_iteration(self) -> dict[str, float]:
         if self._margin_count:
@@ -110,7 +133,7 @@ def _hooks(context: MethodContext) -> MethodHooks:
 METHODS = (
     Method(
         name="lagrangian",
-        summary="reward r + lambda (U - r0), lambda >= 0 raised each iteration by the mean violation r0 - U",
+        summary="reward r + lambda (U - offset), lambda >= 0 raised each iteration by the mean violation r0 - U",
         role="multiplier",
         has_peers=True,
         enforce=False,

@@ -19,6 +19,7 @@ from ipd_zoo.tasks import reraise_interrupt
 
 from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
+from ..methods.base import OFFSET_R0, parse_offset
 from ..learn.ppo_config import PPOConfig, check_ppo_settings
 from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
@@ -44,19 +45,6 @@ def parse_threshold(text: str) -> float | str:
     except ValueError:
         raise ValueError(f"expected a number or 'auto', got {text!r}") from None
 
-
-#: ``novelty_offset`` set to the run's threshold (the paper's ``U - r0``), recorded as this string.
-OFFSET_R0 = "r0"
-
-
-def parse_offset(text: str) -> float | str:
-    """A number, or ``r0`` (the run's threshold: the paper's ``U - r0``), from the command line."""
-    if text == OFFSET_R0:
-        return OFFSET_R0
-    try:
-        return float(text)
-    except ValueError:
-        raise ValueError(f"expected a number or 'r0', got {text!r}") from None
 
 
 def parse_vote_rule(text: str) -> str | int:
@@ -316,6 +304,9 @@ class PopulationConfig:
             data["rule"] = data.pop("constraint")
         if data.get("novelty_offset") is None:  # runs from before the setting used r0; then null meant r0
             data["novelty_offset"] = OFFSET_R0
+        settings = data.get("method_settings")
+        if data.get("method") == "lagrangian" and isinstance(settings, dict) and "lagrange_offset" not in settings:
+            data["method_settings"] = {**settings, "lagrange_offset": OFFSET_R0}  # trained with U - r0 before it
         ppo = data.get("ppo")
         if isinstance(ppo, dict) and "actor_hidden" in ppo:  # trained with it, though it recorded --hidden
             data["ppo"] = {k: v for k, v in ppo.items() if k != "actor_hidden"}
