@@ -21,7 +21,7 @@ constraint has the margin ``U - r0`` in the reward (``--lagrange-offset r0``). O
 episodes end when the agent falls, that form pays a learner to fall: every step below r0
 costs ``lambda (r0 - U)``, so once lambda outweighs the task's per-step reward a shorter episode
 is worth more. It did so on Hopper with the state metric (r0 = 1.0 against five PPO members: lambda
-rose to 2.0-4.9 and the members returned 783-1928 with episodes of about 260 steps;
+rose to 2.0-4.9 and the members returned 783-1928 with training episodes of 270-360 steps;
 benchmarks/REPRODUCTION.md, run 10). With offset 0 the term is ``lambda U >= 0``, a bonus for
 distance like WSR's (whose official offset is 0 too), so staying alive is never penalised, while
 lambda still rises until the member clears r0 on average: an adaptive WSR weight.
