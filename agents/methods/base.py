@@ -20,6 +20,7 @@ once per step, and hands the hooks the result.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -38,6 +39,7 @@ __all__ = [
     "novelty",
     "OFFSET_R0",
     "parse_offset",
+    "check_offset",
 ]
 
 #: What a method does with the uniqueness, for the report (which groups and colours by role, not by name):
@@ -59,6 +61,13 @@ def parse_offset(text: str) -> float | str:
         return float(text)
     except ValueError:
         raise ValueError(f"expected a number or 'r0', got {text!r}") from None
+
+
+def check_offset(value: Any, flag: str) -> None:
+    """Raise ``ValueError`` naming ``flag`` unless ``value`` is a finite number or ``"r0"``."""
+    if value != OFFSET_R0 and (isinstance(value, bool) or not isinstance(value, (int, float))
+                               or not math.isfinite(value)):
+        raise ValueError(f"{flag} must be a finite number or 'r0', got {value!r}")
 
 
 @dataclass(frozen=True)

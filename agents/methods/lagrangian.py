@@ -39,7 +39,7 @@ a run and slow enough not to swamp the task reward after one bad batch.
 Its state (lambda) is saved in checkpoints and restored on resume, logged per iteration as
 ``metrics.csv``'s ``lagrange_multiplier`` (after that iteration's update) and recorded in the
 member's metadata (``method_state``) when it is frozen. A run started before the offset existed
-trained with ``U - r0``; its ``run_config.json`` is read so (``reward_offset: "r0"``), and
+trained with ``U - r0``; its ``run_config.json`` is read so (``lagrange_offset: "r0"``), and
 resuming it needs ``--lagrange-offset r0``.
 """
 
@@ -51,7 +51,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, parse_offset
+from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, check_offset, parse_offset
 
 __all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
 
@@ -72,10 +72,7 @@ class LagrangianSettings:
         "parse": parse_offset, "metavar": "X|r0"})
 
     def __post_init__(self) -> None:
-        offset = self.lagrange_offset
-        if offset != OFFSET_R0 and (isinstance(offset, bool) or not isinstance(offset, (int, float))
-                                    or not math.isfinite(offset)):
-            raise ValueError(f"--lagrange-offset must be a finite number or 'r0', got {offset!r}")
+        check_offset(self.lagrange_offset, "--lagrange-offset")
         for name, value, low in (("lagrange_init", self.lagrange_init, "0"), ("lagrange_lr", self.lagrange_lr, "0")):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {value!r}")

@@ -19,7 +19,7 @@ from ipd_zoo.tasks import reraise_interrupt
 
 from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
-from ..methods.base import OFFSET_R0, parse_offset
+from ..methods.base import OFFSET_R0, check_offset, parse_offset
 from ..learn.ppo_config import PPOConfig, check_ppo_settings
 from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
@@ -260,11 +260,7 @@ class PopulationConfig:
         if self.threshold == "auto":
             if not self.peers_from:
                 raise ValueError("--threshold auto needs --peers-from (a plain-PPO population to measure)")
-        offset = self.novelty_offset
-        if offset != OFFSET_R0 and not (
-            isinstance(offset, (int, float)) and not isinstance(offset, bool) and math.isfinite(offset)
-        ):
-            raise ValueError(f"--novelty-offset must be a finite number or 'r0', got {offset!r}")
+        check_offset(self.novelty_offset, "--novelty-offset")
 
     def _check_constraint(self) -> None:
         # r0 is checked here, by ConstraintSpec alone (the task's default and 'auto' are resolved later).
