@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -32,7 +33,7 @@ def _returns(run_dir: Path) -> list[float]:
 
 
 def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, max_failures: int | None,
-          select: str = "last") -> None:
+          select: str = "last", extra: tuple[str, ...] = ()) -> None:
     """Grow each population one member at a time (the command adds members to a finished
     population), so a setting that has already missed ``bar`` on ``max_failures`` seeds stops."""
     for seed in SEEDS:
@@ -49,6 +50,7 @@ def train(name: str, ppo: str, out: Path, timesteps: int, env: str, bar: float, 
                        "--select", select, "--out", str(run_dir), "--no-progress"]
             if ppo:
                 command += ["--ppo", ppo]
+            command += list(extra)
             print("+", " ".join(command), flush=True)
             subprocess.run(command, check=True)
 
@@ -77,6 +79,37 @@ def report(name: str, out: Path, bar: float) -> None:
     print(f"  >= {bar:g}: {good} of {total}")
 
 
+def _kept_returns(name: str, out: Path) -> dict[int, float]:
+    """member seed -> deterministic evaluation return, over the setting's finished members."""
+    kept = {}
+    for seed in SEEDS:
+        summary = out / f"{name}-s{seed}" / "summary.json"
+        if summary.exists():
+            kept.update({m["seed"]: m["eval_return_mean"] for m in json.loads(summary.read_text())["members"]})
+    return kept
+
+
+def compare(name: str, other: str, out: Path, bar: float) -> None:
+    """The two settings seed by seed: the mean difference with its bootstrap interval and the
+    sign-flip p. Paired only where the two train alike for a seed (e.g. two ``--select`` rules of
+    one setting, whose training is the same row for row); otherwise read it as two samples."""
+    from agents.reporting.intervals import bootstrap_interval, sign_flip_test, verdict
+
+    a, b = _kept_returns(name, out), _kept_returns(other, out)
+    seeds = sorted(set(a) & set(b))
+    if not seeds:
+        print(f"\n{name} vs {other}: no seed finished in both")
+        return
+    print(f"\n{name} vs {other}, seed by seed (deterministic eval return, 10 episodes)")
+    for seed in seeds:
+        print(f"  {seed}  {a[seed]:8.1f}  {b[seed]:8.1f}  {a[seed] - b[seed]:+8.1f}")
+    diffs = [a[s] - b[s] for s in seeds]
+    interval = bootstrap_interval(diffs)
+    print(f"  >= {bar:g}: {sum(a[s] >= bar for s in seeds)} against {sum(b[s] >= bar for s in seeds)} of {len(seeds)}")
+    print(f"  mean difference {interval.estimate:+.0f} [{interval.low:+.0f}, {interval.high:+.0f}] (bootstrap 95 %), "
+          f"sign-flip p = {sign_flip_test(diffs):.3f}: {verdict(interval, 0.0)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--name", required=True, help="label of the setting (run folders are NAME-s2, NAME-s3)")
@@ -90,11 +123,20 @@ def main() -> None:
     parser.add_argument("--select", default="last", choices=("best", "eval", "last"),
                         help="the members' --select: which iteration's policy is kept and evaluated (training is "
                         "the same under every choice, so two screens of one setting differ only in the kept policy)")
+    parser.add_argument("--train-args", default="",
+                        help="further flags for every member's train_population, e.g. '--hidden 256,256' "
+                        "(settings that have a flag of their own are refused inside --ppo)")
+    parser.add_argument("--compare", metavar="OTHER", default=None,
+                        help="also print NAME against the setting OTHER (same --out) seed by seed, with the mean "
+                        "difference's interval and a sign-flip test")
     parser.add_argument("--report-only", action="store_true", help="print the table of finished runs")
     args = parser.parse_args()
     if not args.report_only:
-        train(args.name, args.ppo, args.out, args.timesteps, args.env, args.bar, args.max_failures, args.select)
+        train(args.name, args.ppo, args.out, args.timesteps, args.env, args.bar, args.max_failures, args.select,
+              tuple(shlex.split(args.train_args)))
     report(args.name, args.out, args.bar)
+    if args.compare:
+        compare(args.name, args.compare, args.out, args.bar)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from agents.reporting.intervals import (
     bootstrap_interval,
     bootstrap_ratio_interval,
     permutation_test,
+    sign_flip_test,
     verdict,
 )
 
@@ -34,6 +35,25 @@ def test_monte_carlo_permutation_is_seeded_and_never_zero():
     p1 = permutation_test(a, b, resamples=500, seed=3)
     assert p1 == permutation_test(a, b, resamples=500, seed=3)
     assert p1 == pytest.approx(1 / 501)
+
+
+def test_sign_flip_test_is_exact_for_few_pairs():
+    # Differences 1, 2, 3: of the 8 sign patterns only +++ and --- reach |mean| = 2.
+    assert sign_flip_test([1.0, 2.0, 3.0]) == pytest.approx(2 / 8)
+    # 1, -1: the observed mean is 0 and every pattern is at least as extreme.
+    assert sign_flip_test([1.0, -1.0]) == 1.0
+    # 4, 1, 1: |mean| 2. With +4 the patterns' means are 2, 4/3, 4/3 and 2/3, and their mirrors
+    # the same with -: only +++ and --- reach 2.
+    assert sign_flip_test([4.0, 1.0, 1.0]) == pytest.approx(2 / 8)
+
+
+def test_monte_carlo_sign_flip_is_seeded_and_never_zero():
+    d = np.full(20, 3.0)  # 2**20 patterns: Monte Carlo; only the two all-alike ones reach 3
+    p = sign_flip_test(d, resamples=400, seed=2)
+    assert p == sign_flip_test(d, resamples=400, seed=2)
+    assert p == pytest.approx(1 / 401)
+    with pytest.raises(ValueError, match="at least one"):
+        sign_flip_test([])
 
 
 def test_bootstrap_of_two_points_covers_both():

@@ -10,6 +10,8 @@ bootstrap interval over members, and every method-vs-PPO comparison a permutatio
   return against PPO's);
 * :func:`permutation_test` - two-sided p-value of a difference in means, exact (every split
   enumerated) when the number of splits is small, Monte Carlo otherwise;
+* :func:`sign_flip_test` - the same for paired figures (two settings on the same seeds): the
+  sign of each pair's difference is what is permuted;
 * :func:`verdict` - ``"above"``, ``"below"`` or ``"indistinguishable"``: where an interval lies
   against a reference value (1 for a ratio, PPO's value for a return).
 
@@ -31,6 +33,7 @@ __all__ = [
     "bootstrap_ratio_interval",
     "bootstrap_difference_interval",
     "permutation_test",
+    "sign_flip_test",
     "verdict",
     "Verdict",
 ]
@@ -202,6 +205,34 @@ def permutation_test(
     rng = np.random.default_rng(seed)
     sums = np.array([pooled[rng.permutation(pooled.size)[:n]].sum() for _ in range(resamples)])
     return float((1 + np.sum(stat(sums) >= observed - tolerance)) / (resamples + 1))
+
+
+def sign_flip_test(
+    differences: Sequence[float] | np.ndarray,
+    *,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = 0,
+) -> float:
+    """Two-sided p-value for a mean paired difference of 0 (each pair's sign exchangeable).
+
+    For two settings run on the same seeds: under "no effect" each seed's difference is as likely
+    to have either sign. Every one of the ``2**n`` sign patterns is enumerated when there are at
+    most ``resamples`` of them (10 seeds: 1024), so the p-value is exact; otherwise ``resamples``
+    random patterns are drawn and the observed one counts as one of them (never 0).
+
+    :param differences: one ``a - b`` per seed.
+    """
+    d = _sample(differences, "the differences")
+    if d.size == 0:
+        raise ValueError("sign_flip_test needs at least one difference")
+    observed = abs(d.mean())
+    tolerance = 1e-12 * max(1.0, float(np.abs(d).max()))
+    if 2 ** d.size <= resamples:
+        signs = np.array(list(itertools.product((1.0, -1.0), repeat=d.size)))
+        return float(np.mean(np.abs(signs @ d / d.size) >= observed - tolerance))
+    rng = np.random.default_rng(seed)
+    signs = rng.choice((1.0, -1.0), size=(resamples, d.size))
+    return float((1 + np.sum(np.abs(signs @ d / d.size) >= observed - tolerance)) / (resamples + 1))
 
 
 def verdict(interval: Interval, reference: float) -> Verdict:
