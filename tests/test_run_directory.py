@@ -287,3 +287,20 @@ def test_the_report_names_a_truncated_evaluation_file(finished, tmp_path):
     runs = PopulationRuns("Hopper-v5", "ipd", out, summary={}, config={})
     with pytest.raises(GridResultsError, match=f"cannot read the evaluation states of member_000 from {path} "):
         runs.states("member_000")
+
+
+def test_other_settings_are_refused_naming_the_flags_that_resume_the_run(tmp_path):
+    from agents.runs.run_dir import RunDirectory
+    from agents.training.config import PopulationConfig
+
+    run = RunDirectory(tmp_path / "run")
+    old = PopulationConfig(out=str(run.path), select="best", seed=4)
+    run.create(old.to_dict())
+    new = PopulationConfig(out=str(run.path), select="eval", seed=4)
+    with pytest.raises(ValueError, match=r"\(select: 'best' -> 'eval'\); resume it with --select best, or use"):
+        run.check_settings(new.to_dict(), PopulationConfig.from_saved)
+    # A setting with no one-word flag value (a list) gets no hint that could not be typed.
+    wide = PopulationConfig(out=str(run.path), select="best", seed=4, hidden=(32, 32))
+    with pytest.raises(ValueError, match=r"hidden: \[64, 64\] -> \[32, 32\]\); use another --out$"):
+        run.check_settings(wide.to_dict(), PopulationConfig.from_saved)
+    run.check_settings(old.to_dict(), PopulationConfig.from_saved)  # the same settings resume

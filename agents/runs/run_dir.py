@@ -140,7 +140,11 @@ class RunDirectory:
         )
         if differ:
             detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in differ)
-            raise ValueError(f"{self.path} holds a run with other settings ({detail}); use another --out")
+            # A setting whose default changed since the run began is the usual cause: name its flag.
+            flags = [f"--{k.replace('_', '-')} {theirs[k]}" for k in differ
+                     if isinstance(theirs.get(k), (str, int, float)) and not isinstance(theirs.get(k), bool)]
+            hint = f"resume it with {' '.join(flags)}, or use another --out" if len(flags) == len(differ) else "use another --out"
+            raise ValueError(f"{self.path} holds a run with other settings ({detail}); {hint}")
 
     def create(self, settings: Mapping[str, Any]) -> None:
         """Make the directory and its subfolders and write the settings.
