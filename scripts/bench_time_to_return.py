@@ -3,8 +3,10 @@
 Three learners, each as its user would run it, every iteration a rollout of 2048 env steps:
 
 * ``ours``: :class:`agents.PPO` with :class:`agents.PPOConfig` defaults (8 envs x 256 steps,
-  1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``; its learning
-  rate anneals over ``total_timesteps = --max-steps``;
+  1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``, or with the
+  fields ``--ours-ppo JSON`` sets (e.g. ``{"actor_hidden": [128, 128], "critic_hidden": [128, 128]}``,
+  a candidate default; recorded as ``ours_ppo`` in its runs); its learning rate anneals over
+  ``total_timesteps = --max-steps``;
 * ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy", Monitor(gymnasium.make(task)), seed=seed)``
   with its defaults (1 env, n_steps 2048, batch 64, 10 epochs, constant learning rate) on the
   CPU (``device="cpu"``: SB3 itself advises the CPU for MLP policies) and torch's default
@@ -139,6 +141,20 @@ def parse_optional_seconds(text: str) -> float | None:
     return value
 
 
+def parse_ppo_fields(text: str) -> dict[str, Any]:
+    """A JSON object of :class:`agents.PPOConfig` fields (``{}``: the defaults)."""
+    from agents.learn.ppo_config import check_ppo_settings  # light: loads no torch
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"expected a JSON object of PPOConfig fields, got {text!r} ({exc})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"expected a JSON object of PPOConfig fields, got {text!r}")
+    check_ppo_settings(value, owned={"torch_threads": "--torch-threads"}, where="--ours-ppo")
+    return value
+
+
 def parse_optional_threads(text: str) -> int | None:
     """A positive thread count, or ``default``."""
     return None if text.lower() == "default" else positive_int(text)
@@ -169,6 +185,8 @@ class BenchSettings:
     window: int = _setting(5, "iterations of the rolling mean", positive_int)
     torch_threads: int | None = _setting(None, "torch threads of every learner, or default (ours 1, the others "
                                          "torch's default)", parse_optional_threads, "default")
+    ours_ppo: dict[str, Any] = _setting(dict, "PPOConfig fields of ours over its defaults, as JSON (the batch must "
+                                        f"stay {ITERATION_STEPS} steps)", parse_ppo_fields, "{}")
     out: Path = _setting(ROOT / "benchmarks" / "data" / "time_to_return.json", "results JSON (resumable)", Path,
                          "benchmarks/data/time_to_return.json")
     report: Path | None = _setting(None, "also write the markdown table here", Path, "print only")
@@ -189,10 +207,14 @@ class BenchSettings:
                 raise ValueError(f"unknown task {task!r}: {exc}") from None
         return self
 
-    def run_settings(self, task: str) -> dict[str, Any]:
-        """What a record of ``task`` must match to be skipped (as written in the JSON)."""
-        return {"target": _finite(self.targets[task]), "max_steps": self.max_steps, "max_seconds": self.max_seconds,
-                "window": self.window, "torch_threads": self.torch_threads}
+    def run_settings(self, task: str, learner: str | None = None) -> dict[str, Any]:
+        """What a record of ``task`` (by ``learner``) must match to be skipped (as written in the JSON):
+        ours' records also carry ``ours_ppo`` when it sets anything (files from before have none)."""
+        settings = {"target": _finite(self.targets[task]), "max_steps": self.max_steps,
+                    "max_seconds": self.max_seconds, "window": self.window, "torch_threads": self.torch_threads}
+        if learner == "ours" and self.ours_ppo:
+            settings["ours_ppo"] = dict(self.ours_ppo)
+        return settings
 
 
 def _finite(x: float | None) -> float | None:
@@ -305,7 +327,12 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
     from agents import PPO, PPOConfig
     from ipd_zoo import make_vector_task
 
-    cfg = PPOConfig() if spec["torch_threads"] is None else PPOConfig(torch_threads=spec["torch_threads"])
+    fields_set = dict(spec.get("ours_ppo") or {})
+    if spec["torch_threads"] is not None:
+        fields_set["torch_threads"] = spec["torch_threads"]
+    if "actor_hidden" in fields_set or "critic_hidden" in fields_set:  # JSON gives lists
+        fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})
+    cfg = PPOConfig(**fields_set).validate()
     if cfg.batch_size != ITERATION_STEPS:
         raise RuntimeError(f"PPOConfig's batch is {cfg.batch_size} steps, the benchmark's iteration {ITERATION_STEPS}")
     envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False)
@@ -458,9 +485,11 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings)
     """Refuse to mix runs of other settings into the same file."""
     for r in runs:
         if r["task"] in settings.tasks:
-            want, have = settings.run_settings(r["task"]), {k: r.get(k) for k in RUN_SETTINGS}
+            want = settings.run_settings(r["task"], r["learner"])
+            have = {k: r.get(k) for k in want.keys() | set(RUN_SETTINGS) | ({"ours_ppo"} & r.keys())}
+            want = {k: want.get(k) for k in have}
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
-                diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in RUN_SETTINGS if want[k] != have[k])
+                diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in sorted(have) if want[k] != have[k])
                 raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "
                                  "use another --out, or remove that file to start over")
 
@@ -471,14 +500,14 @@ def run_one(settings: BenchSettings, learner: str, task: str, seed: int) -> dict
         result = Path(tmp) / "run.json"
         spec = {"learner": learner, "task": task, "seed": seed, "target": settings.targets[task],
                 "max_steps": settings.max_steps, "max_seconds": settings.max_seconds, "window": settings.window,
-                "torch_threads": settings.torch_threads, "result": str(result)}
+                "torch_threads": settings.torch_threads, "ours_ppo": settings.ours_ppo, "result": str(result)}
         spec["spawned_at"] = time.time()
         done = subprocess.run([sys.executable, str(Path(__file__).resolve()), CHILD, json.dumps(spec)], cwd=ROOT)
         if done.returncode != 0 or not result.exists():
             raise RuntimeError(f"the {learner} run on {task}, seed {seed} failed (exit status {done.returncode}; "
                                "its error is above)")
         record = json.loads(result.read_text())
-    return {"learner": learner, "task": task, "seed": seed, **settings.run_settings(task), **record}
+    return {"learner": learner, "task": task, "seed": seed, **settings.run_settings(task, learner), **record}
 
 
 def _log(line: str) -> None:
@@ -549,7 +578,8 @@ def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
         + (f" / {settings.max_seconds:g} s" if settings.max_seconds else ""),
         f"machine{'s' if len(machines) > 1 else ''}: " + "; ".join(f"{n} ({c} cores)" for n, c in machines)
         + (f"; {dates[0]}..{dates[-1]}" if dates else "") + "; " + ", ".join(versions)
-        + "; torch threads: " + ", ".join(threads),
+        + "; torch threads: " + ", ".join(threads)
+        + (f"; ours with PPOConfig fields {json.dumps(settings.ours_ppo)}" if settings.ours_ppo else ""),
         "t_process: from the learner's process start (imports, env and model built); t_loop: training only. "
         "Speed-up: the other's time / ours, per seed (≥/≤: a bound, one of the two did not reach the target "
         "and its whole run is used), median in bold.",

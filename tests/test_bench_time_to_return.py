@@ -93,6 +93,9 @@ def test_plus_inf_is_never_reached_and_the_run_is_kept(tmp_path):
         (["--tasks", "NoSuchTask-v0", "--targets", "NoSuchTask-v0=1"], "unknown task 'NoSuchTask-v0'"),
         (["--max-steps", "1000"], "less than one iteration"),
         (["--seeds", "0,0"], "repeated"),
+        (["--ours-ppo", '{"widht": 3}'], "--ours-ppo: unknown PPO settings widht"),
+        (["--ours-ppo", '{"torch_threads": 2}'], "use --torch-threads instead"),
+        (["--ours-ppo", "[128]"], "a JSON object of PPOConfig fields"),
     ],
 )
 def test_bad_input_is_a_usage_error(tmp_path, args, message):
@@ -101,3 +104,26 @@ def test_bad_input_is_a_usage_error(tmp_path, args, message):
     assert done.returncode == 2, done.stderr
     assert message in done.stderr
     assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.slow
+def test_ours_with_other_ppo_fields_is_recorded_and_not_mixed_with_the_defaults(tmp_path):
+    out = tmp_path / "ttr.json"
+    wide = '{"actor_hidden": [16, 16], "critic_hidden": [16, 16]}'
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--tasks", "Hopper-v5", "--targets", "Hopper-v5=-inf", "--seeds", "0",
+         "--learners", "ours", "--max-steps", "2048", "--window", "1", "--torch-threads", "1", "--out", str(out),
+         "--ours-ppo", wide],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = _runs(out)["ours"]
+    assert run["ours_ppo"] == {"actor_hidden": [16, 16], "critic_hidden": [16, 16]} and run["reached"]
+    assert 'ours with PPOConfig fields {"actor_hidden": [16, 16]' in done.stdout
+    # The defaults are another run: refused in the same file, naming the setting.
+    again = subprocess.run(
+        [sys.executable, str(SCRIPT), "--tasks", "Hopper-v5", "--targets", "Hopper-v5=-inf", "--seeds", "0",
+         "--learners", "ours", "--max-steps", "2048", "--window", "1", "--torch-threads", "1", "--out", str(out)],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )
+    assert again.returncode == 2 and "already has ours Hopper-v5 seed 0 with ours_ppo" in again.stderr
