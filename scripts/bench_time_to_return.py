@@ -68,7 +68,7 @@ from typing import Any, Callable, Mapping, Sequence
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
 
-from agents.apps.arguments import argparse_type, positive_int  # noqa: E402  (light: loads no torch)
+from agents.apps.arguments import argparse_type, json_object, positive_int  # noqa: E402  (light: loads no torch)
 from agents.learn.settings import field_default  # noqa: E402
 
 PROG = "bench_time_to_return"
@@ -145,12 +145,7 @@ def parse_ppo_fields(text: str) -> dict[str, Any]:
     """A JSON object of :class:`agents.PPOConfig` fields (``{}``: the defaults)."""
     from agents.learn.ppo_config import check_ppo_settings  # light: loads no torch
 
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"expected a JSON object of PPOConfig fields, got {text!r} ({exc})") from None
-    if not isinstance(value, dict):
-        raise ValueError(f"expected a JSON object of PPOConfig fields, got {text!r}")
+    value = json_object(text)
     check_ppo_settings(value, owned={"torch_threads": "--torch-threads"}, where="--ours-ppo")
     return value
 

@@ -95,7 +95,7 @@ def test_plus_inf_is_never_reached_and_the_run_is_kept(tmp_path):
         (["--seeds", "0,0"], "repeated"),
         (["--ours-ppo", '{"widht": 3}'], "--ours-ppo: unknown PPO settings widht"),
         (["--ours-ppo", '{"torch_threads": 2}'], "use --torch-threads instead"),
-        (["--ours-ppo", "[128]"], "a JSON object of PPOConfig fields"),
+        (["--ours-ppo", "[128]"], "expected a JSON object, got '[128]'"),
     ],
 )
 def test_bad_input_is_a_usage_error(tmp_path, args, message):
