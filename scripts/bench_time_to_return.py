@@ -325,8 +325,7 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
     fields_set = dict(spec.get("ours_ppo") or {})
     if spec["torch_threads"] is not None:
         fields_set["torch_threads"] = spec["torch_threads"]
-    if "actor_hidden" in fields_set or "critic_hidden" in fields_set:  # JSON gives lists
-        fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})
+    fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})  # JSON gives lists
     cfg = PPOConfig(**fields_set).validate()
     if cfg.batch_size != ITERATION_STEPS:
         raise RuntimeError(f"PPOConfig's batch is {cfg.batch_size} steps, the benchmark's iteration {ITERATION_STEPS}")
@@ -480,11 +479,11 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings)
     """Refuse to mix runs of other settings into the same file."""
     for r in runs:
         if r["task"] in settings.tasks:
-            want = settings.run_settings(r["task"], r["learner"])
-            have = {k: r.get(k) for k in want.keys() | set(RUN_SETTINGS) | ({"ours_ppo"} & r.keys())}
-            want = {k: want.get(k) for k in have}
+            asked = settings.run_settings(r["task"], r["learner"])
+            keys = (*RUN_SETTINGS, "ours_ppo")  # ours_ppo: absent on both sides for the defaults
+            want, have = {k: asked.get(k) for k in keys}, {k: r.get(k) for k in keys}
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
-                diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in sorted(have) if want[k] != have[k])
+                diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in keys if want[k] != have[k])
                 raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "
                                  "use another --out, or remove that file to start over")
 

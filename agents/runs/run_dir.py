@@ -143,7 +143,9 @@ class RunDirectory:
             # A setting whose default changed since the run began is the usual cause: name its flag.
             flags = [f"--{k.replace('_', '-')} {theirs[k]}" for k in differ
                      if isinstance(theirs.get(k), (str, int, float)) and not isinstance(theirs.get(k), bool)]
-            hint = f"resume it with {' '.join(flags)}, or use another --out" if len(flags) == len(differ) else "use another --out"
+            hint = "use another --out"
+            if len(flags) == len(differ):
+                hint = f"resume it with {' '.join(flags)}, or {hint}"
             raise ValueError(f"{self.path} holds a run with other settings ({detail}); {hint}")
 
     def create(self, settings: Mapping[str, Any]) -> None:
