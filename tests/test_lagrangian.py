@@ -74,7 +74,7 @@ def test_a_lagrangian_run_from_before_the_offset_reads_back_as_r0_so_resuming_it
     run = RunDirectory(old.out)
     run.create(saved)
     new = small_population_config(tmp_path, method="lagrangian", threshold=0.6)
-    with pytest.raises(ValueError, match="other settings \\(method_settings: .*'lagrange_offset': 'r0'.*'lagrange_offset': 0.0"):
+    with pytest.raises(ValueError, match=r"other settings \(method_settings.lagrange_offset: 'r0' -> 0.0\); resume it with --lagrange-offset r0,"):
         run.check_settings(new.to_dict(), PopulationConfig.from_saved)
     run.check_settings(old.to_dict(), PopulationConfig.from_saved)
     assert PopulationConfig.from_saved({"method": "ipd", "method_settings": {}})["method_settings"] == {}

@@ -172,7 +172,9 @@ def test_sigterm_of_the_real_command_keeps_a_checkpoint(tmp_path):
             "--no-progress", "--ppo", '{"num_minibatches": 2, "update_epochs": 1}']  # 160 iterations
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while len(_rows_or_none(out / "metrics.csv")) < 2 and proc.poll() is None and time.time() < deadline:
+    # Iteration k's row is logged before its snapshot is taken (so an interrupt between the two
+    # redoes k: resume trims the row), so only a third row says iteration 2's snapshot exists.
+    while len(_rows_or_none(out / "metrics.csv")) < 3 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be stopped"
     os.kill(proc.pid, signal.SIGTERM)
@@ -304,3 +306,35 @@ def test_other_settings_are_refused_naming_the_flags_that_resume_the_run(tmp_pat
     with pytest.raises(ValueError, match=r"hidden: \[64, 64\] -> \[32, 32\]\); use another --out$"):
         run.check_settings(wide.to_dict(), PopulationConfig.from_saved)
     run.check_settings(old.to_dict(), PopulationConfig.from_saved)  # the same settings resume
+
+
+def test_a_run_whose_ppo_defaults_changed_since_it_began_is_refused_naming_the_ppo_json_that_resumes_it(
+        tmp_path, monkeypatch):
+    """run_config.json records every PPO setting (``ppo_resolved``); a file from before that record
+    is read with the defaults of its day (``LEGACY_PPO_DEFAULTS``)."""
+    from agents.runs.run_dir import RunDirectory
+    from agents.training import config as config_module
+    from agents.training.config import PopulationConfig
+
+    run = RunDirectory(tmp_path / "run")
+    old = PopulationConfig(out=str(run.path), ppo={"ent_coef": 0.01})
+    saved = old.to_dict()
+    assert saved["ppo_resolved"]["gamma"] == 0.99 and saved["ppo_resolved"]["ent_coef"] == 0.01
+    assert "actor_hidden" not in saved["ppo_resolved"]  # recorded as --hidden
+    saved["ppo_resolved"]["gamma"] = 0.995  # as if gamma's default had been 0.995 when it began
+    run.create(saved)
+    with pytest.raises(ValueError, match=r"\(ppo_resolved.gamma: 0.995 -> 0.99\); "
+                                         r"resume it with --ppo '\{\"ent_coef\": 0.01, \"gamma\": 0.995\}', or use"):
+        run.check_settings(old.to_dict(), PopulationConfig.from_saved)
+    run.check_settings(PopulationConfig(out=str(run.path), ppo={"ent_coef": 0.01, "gamma": 0.995}).to_dict(),
+                       PopulationConfig.from_saved)
+
+    # A file from before the record resumes under today's defaults while none has changed ...
+    del saved["ppo_resolved"]
+    run.settings.write_text(json.dumps(saved))
+    run.check_settings(old.to_dict(), PopulationConfig.from_saved)
+    # ... and is read with the old value of one that has.
+    monkeypatch.setattr(config_module, "LEGACY_PPO_DEFAULTS", {"critic_hidden": (32, 32)})
+    with pytest.raises(ValueError, match=r"ppo_resolved.critic_hidden: \[32, 32\] -> \[64, 64\]\); resume it with "
+                                         r"--ppo '\{\"ent_coef\": 0.01, \"critic_hidden\": \[32, 32\]\}'"):
+        run.check_settings(old.to_dict(), PopulationConfig.from_saved)

@@ -49,6 +49,10 @@ ATTEMPTS = "attempts"
 #: results: ``out`` (the directory may be moved) and ``members`` (a population may grow; member
 #: ``i`` trains the same whatever the total).
 RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "out", "members")
+#: Settings compared through the one that resolves them, where both sides record it: the extra
+#: PPO settings (``ppo``) are what ``ppo_resolved`` is built from, so the same PPO resumes however
+#: it is spelt (a ``--ppo`` that names a default's value, say, after that default changed).
+RESOLVED_BY = {"ppo": "ppo_resolved"}
 #: Folders whose interrupted writes (``.tmp-*``) the run's writer removes at start.
 _TMP_FOLDERS = (".", CHECKPOINTS, EVALUATIONS, ATTEMPTS)
 
@@ -135,16 +139,13 @@ class RunDirectory:
         except (OSError, json.JSONDecodeError) as exc:
             raise RunDirectoryError(f"{self.settings} is corrupt ({exc}); remove it or use another --out") from None
         mine = _saved_form(settings)
-        differ = sorted(
-            k for k in set(mine) | set(theirs) if k not in RESUMABLE_CHANGES and mine.get(k) != theirs.get(k)
-        )
+        skip = set(RESUMABLE_CHANGES) | {k for k, by in RESOLVED_BY.items() if by in mine and by in theirs}
+        differ = sorted(k for k in set(mine) | set(theirs) if k not in skip and mine.get(k) != theirs.get(k))
         if differ:
-            detail = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in differ)
-            # A setting whose default changed since the run began is the usual cause: name its flag.
-            flags = [f"--{k.replace('_', '-')} {theirs[k]}" for k in differ
-                     if isinstance(theirs.get(k), (str, int, float)) and not isinstance(theirs.get(k), bool)]
+            detail = ", ".join(_difference(k, theirs.get(k), mine.get(k)) for k in differ)
+            flags = _resume_flags(theirs, mine, differ)
             hint = "use another --out"
-            if len(flags) == len(differ):
+            if flags:
                 hint = f"resume it with {' '.join(flags)}, or {hint}"
             raise ValueError(f"{self.path} holds a run with other settings ({detail}); {hint}")
 
@@ -178,6 +179,48 @@ def write_json(path: Path, value: Any) -> None:
     :param value: anything :func:`ipd_zoo.fileio.jsonio.to_jsonable` accepts.
     """
     write_file(path, dumps(value, path.name))
+
+
+def _difference(key: str, theirs: Any, mine: Any) -> str:
+    """``key: old -> new``; for two mappings, only the entries that differ (``ppo_resolved.gamma: ...``)."""
+    if isinstance(theirs, dict) and isinstance(mine, dict):
+        keys = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+        return ", ".join(f"{key}.{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in keys)
+    return f"{key}: {theirs!r} -> {mine!r}"
+
+
+def _is_word(value: Any) -> bool:
+    return isinstance(value, (str, int, float)) and not isinstance(value, bool)
+
+
+def _resume_flags(theirs: Mapping[str, Any], mine: Mapping[str, Any], differ: list[str]) -> list[str] | None:
+    """The flags that give the saved values back, when every difference has one (``None`` otherwise).
+
+    A setting whose default changed since the run began is the usual cause. A one-word value is
+    ``--name value`` (a method's settings have flags of their own); the PPO settings
+    (``ppo_resolved``, any JSON value) go back through one ``--ppo`` object, the run's own extra
+    settings included.
+    """
+    flags, ppo = [], {}
+    for key in differ:
+        old, new = theirs.get(key), mine.get(key)
+        if isinstance(old, dict) and isinstance(new, dict):
+            if set(old) != set(new):
+                return None
+            changed = {k: old[k] for k in old if old[k] != new[k]}
+            if key == "ppo_resolved":
+                ppo.update(changed)
+            elif key == "method_settings" and all(map(_is_word, changed.values())):  # flags of their own
+                flags += [f"--{k.replace('_', '-')} {v}" for k, v in changed.items()]
+            else:
+                return None
+        elif _is_word(old):
+            flags.append(f"--{key.replace('_', '-')} {old}")
+        else:
+            return None
+    if ppo:
+        flags.append("--ppo '" + json.dumps({**(theirs.get("ppo") or {}), **ppo}, separators=(", ", ": ")) + "'")
+    return flags
 
 
 def _saved_form(settings: Mapping[str, Any]) -> dict[str, Any]:

@@ -34,6 +34,11 @@ CONSTRAINT_FIELDS = tuple(name for name in _SPEC_FIELDS if name not in ("thresho
 #: PPOConfig fields that are run settings with flags of their own: ``ppo`` may not set them
 #: (it would override the flag and the run would record the flag's value, not what trained).
 RUN_PPO_FLAGS = {"num_envs": "--num-envs", "num_steps": "--num-steps", "actor_hidden": "--hidden"}
+#: PPOConfig's defaults where they differ from today's, as they stood before ``run_config.json``
+#: recorded the resolved PPO settings (``ppo_resolved``). A file without that key trained with
+#: these wherever its ``ppo`` was silent, and :meth:`PopulationConfig.from_saved` reads it so; a
+#: default that changes must add its old value here, or old runs would resume under the new one.
+LEGACY_PPO_DEFAULTS: dict[str, Any] = {}
 
 
 def parse_threshold(text: str) -> float | str:
@@ -171,8 +176,7 @@ class PopulationConfig:
 
     def ppo_config(self) -> PPOConfig:
         """PPO's hyper-parameters: the run's sizes, then the extra ``ppo`` settings."""
-        base = PPOConfig(num_envs=self.num_envs, num_steps=self.num_steps, actor_hidden=tuple(self.hidden))
-        return replace(base, **{k: tuple(v) if isinstance(v, list) else v for k, v in self.ppo.items()})
+        return _resolve_ppo(PPOConfig(), self.num_envs, self.num_steps, self.hidden, self.ppo)
 
     def constraint_spec(self, threshold: float) -> ConstraintSpec:
         """The constraint the member's env applies, with the resolved ``threshold``.
@@ -220,6 +224,9 @@ class PopulationConfig:
         data = asdict(self)
         options = self.method_options()
         data["method_settings"] = asdict(options) if options is not None else {}
+        # Every PPO setting, defaults included (but those with flags of their own, recorded
+        # above): a run resumed after a default changed is refused, not trained on with the new value.
+        data["ppo_resolved"] = _unowned(self.ppo_config())
         return data
 
     # ------------------------------------------------------------------ checks
@@ -307,6 +314,14 @@ class PopulationConfig:
         if isinstance(ppo, dict) and "actor_hidden" in ppo:  # trained with it, though it recorded --hidden
             data["ppo"] = {k: v for k, v in ppo.items() if k != "actor_hidden"}
             data["hidden"] = ppo["actor_hidden"]
+        if "ppo_resolved" not in data:  # written before the record: resolve it as that version did
+            defaults = {f.name: field_default(f) for f in fields(cls)}
+            sizes = [data.get(k, defaults[k]) for k in ("num_envs", "num_steps", "hidden")]
+            ppo = data.get("ppo") if isinstance(data.get("ppo"), dict) else {}
+            try:
+                data["ppo_resolved"] = _unowned(_resolve_ppo(replace(PPOConfig(), **LEGACY_PPO_DEFAULTS), *sizes, ppo))
+            except TypeError:  # a setting this version does not know: the comparison names it
+                pass
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "select_every", "select_from", "select_episodes",
@@ -314,6 +329,18 @@ class PopulationConfig:
                                                                       "peers_min_return"):
                 data[f.name] = field_default(f)
         return data
+
+
+def _resolve_ppo(base: PPOConfig, num_envs: int, num_steps: int, hidden: Any, ppo: Mapping[str, Any]) -> PPOConfig:
+    """``base`` with a run's sizes, then its extra ``ppo`` settings (JSON lists read as tuples)."""
+    base = replace(base, num_envs=num_envs, num_steps=num_steps, actor_hidden=tuple(hidden))
+    return replace(base, **{k: tuple(v) if isinstance(v, list) else v for k, v in ppo.items()})
+
+
+def _unowned(ppo: PPOConfig) -> dict[str, Any]:
+    """PPO's settings but those the run records under their own flags (``RUN_PPO_FLAGS``), as JSON
+    reads them back (sizes as lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(ppo).items() if k not in RUN_PPO_FLAGS}
 
 
 def _check_task(env_id: str) -> None:
