@@ -89,3 +89,24 @@ def test_an_old_run_config_whose_ppo_set_actor_hidden_resumes_with_it():
 
     saved = PopulationConfig.from_saved({"hidden": [64, 64], "ppo": {"actor_hidden": [32, 32], "gamma": 0.99}})
     assert saved["hidden"] == [32, 32] and saved["ppo"] == {"gamma": 0.99}
+
+
+def test_an_old_run_config_whose_ppo_set_the_batch_shape_is_refused_naming_the_flags_that_resume_it(tmp_path):
+    """Before --ppo gave these up to --num-envs and --num-steps, it set them and they trained."""
+    import json
+
+    from agents.runs.run_dir import RunDirectory
+    from agents.training import PopulationConfig
+
+    old = PopulationConfig(out=str(tmp_path / "run")).to_dict()
+    del old["ppo_resolved"]
+    old["ppo"] = {"num_envs": 4, "num_steps": 128}
+    run = RunDirectory(tmp_path / "run")
+    run.create(old)
+    saved = PopulationConfig.from_saved(json.loads(run.settings.read_text()))
+    assert (saved["num_envs"], saved["num_steps"], saved["ppo"]) == (4, 128, {})
+    with pytest.raises(ValueError, match=r"\(num_envs: 4 -> 8, num_steps: 128 -> 256\); "
+                                         r"resume it with --num-envs 4 --num-steps 128, or"):
+        run.check_settings(PopulationConfig(out=str(run.path)).to_dict(), PopulationConfig.from_saved)
+    run.check_settings(PopulationConfig(out=str(run.path), num_envs=4, num_steps=128).to_dict(),
+                       PopulationConfig.from_saved)

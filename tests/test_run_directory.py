@@ -324,7 +324,7 @@ def test_a_run_whose_ppo_defaults_changed_since_it_began_is_refused_naming_the_p
     saved["ppo_resolved"]["gamma"] = 0.995  # as if gamma's default had been 0.995 when it began
     run.create(saved)
     with pytest.raises(ValueError, match=r"\(ppo_resolved.gamma: 0.995 -> 0.99\); "
-                                         r"resume it with --ppo '\{\"ent_coef\": 0.01, \"gamma\": 0.995\}', or use"):
+                                         r"resume it with --ppo '\{\"ent_coef\": 0.01, \"gamma\": 0.995\}' \(in place of any other PPO flags\), or"):
         run.check_settings(old.to_dict(), PopulationConfig.from_saved)
     run.check_settings(PopulationConfig(out=str(run.path), ppo={"ent_coef": 0.01, "gamma": 0.995}).to_dict(),
                        PopulationConfig.from_saved)

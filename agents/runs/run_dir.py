@@ -219,7 +219,8 @@ def _resume_flags(theirs: Mapping[str, Any], mine: Mapping[str, Any], differ: li
         else:
             return None
     if ppo:
-        flags.append("--ppo '" + json.dumps({**(theirs.get("ppo") or {}), **ppo}, separators=(", ", ": ")) + "'")
+        flags.append("--ppo '" + json.dumps({**(theirs.get("ppo") or {}), **ppo}, separators=(", ", ": "))
+                     + "' (in place of any other PPO flags)")
     return flags
 
 

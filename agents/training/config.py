@@ -34,6 +34,8 @@ CONSTRAINT_FIELDS = tuple(name for name in _SPEC_FIELDS if name not in ("thresho
 #: PPOConfig fields that are run settings with flags of their own: ``ppo`` may not set them
 #: (it would override the flag and the run would record the flag's value, not what trained).
 RUN_PPO_FLAGS = {"num_envs": "--num-envs", "num_steps": "--num-steps", "actor_hidden": "--hidden"}
+#: The run setting each of those fields is recorded as.
+_RUN_FIELD_OF = {"num_envs": "num_envs", "num_steps": "num_steps", "actor_hidden": "hidden"}
 #: PPOConfig's defaults where they differ from today's, as they stood before ``run_config.json``
 #: recorded the resolved PPO settings (``ppo_resolved``). A file without that key trained with
 #: these wherever its ``ppo`` was silent, and :meth:`PopulationConfig.from_saved` reads it so; a
@@ -311,9 +313,11 @@ class PopulationConfig:
         if data.get("method") == "lagrangian" and isinstance(settings, dict) and "lagrange_offset" not in settings:
             data["method_settings"] = {**settings, "lagrange_offset": OFFSET_R0}  # trained with U - r0 before it
         ppo = data.get("ppo")
-        if isinstance(ppo, dict) and "actor_hidden" in ppo:  # trained with it, though it recorded --hidden
-            data["ppo"] = {k: v for k, v in ppo.items() if k != "actor_hidden"}
-            data["hidden"] = ppo["actor_hidden"]
+        if isinstance(ppo, dict) and set(ppo) & set(RUN_PPO_FLAGS):
+            # Older runs let --ppo set these; they trained with them, though the flags' fields say otherwise.
+            data["ppo"] = {k: v for k, v in ppo.items() if k not in RUN_PPO_FLAGS}
+            for key in set(ppo) & set(RUN_PPO_FLAGS):
+                data[_RUN_FIELD_OF[key]] = ppo[key]
         if "ppo_resolved" not in data:  # written before the record: resolve it as that version did
             defaults = {f.name: field_default(f) for f in fields(cls)}
             sizes = [data.get(k, defaults[k]) for k in ("num_envs", "num_steps", "hidden")]
