@@ -217,6 +217,28 @@ def test_eval_selection_trains_the_same_rows_and_records_its_pick(tmp_path):
 
 
 @pytest.mark.slow
+def test_compare_selections_records_what_each_rule_would_have_kept_on_the_same_episodes(tmp_path):
+    """Training is the same under both rules, and so are the final evaluation's episodes: the
+    `eval` run's figure for `best` is the `best` run's own return, to the bit, and both agree on `last`."""
+    common = dict(method="ppo", members=1, timesteps=6 * 1024, num_steps=256, select_min_steps=0,
+                  select_min_episodes=1, compare_selections=True)
+    best = train_population(small_population_config(tmp_path / "best", **common), log=lambda _: None)
+    picked = train_population(small_population_config(tmp_path / "eval", select="eval", select_every=2,
+                                                      select_from=0.0, select_episodes=2, **common),
+                              log=lambda _: None)
+    by_best, by_eval = best["members"][0], picked["members"][0]
+    assert set(by_best["eval_return_by_select"]) == {"best", "last"}  # no evaluations ran: no `eval`
+    assert set(by_eval["eval_return_by_select"]) == {"best", "eval", "last"}
+    assert by_best["eval_return_by_select"]["best"] == by_best["eval_return_mean"]
+    assert by_eval["eval_return_by_select"]["eval"] == by_eval["eval_return_mean"]
+    assert by_eval["eval_return_by_select"]["best"] == by_best["eval_return_mean"]
+    assert by_eval["eval_return_by_select"]["last"] == by_best["eval_return_by_select"]["last"]
+    plain = train_population(small_population_config(tmp_path / "plain", **{**common, "compare_selections": False}),
+                             log=lambda _: None)
+    assert plain["members"][0]["eval_return_by_select"] is None
+
+
+@pytest.mark.slow
 def test_an_eval_run_killed_mid_training_keeps_its_best_across_the_resume(tmp_path, monkeypatch):
     """Killed after iteration 3 of 6 (checkpoints every iteration), the run resumes with the best
     evaluated before the kill (iterations 1 and 3) and evaluates on at 5 and 6. (A resumed member is

@@ -48,7 +48,9 @@ def _add_flag(parser: argparse.ArgumentParser, f: Field) -> None:
     parse = meta.get("parse") or (json_object if isinstance(default, dict) else type(default))
     shown = meta.get("show", default)
     kwargs: dict[str, Any] = {"dest": f.name, "default": default, "help": f"{meta['help']} (default: {shown})"}
-    if default is not None or "parse" in meta:
+    if isinstance(default, bool):  # --name / --no-name
+        kwargs["action"] = argparse.BooleanOptionalAction
+    elif default is not None or "parse" in meta:
         kwargs["type"] = argparse_type(parse) if "parse" in meta or parse is json_object else parse
     if "choices" in meta:
         kwargs["choices"] = meta["choices"]

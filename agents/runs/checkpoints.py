@@ -45,6 +45,9 @@ class MemberState:
     """time in PPO's iterations (collection and update)"""
     selection_time_s: float = 0.0
     """time in the checkpoint rule (``--select eval``'s deterministic episodes; ~0 otherwise)"""
+    official_selection: dict[str, Any] | None = None
+    """under ``--select eval``, the state of the official rule (``best``) kept beside it, so
+    ``--compare-selections`` can evaluate its pick; ``None`` in a checkpoint from before it was kept"""
 
     def count(self, metrics: dict[str, Any]) -> None:
         """Add an iteration's finished episodes (for the early ratio over the whole training)."""

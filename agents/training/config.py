@@ -143,6 +143,10 @@ class PopulationConfig:
     select_episodes: int = _setting(3, "--select eval: deterministic episodes per evaluation, on seeds of their "
                                     "own (not the final evaluation's)")
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
+    compare_selections: bool = _setting(
+        False, "also evaluate, on the same episodes, the policies the other --select rules would have kept (best's "
+        "and the last iteration's; eval's too under --select eval) and record their returns in summary.json "
+        "(eval_return_by_select): one run then compares the rules seed by seed; training is unchanged")
     retry_below: float | None = _setting(
         None, "train a member again, from a fresh seed, while its deterministic evaluation return is below this "
         "(at most --attempts times; the first attempt that reaches it is kept, else the best); the missed "

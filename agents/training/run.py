@@ -375,6 +375,13 @@ class PopulationRun:
             return
         cfg, batch = self.cfg, ppo.cfg.batch_size
         best = self._selection(state, seed, ppo.num_iterations)
+        # Under --select eval the official rule runs beside it (it only scores the logged rows), so
+        # --compare-selections can evaluate its pick too; a member resumed from a checkpoint that
+        # did not keep it has no whole history for it, and goes without.
+        official = None
+        if cfg.select == "eval" and (ppo.iteration == 0 or state.official_selection is not None):
+            official = BestIteration(state.official_selection, min_steps=cfg.select_min_steps,
+                                     min_episodes=cfg.select_min_episodes)
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
         path = self.dir.checkpoint(name)
@@ -393,6 +400,9 @@ class PopulationRun:
                 best.offer(m, ppo.freeze)
                 state.selection_time_s += time.perf_counter() - t1
                 state.selection = best.state()
+                if official is not None:
+                    official.offer(m, ppo.freeze)
+                    state.official_selection = official.state()
                 state.count(m)
                 bar.update(batch)
                 bar.set_postfix(sps=f"{m['sps']:.0f}", ret=f"{m['episode_return_mean']:.0f}",
@@ -472,6 +482,8 @@ class PopulationRun:
             "hidden": list(cfg.hidden),
             "versions": installed_versions(),
         }
+        if cfg.compare_selections:
+            metadata["eval_return_by_select"] = self._returns_by_rule(ppo, state, chosen, evaluation, seed)
         if cfg.retry_below is not None:
             metadata["attempt"] = attempt
             metadata["missed_attempts"] = missed
@@ -490,6 +502,23 @@ class PopulationRun:
             f"{name}: eval return {evaluation.returns.mean():.1f} ± {evaluation.returns.std():.1f} "
             f"({ppo.global_step} steps, {state.wall_time_s:.0f} s)"
         )
+
+    def _returns_by_rule(self, ppo: PPO, state: MemberState, chosen: dict[str, Any] | None, evaluation: Any,
+                         seed: int) -> dict[str, float]:
+        """The final evaluation's mean return of the policy each --select rule would have kept, on
+        the kept policy's episodes (``seed``: the attempt's): the kept one's, ``last`` and ``best``
+        (when its window was ever filled), and ``eval`` only where it ran."""
+        cfg = self.cfg
+        returns = {cfg.select if chosen is not None else "last": float(evaluation.returns.mean())}
+        official = state.official_selection if cfg.select == "eval" else state.selection
+        others = {"last": ppo.freeze}
+        if official and official.get("best"):
+            others["best"] = lambda: official["best"]["policy"]
+        for rule, policy in others.items():
+            if rule not in returns:
+                played = evaluate_policy(policy(), cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed), max_states=2)
+                returns[rule] = float(played.returns.mean())
+        return returns
 
     def summarise(self) -> dict[str, Any]:
         """Evaluation and uniqueness figures of every member in the store (``summary.json``)."""
