@@ -78,6 +78,8 @@ def test_a_lagrangian_run_from_before_the_offset_reads_back_as_r0_so_resuming_it
         run.check_settings(new.to_dict(), PopulationConfig.from_saved)
     run.check_settings(old.to_dict(), PopulationConfig.from_saved)
     assert PopulationConfig.from_saved({"method": "ipd", "method_settings": {}})["method_settings"] == {}
+    assert PopulationConfig.from_saved({"method": "ipd"})["method_settings"] == {}  # from before the record
+    assert "method_settings" not in PopulationConfig.from_saved({"method": "lagrangian"})  # unknown: compared as is
 
 
 def test_the_entry_is_whole_and_found_by_the_registry():

@@ -313,6 +313,8 @@ class PopulationConfig:
             data["rule"] = data.pop("constraint")
         if data.get("novelty_offset") is None:  # runs from before the setting used r0; then null meant r0
             data["novelty_offset"] = OFFSET_R0
+        if "method_settings" not in data and data.get("method") in METHODS and METHODS[data["method"]].settings is None:
+            data["method_settings"] = {}  # runs from before the record; their method has no settings
         settings = data.get("method_settings")
         if data.get("method") == "lagrangian" and isinstance(settings, dict) and "lagrange_offset" not in settings:
             data["method_settings"] = {**settings, "lagrange_offset": OFFSET_R0}  # trained with U - r0 before it
