@@ -6,7 +6,7 @@ through the product's own command line, then prints one row per seed: the determ
 evaluation return (10 episodes) of the kept policy (``--select``; the last iteration's by
 default), and the training return over the last 5 iterations. Rerun the same command to resume (each population is resumable);
 ``--max-failures 2`` stops a setting as soon as it has missed the 9-of-10 target.
-``--train-args --compare-selections`` also prints, per seed, what each ``--select`` rule would have
+``--train-args=--compare-selections`` also prints, per seed, what each ``--select`` rule would have
 kept (one run compares the rules: they train alike).
 
     python benchmarks/ppo_seed_screen.py --name logstd-0.7 --ppo '{"log_std_init": -0.7}' \\
@@ -76,7 +76,7 @@ def report(name: str, out: Path, bar: float) -> None:
             late = late_training_return(run_dir / "metrics.csv", member["index"])
             total += 1
             good += member["eval_return_mean"] >= bar
-            rules = member.get("eval_return_by_select")  # trained with --train-args --compare-selections
+            rules = member.get("eval_return_by_select")  # trained with --train-args=--compare-selections
             by_rule = "   " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(rules.items())) if rules else ""
             print(f"  {member['seed']}  {member['eval_return_mean']:8.1f} +- {member['eval_return_std']:6.1f}"
                   f"   train {late:8.1f}{by_rule}")
