@@ -380,8 +380,7 @@ class PopulationRun:
         # did not keep it has no whole history for it, and goes without.
         official = None
         if cfg.select == "eval" and (ppo.iteration == 0 or state.official_selection is not None):
-            official = BestIteration(state.official_selection, min_steps=cfg.select_min_steps,
-                                     min_episodes=cfg.select_min_episodes)
+            official = BestIteration(state.official_selection, **self._window())
         writer = SummaryWriter(str(self.dir.tensorboard(name)), purge_step=ppo.global_step or None)
         bar = progress_bar(cfg.progress, total=ppo.num_iterations * batch, initial=ppo.global_step, desc=name)
         path = self.dir.checkpoint(name)
@@ -422,12 +421,16 @@ class PopulationRun:
         write_file(path, data)
         self.in_progress = (name, iteration, self.cfg.iterations)
 
+    def _window(self) -> dict[str, int]:
+        """What a training-window score must rest on (``--select-min-steps``, ``--select-min-episodes``)."""
+        return {"min_steps": self.cfg.select_min_steps, "min_episodes": self.cfg.select_min_episodes}
+
     def _selection(self, state: MemberState, seed: int | None = None, last: int | None = None) -> BestIteration:
         """The member's checkpoint rule, from its checkpointed state (``seed``: the attempt's
         training seed, which ``--select eval`` draws its episodes' seeds from; ``last``: the
         learner's last iteration)."""
         cfg = self.cfg
-        window = {"min_steps": cfg.select_min_steps, "min_episodes": cfg.select_min_episodes}
+        window = self._window()
         if cfg.select != "eval" or seed is None:
             return BestIteration(state.selection, **window)
         episodes, env = cfg.select_episodes, cfg.env
@@ -511,12 +514,12 @@ class PopulationRun:
         cfg = self.cfg
         returns = {cfg.select if chosen is not None else "last": float(evaluation.returns.mean())}
         official = state.official_selection if cfg.select == "eval" else state.selection
-        others = {"last": ppo.freeze}
+        others = {"last": ppo.freeze()}
         if official and official.get("best"):
-            others["best"] = lambda: official["best"]["policy"]
+            others["best"] = official["best"]["policy"]
         for rule, policy in others.items():
             if rule not in returns:
-                played = evaluate_policy(policy(), cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed), max_states=2)
+                played = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed), max_states=2)
                 returns[rule] = float(played.returns.mean())
         return returns
 
