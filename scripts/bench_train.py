@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -76,10 +77,11 @@ def random_peers(env_id: str, obs_dim: int, act_dim: int, count: int, hidden=(64
     ]
 
 
-def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str, metric: str = "l2") -> float:
-    cfg = PPOConfig()
+def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str, metric: str = "l2",
+             fast_step: bool = True, hidden: tuple[int, ...] = (64, 64)) -> float:
+    cfg = PPOConfig(actor_hidden=hidden, critic_hidden=hidden)
     envs = SocialInfluenceVectorEnv(
-        make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False),
+        make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False, fast_step=fast_step),
         peers,
         # never fires: plain PPO's dynamics plus the peers' cost
         constraint=ConstraintSpec(threshold=0.0, metric=metric),
@@ -171,6 +173,9 @@ def main() -> None:
     parser.add_argument("--sb3-steps", type=int, default=40960, help="SB3's steps with --whole-process")
     parser.add_argument("--sb3-threads", type=int, default=0,
                         help="SB3's torch threads (0: torch's default, as a user runs it)")
+    parser.add_argument("--variants", default=None,
+                        help="comma-separated subset of the variants to run (default: all; sb3 is always run)")
+    parser.add_argument("--hidden", default="64,64", help="hidden sizes of our actor and critic, e.g. 128,128")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     if args.whole_process:
@@ -184,15 +189,24 @@ def main() -> None:
     probe.close()
     peers = random_peers(args.env, obs_dim, act_dim, args.peers)
     samples = state_peers(args.env, args.peers, np.random.default_rng(0))
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    ours = partial(run_ours, args.env, args.steps, hidden=hidden)
     variants = {
         "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=args.sb3_threads or default_threads),
-        "sync": lambda r: run_ours(args.env, args.steps, [], r, "sync"),
-        "split": lambda r: run_ours(args.env, args.steps, [], r, "split"),
-        "sync_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "sync"),
-        "split_ipd": lambda r: run_ours(args.env, args.steps, peers, r, "split"),
-        "sync_state": lambda r: run_ours(args.env, args.steps, samples, r, "sync", metric="state"),
-        "split_state": lambda r: run_ours(args.env, args.steps, samples, r, "split", metric="state"),
+        "sync": lambda r: ours([], r, "sync"),
+        "sync_gym": lambda r: ours([], r, "sync", fast_step=False),
+        "split": lambda r: ours([], r, "split"),
+        "sync_ipd": lambda r: ours(peers, r, "sync"),
+        "split_ipd": lambda r: ours(peers, r, "split"),
+        "sync_state": lambda r: ours(samples, r, "sync", metric="state"),
+        "split_state": lambda r: ours(samples, r, "split", metric="state"),
     }
+    if args.variants:
+        chosen = {"sb3", *args.variants.split(",")}
+        unknown = chosen - set(variants)
+        if unknown:
+            parser.error(f"unknown variants {sorted(unknown)}; known: {', '.join(variants)}")
+        variants = {k: v for k, v in variants.items() if k in chosen}
     results: dict[str, list[float]] = {k: [] for k in variants}
     for r in range(args.rounds):
         for name, run in variants.items():
@@ -203,7 +217,7 @@ def main() -> None:
         return statistics.median(x / y for x, y in zip(results[a], results[b]))
 
     med = {k: statistics.median(v) for k, v in results.items()}
-    print(f"\n# bench_train: {args.env}, {args.steps} steps x {args.rounds} rounds, {os.cpu_count()} cores, "
+    print(f"\n# bench_train: {args.env}, hidden {args.hidden}, {args.steps} steps x {args.rounds} rounds, {os.cpu_count()} cores, "
           f"torch {torch.__version__} (SB3 with {args.sb3_threads or default_threads} torch threads, ours with 1), python {platform.python_version()}, "
           f"{time.strftime('%Y-%m-%d')}")
     print("| variant | env-steps/s (median) | ratio to SB3 |")
@@ -211,6 +225,7 @@ def main() -> None:
     labels = {
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, 1 env, n_steps 2048, batch 64, 10 epochs)",
         "sync": "ipd-zoo PPO, 8 envs in one process",
+        "sync_gym": "ipd-zoo PPO, 8 envs in one process, each stepped through its Gymnasium wrappers (`fast_step=False`)",
         "split": "ipd-zoo PPO, 8 envs split over 2 processes",
         "sync_ipd": f"ipd-zoo IPD, {args.peers} peers, one process",
         "split_ipd": f"ipd-zoo IPD, {args.peers} peers, 2 processes",
@@ -218,12 +233,18 @@ def main() -> None:
         "split_state": f"ipd-zoo state-IPD, {args.peers} state peers, 2 processes",
     }
     for name, label in labels.items():
-        print(f"| {label} | {med[name]:.0f} | {ratio(name, 'sb3'):.2f} |")
+        if name in results:
+            print(f"| {label} | {med[name]:.0f} | {ratio(name, 'sb3'):.2f} |")
     for mode in ("sync", "split"):
         for kind, what in (("ipd", "action peers"), ("state", "state peers")):
-            print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
-                  f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")
-    print(f"speed-up over SB3 (best mode, median of per-round ratios): {max(ratio('sync', 'sb3'), ratio('split', 'sb3')):.2f}x")
+            if mode in results and f"{mode}_{kind}" in results:
+                print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
+                      f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")
+    if "sync" in results and "sync_gym" in results:
+        print(f"fast locomotion step over Gymnasium's wrappers (median of per-round ratios): {ratio('sync', 'sync_gym'):.2f}x")
+    modes = [m for m in ("sync", "split") if m in results]
+    if modes:
+        print(f"speed-up over SB3 (best mode, median of per-round ratios): {max(ratio(m, 'sb3') for m in modes):.2f}x")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from .fast_locomotion import sync_vector_env
+
 __all__ = ["SplitVectorEnv"]
 
 
@@ -37,10 +39,10 @@ def _wait(conn) -> None:
             return
 
 
-def _worker(conn, env_fns: Sequence[Callable[[], gym.Env]]) -> None:
+def _worker(conn, env_fns: Sequence[Callable[[], gym.Env]], fast_step: bool) -> None:
     envs = None
     try:
-        envs = gym.vector.SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
+        envs = sync_vector_env(env_fns, fast_step)
         conn.send(("ok", None))
         while True:
             _wait(conn)
@@ -94,23 +96,26 @@ class SplitVectorEnv(gym.vector.VectorEnv):
     :param workers: number of processes, the main one included (2 for a 2-core machine).
     :param context: multiprocessing start method (``None``: the platform's default, ``fork`` on
         Linux, which needs no ``if __name__ == "__main__"`` guard; workers never touch torch).
+    :param fast_step: each share steps as a :class:`~ipd_zoo.envs.fast_locomotion.FastSyncVectorEnv`
+        (the fast path where it is exact); ``False``: as a ``SyncVectorEnv``.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], workers: int = 2, context: str | None = None):
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], workers: int = 2, context: str | None = None,
+                 fast_step: bool = True):
         num_envs = len(env_fns)
         if workers < 1 or workers > num_envs:
             raise ValueError(f"workers must be between 1 and the number of copies ({num_envs}), got {workers}")
         bounds = np.linspace(0, num_envs, workers + 1).round().astype(int)
         self.sizes = [int(b - a) for a, b in zip(bounds[:-1], bounds[1:])]
-        self.local = gym.vector.SyncVectorEnv(env_fns[: self.sizes[0]], autoreset_mode=AutoresetMode.SAME_STEP)
+        self.local = sync_vector_env(env_fns[: self.sizes[0]], fast_step)
         ctx = mp.get_context(context)
         self._conns = []
         self._procs = []
         for a, b in zip(bounds[1:-1], bounds[2:]):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, list(env_fns[a:b])), daemon=True)
+            proc = ctx.Process(target=_worker, args=(child, list(env_fns[a:b]), fast_step), daemon=True)
             proc.start()
             child.close()
             self._conns.append(parent)

@@ -25,18 +25,11 @@ from .checks import as_array, check_box_action, check_discrete_action, one_hot, 
 from .infos import vector_infos
 from .learner_action import LearnerActionSource
 from .pipeline import StepPipeline, check_action_space, resolve_peers
+from .fast_locomotion import DropStepInfo, sync_vector_env
 from .split_vector import SplitVectorEnv
 from ..tasks import make_task
 
 __all__ = ["SocialInfluenceVectorEnv", "make_vector_task"]
-
-
-class _DropStepInfo(gym.Wrapper):
-    """Return an empty info from ``step``: merging per-env info dicts costs ~20 us per env-step."""
-
-    def step(self, action):
-        obs, reward, terminated, truncated, _ = self.env.step(action)
-        return obs, reward, terminated, truncated, {}
 
 
 def make_vector_task(
@@ -46,6 +39,7 @@ def make_vector_task(
     vectorization: str = "sync",
     workers: int = 2,
     keep_task_info: bool = True,
+    fast_step: bool = True,
     **task_kwargs: Any,
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of the task in a ``SAME_STEP``-autoreset vector env.
@@ -57,15 +51,19 @@ def make_vector_task(
     :param workers: processes for ``"split"`` (the main one included).
     :param keep_task_info: keep the task's own ``step`` info (``x_velocity``, reward parts...);
         trainers that do not read it pass ``False`` to save the merging cost.
+    :param fast_step: without the task's info, step Gymnasium's Hopper, Walker2d and HalfCheetah
+        copies in one numpy pass (:class:`~ipd_zoo.envs.fast_locomotion.FastSyncVectorEnv`: the
+        same numbers, bit for bit, at about half the step's Python cost); ``False`` steps each copy
+        through its wrappers as ``SyncVectorEnv`` does. Other tasks always step that way.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
 
     fns = [partial(_make_copy, task, keep_task_info, task_kwargs)] * num_envs  # picklable for workers
     if vectorization == "sync":
-        return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+        return sync_vector_env(fns, fast_step)
     if vectorization == "split":
-        return SplitVectorEnv(fns, workers=min(workers, num_envs))
+        return SplitVectorEnv(fns, workers=min(workers, num_envs), fast_step=fast_step)
     if vectorization == "async":
         return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
     raise ValueError(f"unknown vectorization {vectorization!r}; expected 'sync', 'split' or 'async'")
@@ -73,7 +71,7 @@ def make_vector_task(
 
 def _make_copy(task: Any, keep_task_info: bool, task_kwargs: dict) -> gym.Env:
     made = make_task(task, **task_kwargs)
-    return made if keep_task_info else _DropStepInfo(made)
+    return made if keep_task_info else DropStepInfo(made)
 
 
 class SocialInfluenceVectorEnv(gym.vector.VectorEnv):

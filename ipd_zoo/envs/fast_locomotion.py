@@ -1,0 +1,229 @@
+"""Gymnasium's MuJoCo locomotion tasks with every copy's step done in one numpy pass.
+
+A ``SyncVectorEnv`` step of Hopper-v5 passes each copy through three wrappers and the task's
+own Python step (the healthy check, the observation, the reward's parts, an info dict), which
+together cost about as much as MuJoCo's physics. :class:`FastSyncVectorEnv` runs MuJoCo on each
+copy's ``MjData`` itself and computes the observations, rewards, terminations and truncations of
+all copies at once, with the same floating-point operations as the task's ``step``, so that every
+number it returns is the one ``SyncVectorEnv`` returns, bit for bit
+(``tests/test_fast_locomotion.py`` checks it on long random action sequences, every task and
+non-default settings). Resets, first, automatic (``SAME_STEP``) or masked, go through each copy's
+own wrapped ``reset``: the random streams stay the task's.
+
+The fast path is taken only where it is known to be exact, otherwise the copies step as in
+``SyncVectorEnv`` (:func:`fast_step_plan` says which): Gymnasium's own ``Hopper``,
+``Walker2d`` and ``HalfCheetah`` classes (the v5 ids), no render mode, the wrappers of
+``gymnasium.make`` (``TimeLimit``, ``OrderEnforcing``, ``PassiveEnvChecker``, each optional) and,
+on top, :class:`DropStepInfo` (:func:`~ipd_zoo.envs.vector.make_vector_task`'s
+``keep_task_info=False``: the fast path does not build the task's per-step info). What it leaves
+out: ``PassiveEnvChecker``'s checks of the first step (warnings only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
+
+__all__ = ["DropStepInfo", "FastSyncVectorEnv", "FastStepPlan", "fast_step_plan", "sync_vector_env"]
+
+
+class DropStepInfo(gym.Wrapper):
+    """Return an empty info from ``step``: merging per-env info dicts costs ~20 us per env-step."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, _ = self.env.step(action)
+        return obs, reward, terminated, truncated, {}
+
+
+def sync_vector_env(env_fns: Sequence[Callable[[], gym.Env]], fast_step: bool = True) -> gym.vector.SyncVectorEnv:
+    """The copies in one process, ``SAME_STEP`` autoreset; with ``fast_step`` a
+    :class:`FastSyncVectorEnv`, which takes the fast path where it is exact."""
+    if fast_step:
+        return FastSyncVectorEnv(env_fns, drop_info=DropStepInfo)
+    return gym.vector.SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+@dataclass(frozen=True)
+class FastStepPlan:
+    """What one copy's step computes, read from the task's own settings.
+
+    :param first_obs_qpos: 1 when the observation leaves out ``qpos[0]`` (the x position), else 0.
+    :param clip_qvel: the bound of the velocities in the observation (Hopper, Walker2d), or None.
+    :param healthy_z: the open interval of ``qpos[1]`` a healthy body keeps, or None (no health).
+    :param healthy_angle: the open interval of ``qpos[2]``, or None.
+    :param healthy_state: the open interval of every entry of ``concat(qpos, qvel)[2:]`` (Hopper), or None.
+    :param healthy_reward: the reward for a healthy step (0 without health).
+    :param terminate_when_unhealthy: an unhealthy step ends the episode.
+    :param forward_reward_weight: weight of the x velocity in the reward.
+    :param ctrl_cost_weight: weight of the action's squared norm.
+    """
+
+    first_obs_qpos: int
+    clip_qvel: float | None
+    healthy_z: tuple[float, float] | None
+    healthy_angle: tuple[float, float] | None
+    healthy_state: tuple[float, float] | None
+    healthy_reward: float
+    terminate_when_unhealthy: bool
+    forward_reward_weight: float
+    ctrl_cost_weight: float
+
+
+def _task_classes() -> dict[type, str]:
+    from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
+    from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
+    from gymnasium.envs.mujoco.walker2d_v5 import Walker2dEnv
+
+    return {HopperEnv: "hopper", Walker2dEnv: "walker", HalfCheetahEnv: "cheetah"}
+
+
+def _wrappers(env: gym.Env, drop_info: type | None) -> tuple[list[gym.Wrapper], bool]:
+    """The wrappers above the task, outermost first, and whether they are all ones the fast path knows."""
+    chain, known = [], True
+    allowed = [TimeLimit, OrderEnforcing, PassiveEnvChecker]
+    while isinstance(env, gym.Wrapper):
+        chain.append(env)
+        env = env.env
+    kinds = [type(w) for w in chain]
+    if drop_info is None or not kinds or kinds[0] is not drop_info:
+        return chain, False  # the task's step info is kept: only the task's own step builds it
+    rest = kinds[1:]
+    order = [k for k in allowed if k in rest]
+    if rest != order:  # an unknown wrapper, a repeated one or another order
+        known = False
+    return chain, known
+
+
+def fast_step_plan(env: gym.Env, drop_info: type | None = None) -> FastStepPlan | None:
+    """How :class:`FastSyncVectorEnv` steps ``env``, or None where it must step it the usual way.
+
+    :param env: one copy of the task, as the vector env holds it.
+    :param drop_info: the wrapper type that drops the step's info (the outermost one); without
+        it the task's info is kept and only the usual step gives it.
+    """
+    _, known = _wrappers(env, drop_info)
+    task = env.unwrapped
+    kind = _task_classes().get(type(task))
+    if not known or kind is None or getattr(task, "render_mode", None) is not None:
+        return None
+    if kind == "cheetah":
+        return FastStepPlan(
+            first_obs_qpos=int(task._exclude_current_positions_from_observation), clip_qvel=None,
+            healthy_z=None, healthy_angle=None, healthy_state=None, healthy_reward=0.0,
+            terminate_when_unhealthy=False, forward_reward_weight=task._forward_reward_weight,
+            ctrl_cost_weight=task._ctrl_cost_weight)
+    return FastStepPlan(
+        first_obs_qpos=int(task._exclude_current_positions_from_observation), clip_qvel=10.0,
+        healthy_z=tuple(task._healthy_z_range), healthy_angle=tuple(task._healthy_angle_range),
+        healthy_state=tuple(task._healthy_state_range) if kind == "hopper" else None,
+        healthy_reward=task._healthy_reward, terminate_when_unhealthy=task._terminate_when_unhealthy,
+        forward_reward_weight=task._forward_reward_weight, ctrl_cost_weight=task._ctrl_cost_weight)
+
+
+class FastSyncVectorEnv(gym.vector.SyncVectorEnv):
+    """A ``SyncVectorEnv`` in ``SAME_STEP`` autoreset mode whose ``step`` takes the fast path
+    where :func:`fast_step_plan` allows it (:attr:`fast` says whether it does).
+
+    :param env_fns: one factory per copy (all the same task).
+    :param drop_info: the wrapper type the factories put outermost to drop the step's info.
+    """
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], drop_info: type | None = None):
+        super().__init__(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
+        plans = [fast_step_plan(env, drop_info) for env in self.envs]
+        self._plan = plans[0] if all(p is not None and p == plans[0] for p in plans) else None
+        self.fast = self._plan is not None
+        if not self.fast:
+            return
+        tasks = [env.unwrapped for env in self.envs]
+        self._model = tasks[0].model
+        if any(t.frame_skip != tasks[0].frame_skip or t.dt != tasks[0].dt for t in tasks):
+            self._plan, self.fast = None, False
+            return
+        self._models = [t.model for t in tasks]
+        self._datas = [t.data for t in tasks]
+        self._frame_skip = tasks[0].frame_skip
+        self._dt = tasks[0].dt
+        self._limits = [next((w for w in _wrappers(env, drop_info)[0] if isinstance(w, TimeLimit)), None)
+                        for env in self.envs]
+        self._ready = False
+        k, nq, nv = self.num_envs, self._model.nq, self._model.nv
+        self._qpos = np.empty((k, nq))
+        self._qvel = np.empty((k, nv))
+        self._x_before = np.empty(k)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        result = super().reset(seed=seed, options=options)
+        if self.fast:
+            self._ready = True
+        return result
+
+    def step(self, actions: Any):
+        if not self.fast:
+            return super().step(actions)
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs, self._model.nu):
+            return super().step(actions)  # the task's own step names the mismatch
+        if not self._ready:
+            raise gym.error.ResetNeeded("Cannot call env.step() before calling env.reset()")
+        plan, qpos, qvel = self._plan, self._qpos, self._qvel
+        for i, (model, data) in enumerate(zip(self._models, self._datas)):
+            # What MujocoEnv.do_simulation does, copy by copy.
+            self._x_before[i] = data.qpos[0]
+            data.ctrl[:] = actions[i]
+            mujoco.mj_step(model, data, nstep=self._frame_skip)
+            mujoco.mj_rnePostConstraint(model, data)
+            qpos[i] = data.qpos
+            qvel[i] = data.qvel
+        velocity = qvel if plan.clip_qvel is None else np.clip(qvel, -plan.clip_qvel, plan.clip_qvel)
+        obs = np.concatenate((qpos[:, plan.first_obs_qpos:], velocity), axis=1)
+        x_velocity = (qpos[:, 0] - self._x_before) / self._dt
+        healthy = self._healthy(qpos, qvel)
+        # The task's _get_rew, term by term and in its order (float32 actions give a float32 cost).
+        rewards = plan.forward_reward_weight * x_velocity
+        if healthy is not None:
+            rewards = rewards + healthy * plan.healthy_reward
+        rewards = rewards - plan.ctrl_cost_weight * np.sum(np.square(actions), axis=1)
+        if healthy is not None and plan.terminate_when_unhealthy:
+            terminated = ~healthy
+        else:
+            terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        for i, limit in enumerate(self._limits):
+            if limit is not None:  # TimeLimit's own counter, so that the wrapper stays in step
+                limit._elapsed_steps += 1
+                truncated[i] = limit._elapsed_steps >= limit._max_episode_steps
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(terminated | truncated):
+            i = int(i)
+            infos = self._add_info(infos, {"final_obs": obs[i].copy(), "final_info": {}}, i)
+            obs[i], reset_info = self.envs[i].reset()
+            infos = self._add_info(infos, reset_info, i)
+        # The parent's buffers, which its masked reset and its other methods read.
+        kept = obs.copy()
+        self._env_obs = list(kept)
+        self._observations = kept
+        self._rewards[:] = rewards
+        self._terminations[:] = terminated
+        self._truncations[:] = truncated
+        return obs, rewards, terminated, truncated, infos
+
+    def _healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray | None:
+        """Each copy's ``is_healthy``, or None for a task without one."""
+        plan = self._plan
+        if plan.healthy_z is None:
+            return None
+        z, angle = qpos[:, 1], qpos[:, 2]
+        healthy = (plan.healthy_z[0] < z) & (z < plan.healthy_z[1])
+        healthy &= (plan.healthy_angle[0] < angle) & (angle < plan.healthy_angle[1])
+        if plan.healthy_state is not None:
+            low, high = plan.healthy_state
+            state = np.concatenate((qpos, qvel), axis=1)[:, 2:]
+            healthy &= np.all((low < state) & (state < high), axis=1)
+        return healthy

@@ -1,0 +1,149 @@
+"""The fast locomotion step returns what Gymnasium's SyncVectorEnv returns, bit for bit, and
+steps the usual way wherever it cannot be sure of that."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from ipd_zoo.envs.fast_locomotion import DropStepInfo, FastSyncVectorEnv, fast_step_plan
+from ipd_zoo.envs.split_vector import SplitVectorEnv
+from ipd_zoo.envs.vector import make_vector_task
+
+
+def assert_same(a, b, where: str) -> None:
+    """Equal values, dtypes and structure (infos included), bit for bit."""
+    if isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), f"{where}: {type(a).__name__} of {len(a)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), f"{where}: keys {list(a)} != {list(b)}"
+        for key in a:
+            assert_same(a[key], b[key], f"{where}[{key!r}]")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, \
+            f"{where}: {a.dtype}{a.shape} != {getattr(b, 'dtype', type(b))}{getattr(b, 'shape', '')}"
+        if a.dtype == object:
+            for i, (x, y) in enumerate(zip(a, b)):
+                assert_same(x, y, f"{where}[{i}]")
+        else:
+            assert np.array_equal(a, b, equal_nan=True), f"{where}: values differ"
+    else:
+        assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"
+
+
+def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, **kwargs):
+    """Step a plain and a fast vector env on the same random actions; return the episode ends seen."""
+    plain = make_vector_task(task, num_envs, keep_task_info=False, fast_step=False, **kwargs)
+    fast = make_vector_task(task, num_envs, keep_task_info=False, **kwargs)
+    assert isinstance(fast, FastSyncVectorEnv) and fast.fast
+    assert_same(plain.reset(seed=seed), fast.reset(seed=seed), "reset")
+    rng = np.random.default_rng(seed)
+    act_dim = plain.single_action_space.shape[0]
+    ends = 0
+    for t in range(steps):
+        actions = (rng.uniform(-1, 1, (num_envs, act_dim)) * scale).astype(np.float32)
+        a, b = plain.step(actions), fast.step(actions)
+        assert_same(a, b, f"step {t}")
+        ends += int(np.count_nonzero(a[2] | a[3]))
+        if t == steps // 2:  # a masked reset, as the constraint's restarts do
+            mask = rng.random(num_envs) < 0.5
+            assert_same(plain.reset(options={"reset_mask": mask}), fast.reset(options={"reset_mask": mask}), "masked")
+        if t == 3 * steps // 4:
+            assert_same(plain.reset(seed=seed + 1), fast.reset(seed=seed + 1), "reseeded")
+    plain.close()
+    fast.close()
+    return ends
+
+
+@pytest.mark.parametrize(
+    "task, kwargs, scale",
+    [
+        ("Hopper-v5", {}, 1.0),
+        ("Hopper-v5", {}, 0.2),  # longer episodes: truncations at the time limit
+        ("Walker2d-v5", {}, 1.0),
+        ("HalfCheetah-v5", {"max_episode_steps": 300}, 1.0),
+        ("Hopper-v5", {"terminate_when_unhealthy": False, "healthy_reward": 2.0, "ctrl_cost_weight": 0.01,
+                       "exclude_current_positions_from_observation": False, "frame_skip": 3,
+                       "max_episode_steps": 200}, 1.0),
+        ("Walker2d-v5", {"max_episode_steps": 50, "reset_noise_scale": 0.1, "forward_reward_weight": 2.0}, 1.0),
+        ("HalfCheetah-v5", {"exclude_current_positions_from_observation": False, "max_episode_steps": 100}, 1.5),
+    ],
+)
+def test_the_fast_step_is_gymnasiums_bit_for_bit(task, kwargs, scale):
+    ends = run_both(task, 1200, seed=len(kwargs) + int(10 * scale), scale=scale, **kwargs)
+    assert ends > 0  # terminations, truncations and their autoresets were compared too
+
+
+def test_float64_actions_and_one_copy():
+    plain = make_vector_task("Hopper-v5", 1, keep_task_info=False, fast_step=False)
+    fast = make_vector_task("Hopper-v5", 1, keep_task_info=False)
+    assert_same(plain.reset(seed=3), fast.reset(seed=3), "reset")
+    rng = np.random.default_rng(3)
+    for t in range(300):
+        actions = rng.uniform(-1, 1, (1, 3))  # float64: the control cost is float64 too
+        assert_same(plain.step(actions), fast.step(actions), f"step {t}")
+
+
+def test_the_split_vector_env_takes_it_in_every_share():
+    fns = [lambda: DropStepInfo(gym.make("Hopper-v5"))] * 4
+    split = SplitVectorEnv(fns, workers=2, context="fork")
+    plain = make_vector_task("Hopper-v5", 4, keep_task_info=False, fast_step=False)
+    try:
+        assert split.local.fast
+        assert_same(plain.reset(seed=0), split.reset(seed=0), "reset")
+        rng = np.random.default_rng(0)
+        for t in range(200):
+            actions = rng.uniform(-1, 1, (4, 3)).astype(np.float32)
+            a, b = plain.step(actions), split.step(actions)
+            for x, y, name in zip(a[:4], b[:4], ("obs", "rewards", "terminated", "truncated")):
+                assert_same(x, y, f"step {t} {name}")
+    finally:
+        split.close()
+
+
+class _Extra(gym.Wrapper):
+    pass
+
+
+@pytest.mark.parametrize(
+    "make, why",
+    [
+        (lambda: make_vector_task("Hopper-v5", 2), "the task's step info is kept"),
+        (lambda: make_vector_task("InvertedPendulum-v5", 2, keep_task_info=False), "not a locomotion task it knows"),
+        (lambda: FastSyncVectorEnv([lambda: DropStepInfo(_Extra(gym.make("Hopper-v5")))] * 2, DropStepInfo),
+         "a wrapper it does not know"),
+        (lambda: FastSyncVectorEnv([lambda: DropStepInfo(gym.make("Hopper-v5", render_mode="rgb_array"))] * 2,
+                                   DropStepInfo), "a render mode"),
+    ],
+)
+def test_it_steps_the_usual_way_where_it_cannot_be_sure(make, why):
+    envs = make()
+    assert not getattr(envs, "fast", False), why
+    envs.reset(seed=0)
+    envs.step(np.zeros(envs.action_space.shape, dtype=np.float32))  # and still works
+    envs.close()
+
+
+def test_the_plan_reads_the_tasks_settings():
+    plan = fast_step_plan(DropStepInfo(gym.make("Hopper-v5", healthy_z_range=(0.5, 3.0), ctrl_cost_weight=0.02)),
+                          DropStepInfo)
+    assert plan.healthy_z == (0.5, 3.0) and plan.ctrl_cost_weight == 0.02 and plan.clip_qvel == 10.0
+    assert fast_step_plan(DropStepInfo(gym.make("HalfCheetah-v5")), DropStepInfo).healthy_z is None
+    assert fast_step_plan(gym.make("Hopper-v5"), DropStepInfo) is None  # info kept
+
+
+def test_step_before_reset_and_wrong_shapes_are_refused_as_gymnasium_does():
+    fast = make_vector_task("Hopper-v5", 2, keep_task_info=False)
+    with pytest.raises(gym.error.ResetNeeded):
+        fast.step(np.zeros((2, 3), dtype=np.float32))
+    fast.reset(seed=0)
+    plain = make_vector_task("Hopper-v5", 2, keep_task_info=False, fast_step=False)
+    plain.reset(seed=0)
+    bad = np.zeros((2, 4), dtype=np.float32)
+    with pytest.raises(Exception) as expected:
+        plain.step(bad)
+    with pytest.raises(type(expected.value)):
+        fast.step(bad)
