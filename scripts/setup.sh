@@ -31,10 +31,20 @@ case "$extras" in
 esac
 target="."
 if [ -n "$extras" ]; then target=".[$extras]"; fi
-# Reinstall the project only when its requirements, the lock or the extras asked for changed.
+# Reinstall the project only when its requirements or the lock changed, or an extra asked for is
+# not installed yet (the stamp holds the requirements' hash, then the extras installed; a choice
+# of fewer extras than are installed, e.g. the main job's after the tests', installs nothing).
 stamp=.venv/.ipd-zoo-installed
-want=$( { cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1; echo "$extras"; } | sha256sum | cut -d' ' -f1)
-if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+requirements_hash=$(cat pyproject.toml "$lock" | sha256sum | cut -d' ' -f1)
+installed=""
+if [ -f "$stamp" ] && [ "$(sed -n 1p "$stamp")" = "$requirements_hash" ]; then
+    installed=$(sed -n 2p "$stamp")
+fi
+missing=""
+for extra in ${extras//,/ }; do
+    case ",$installed," in *",$extra,"*) ;; *) missing="$missing,$extra" ;; esac
+done
+if [ ! -f "$stamp" ] || [ "$(sed -n 1p "$stamp")" != "$requirements_hash" ] || [ -n "$missing" ]; then
     echo "[setup] installing ipd-zoo with extras: ${extras:-none} (set IPD_ZOO_EXTRAS to choose), versions from $lock"
     if [ "$extras" = "$all_extras" ]; then
         echo "[setup] every extra is about 2.4 GB: this may take a few minutes, and pip is quiet meanwhile"
@@ -49,7 +59,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
         echo "[setup] removing packages the lock does not name: $stale"
         .venv/bin/python -m pip uninstall --quiet -y $stale
     fi
-    echo "$want" > "$stamp"
+    union=$(echo "$installed,$extras" | tr ',' '\n' | sed '/^$/d' | sort -u | paste -sd, -)
+    printf '%s\n%s\n' "$requirements_hash" "$union" > "$stamp"
     echo "[setup] ipd-zoo installed"
 fi
 # Off-screen rendering (scripts/watch.py) needs EGL (or OSMesa): MuJoCo cannot draw without one.

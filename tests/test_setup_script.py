@@ -63,5 +63,19 @@ def test_extras_are_chosen_and_announced(project, extras, target, said):
     # Rerun with the same choice: nothing to install; another choice installs again.
     again, calls_again = _setup(project, extras)
     assert again.returncode == 0 and len(calls_again) == len(calls) + 1  # only the "import torch" probe
-    other, calls_other = _setup(project, "report" if extras != "report" else "train")
-    assert [c for c in calls_other if c.startswith("-m pip install")][-1] != installs[-1]
+    # An extra not installed yet installs again; then a choice within what is installed does not.
+    other, calls_other = _setup(project, "bench" if extras in ("none", "train,report") else "bench,train")
+    if extras in ("none", "train,report"):
+        assert [c for c in calls_other if c.startswith("-m pip install")][-1] != installs[-1]
+    else:  # every extra is installed already
+        assert len(calls_other) == len(calls_again) + 1, calls_other
+    within, calls_within = _setup(project, "bench")
+    assert len(calls_within) == len(calls_other) + 1, calls_within
+
+
+def test_the_main_jobs_fewer_extras_after_the_full_set_up_install_nothing(project):
+    _setup(project, None)
+    done, calls = _setup(project, "train,report,render")
+    assert done.returncode == 0, done.stderr
+    project_installs = [c for c in calls if c.startswith("-m pip install") and " -e " in c]
+    assert len(project_installs) == 1, calls  # the full set-up's; the main job's choice added none
