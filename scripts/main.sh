@@ -10,6 +10,10 @@
 # early training episodes and lets it learn past them (at 0.8 it ended most episodes and
 # held the members back). A member whose deterministic return is under 2000 (a PPO seed that
 # stands or falls early, RESULTS 6b) is trained again from a fresh seed, at most 3 times in all.
+# The members' networks are 128-128 (actor and critic) and each keeps the iteration whose mean
+# action did best in deterministic episodes (--select eval): the setting that put every one of
+# ten Hopper seeds at 2500 or more at 1M (RESULTS 6n), where the 64-64 defaults lose seeds.
+# Set-up installs only the extras the job needs (training, the report, the videos).
 # THRESHOLD=..., RETRY_BELOW=... (none: no retries; a run directory made before retries
 # resumes only with RETRY_BELOW=none) and OUT=... change them.
 set -euo pipefail
@@ -21,9 +25,10 @@ RETRY_BELOW=${RETRY_BELOW:-2000}
 retry=(--retry-below "$RETRY_BELOW" --attempts 3)
 case "$RETRY_BELOW" in none | "") retry=() ;; esac
 
-bash scripts/setup.sh
+IPD_ZOO_EXTRAS=${IPD_ZOO_EXTRAS:-train,report,render} bash scripts/setup.sh
 .venv/bin/python scripts/train_population.py \
     --env Hopper-v5 --method ipd --members 3 --timesteps 500000 --threshold "$THRESHOLD" \
+    --hidden 128,128 --ppo '{"critic_hidden": [128, 128]}' --select eval \
     "${retry[@]}" --out "$OUT" "$@"
 
 echo
