@@ -5,7 +5,9 @@ variant alike; the ratio to the plain task is the figure that matters. Peers are
 MLP actors with observation normalisation (the project's frozen format). Only ``step`` is
 timed (resets are excluded), with the same random action sequence for every variant.
 "9 state peers" are peers judged by ``metric="state"``: each carries a sample of 5000 states of
-the task (the most a member records), and no peer policy runs.
+the task (the most a member records), and no peer policy runs. The vector rows are per
+env-step, as ratios to Gymnasium's ``SyncVectorEnv`` of 8 copies (each copy through its wrappers);
+the fast locomotion step and the social vector envs built on it are what the trainers use.
 
     .venv/bin/python scripts/bench_env.py [--steps 3000] [--rounds 7] [--tasks Hopper-v5]
 """
@@ -157,7 +159,10 @@ def main() -> None:
         # The trainers' batched path: K copies, one peer evaluation per step for all of them.
         k = 8
         vec = {
-            f"SyncVectorEnv, {k} copies": (ipd_zoo.make_vector_task(task, k, keep_task_info=False), False),
+            # The base of the ratios: Gymnasium's SyncVectorEnv, each copy through its wrappers.
+            f"SyncVectorEnv, {k} copies": (ipd_zoo.make_vector_task(task, k, keep_task_info=False, fast_step=False),
+                                           False),
+            f"the fast locomotion step, {k} copies": (ipd_zoo.make_vector_task(task, k, keep_task_info=False), False),
             f"SocialInfluenceVectorEnv, {k} copies, 9 peers": (
                 ipd_zoo.SocialInfluenceVectorEnv(
                     ipd_zoo.make_vector_task(task, k, keep_task_info=False), actors[:9], threshold=0.1
