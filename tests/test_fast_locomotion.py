@@ -135,6 +135,12 @@ def test_the_plan_reads_the_tasks_settings():
     assert fast_step_plan(gym.make("Hopper-v5"), DropStepInfo) is None  # info kept
 
 
+def test_an_unverified_gymnasium_release_steps_the_usual_way(monkeypatch):
+    monkeypatch.setattr(gym, "__version__", "9.0.0")
+    assert fast_step_plan(DropStepInfo(gym.make("Hopper-v5")), DropStepInfo) is None
+    assert not make_vector_task("Hopper-v5", 2, keep_task_info=False).fast
+
+
 def test_step_before_reset_and_wrong_shapes_are_refused_as_gymnasium_does():
     fast = make_vector_task("Hopper-v5", 2, keep_task_info=False)
     with pytest.raises(gym.error.ResetNeeded):

@@ -16,7 +16,10 @@ The fast path is taken only where it is known to be exact, otherwise the copies 
 ``gymnasium.make`` (``TimeLimit``, ``OrderEnforcing``, ``PassiveEnvChecker``, each optional) and,
 on top, :class:`DropStepInfo` (:func:`~ipd_zoo.envs.vector.make_vector_task`'s
 ``keep_task_info=False``: the fast path does not build the task's per-step info). What it leaves
-out: ``PassiveEnvChecker``'s checks of the first step (warnings only).
+out: ``PassiveEnvChecker``'s checks of the first step (warnings only). It is taken only under the
+Gymnasium releases whose task code the tests have compared it with (:data:`VERIFIED_GYMNASIUM`): a
+later release may change a task's step, and then the usual step is the right one until the tests
+have been run against it and the release added.
 """
 
 from __future__ import annotations
@@ -30,7 +33,12 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
-__all__ = ["DropStepInfo", "FastSyncVectorEnv", "FastStepPlan", "fast_step_plan", "sync_vector_env"]
+__all__ = ["DropStepInfo", "FastSyncVectorEnv", "FastStepPlan", "VERIFIED_GYMNASIUM", "fast_step_plan",
+           "sync_vector_env"]
+
+#: Gymnasium releases (major.minor) whose Hopper, Walker2d and HalfCheetah v5 steps the fast path
+#: reproduces, as ``tests/test_fast_locomotion.py`` checked (the lock's release).
+VERIFIED_GYMNASIUM = ("1.4",)
 
 
 class DropStepInfo(gym.Wrapper):
@@ -107,10 +115,14 @@ def fast_step_plan(env: gym.Env, drop_info: type | None = None) -> FastStepPlan 
     :param drop_info: the wrapper type that drops the step's info (the outermost one); without
         it the task's info is kept and only the usual step gives it.
     """
+    if ".".join(gym.__version__.split(".")[:2]) not in VERIFIED_GYMNASIUM:
+        return None
     _, known = _wrappers(env, drop_info)
     task = env.unwrapped
     kind = _task_classes().get(type(task))
     if not known or kind is None or getattr(task, "render_mode", None) is not None:
+        return None
+    if env.observation_space.dtype != np.float64:  # the batch is built from MuJoCo's float64 state
         return None
     if kind == "cheetah":
         return FastStepPlan(
