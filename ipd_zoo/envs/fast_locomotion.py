@@ -185,7 +185,8 @@ class FastSyncVectorEnv(gym.vector.SyncVectorEnv):
         if not self._ready:
             raise gym.error.ResetNeeded("Cannot call env.step() before calling env.reset()")
         plan, qpos, qvel = self._plan, self._qpos, self._qvel
-        for i, (model, data) in enumerate(zip(self._models, self._datas)):
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        for i, (model, data, limit) in enumerate(zip(self._models, self._datas, self._limits)):
             # What MujocoEnv.do_simulation does, copy by copy.
             self._x_before[i] = data.qpos[0]
             data.ctrl[:] = actions[i]
@@ -193,6 +194,9 @@ class FastSyncVectorEnv(gym.vector.SyncVectorEnv):
             mujoco.mj_rnePostConstraint(model, data)
             qpos[i] = data.qpos
             qvel[i] = data.qvel
+            if limit is not None:  # TimeLimit's own counter, so that the wrapper stays in step
+                limit._elapsed_steps += 1
+                truncated[i] = limit._elapsed_steps >= limit._max_episode_steps
         velocity = qvel if plan.clip_qvel is None else np.clip(qvel, -plan.clip_qvel, plan.clip_qvel)
         obs = np.concatenate((qpos[:, plan.first_obs_qpos:], velocity), axis=1)
         x_velocity = (qpos[:, 0] - self._x_before) / self._dt
@@ -206,11 +210,6 @@ class FastSyncVectorEnv(gym.vector.SyncVectorEnv):
             terminated = ~healthy
         else:
             terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        for i, limit in enumerate(self._limits):
-            if limit is not None:  # TimeLimit's own counter, so that the wrapper stays in step
-                limit._elapsed_steps += 1
-                truncated[i] = limit._elapsed_steps >= limit._max_episode_steps
         infos: dict[str, Any] = {}
         for i in np.flatnonzero(terminated | truncated):
             i = int(i)
