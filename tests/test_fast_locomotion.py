@@ -34,11 +34,12 @@ def assert_same(a, b, where: str) -> None:
         assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"
 
 
-def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, **kwargs):
+def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, threads: int = 1, **kwargs):
     """Step a plain and a fast vector env on the same random actions; return the episode ends seen."""
     plain = make_vector_task(task, num_envs, keep_task_info=False, fast_step=False, **kwargs)
-    fast = make_vector_task(task, num_envs, keep_task_info=False, **kwargs)
+    fast = make_vector_task(task, num_envs, keep_task_info=False, physics_threads=threads, **kwargs)
     assert isinstance(fast, FastSyncVectorEnv) and fast.fast
+    assert fast.physics_threads == min(threads, num_envs)
     assert_same(plain.reset(seed=seed), fast.reset(seed=seed), "reset")
     rng = np.random.default_rng(seed)
     act_dim = plain.single_action_space.shape[0]
@@ -75,6 +76,28 @@ def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, 
 def test_the_fast_step_is_gymnasiums_bit_for_bit(task, kwargs, scale):
     ends = run_both(task, 1200, seed=len(kwargs) + int(10 * scale), scale=scale, **kwargs)
     assert ends > 0  # terminations, truncations and their autoresets were compared too
+
+
+@pytest.mark.parametrize("task, threads, num_envs, kwargs", [
+    ("Hopper-v5", 2, 8, {}), ("Walker2d-v5", 3, 8, {}), ("HalfCheetah-v5", 2, 5, {"max_episode_steps": 200}),
+    ("Hopper-v5", 4, 2, {})])
+def test_physics_threads_change_no_number(task, threads, num_envs, kwargs):
+    # Each copy's physics is the same whichever thread steps it: uneven shares and more threads
+    # than copies too.
+    assert run_both(task, 600, seed=threads, scale=1.0, num_envs=num_envs, threads=threads, **kwargs) > 0
+
+
+def test_physics_threads_are_checked_and_end_with_the_env():
+    with pytest.raises(ValueError, match="physics_threads"):
+        make_vector_task("Hopper-v5", 2, keep_task_info=False, physics_threads=0)
+    env = make_vector_task("Hopper-v5", 4, keep_task_info=False, physics_threads=2)
+    pool = env._pool
+    env.reset(seed=0)
+    env.step(np.zeros((4, 3), dtype=np.float32))
+    env.close()
+    assert env._pool is None and pool._shutdown
+    slow = make_vector_task("Hopper-v5", 2, keep_task_info=True, physics_threads=2)  # no fast path: no threads
+    assert slow.physics_threads == 1 and slow._pool is None
 
 
 def test_float64_actions_and_one_copy():

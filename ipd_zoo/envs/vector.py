@@ -40,6 +40,7 @@ def make_vector_task(
     workers: int = 2,
     keep_task_info: bool = True,
     fast_step: bool = True,
+    physics_threads: int = 1,
     **task_kwargs: Any,
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of the task in a ``SAME_STEP``-autoreset vector env.
@@ -55,13 +56,16 @@ def make_vector_task(
         copies in one numpy pass (:class:`~ipd_zoo.envs.fast_locomotion.FastSyncVectorEnv`: the
         same numbers, bit for bit, at about half the step's Python cost); ``False`` steps each copy
         through its wrappers as ``SyncVectorEnv`` does. Other tasks always step that way.
+    :param physics_threads: ``"sync"`` with the fast step: threads that step the copies' MuJoCo
+        physics side by side (same numbers for any count; worth it only on free cores, see
+        :class:`~ipd_zoo.envs.fast_locomotion.FastSyncVectorEnv`). Otherwise ignored.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
 
     fns = [partial(_make_copy, task, keep_task_info, task_kwargs)] * num_envs  # picklable for workers
     if vectorization == "sync":
-        return sync_vector_env(fns, fast_step)
+        return sync_vector_env(fns, fast_step, physics_threads)
     if vectorization == "split":
         return SplitVectorEnv(fns, workers=min(workers, num_envs), fast_step=fast_step)
     if vectorization == "async":
