@@ -6,7 +6,9 @@ Three learners, each as its user would run it, every iteration a rollout of 2048
   1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``, or with the
   fields ``--ours-ppo JSON`` sets (e.g. ``{"actor_hidden": [128, 128], "critic_hidden": [128, 128]}``,
   a candidate default; recorded as ``ours_ppo`` in its runs); its learning rate anneals over
-  ``total_timesteps = --max-steps``;
+  ``total_timesteps = --max-steps``; with ``--ours-cores 2`` it steps the physics on two threads
+  and runs the critic's half of each update on a second process (the trainer's ``--cores``; the
+  same numbers, recorded as ``ours_cores``);
 * ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy", Monitor(gymnasium.make(task)), seed=seed)``
   with its defaults (1 env, n_steps 2048, batch 64, 10 epochs, constant learning rate) on the
   CPU (``device="cpu"``: SB3 itself advises the CPU for MLP policies) and torch's default
@@ -180,6 +182,8 @@ class BenchSettings:
     window: int = _setting(5, "iterations of the rolling mean", positive_int)
     torch_threads: int | None = _setting(None, "torch threads of every learner, or default (ours 1, the others "
                                          "torch's default)", parse_optional_threads, "default")
+    ours_cores: int = _setting(1, "CPU cores of ours (its --cores): 2 steps the physics on two threads and runs the "
+                               "critic's half of each update on a second process, with the same numbers", positive_int)
     ours_ppo: dict[str, Any] = _setting(dict, "PPOConfig fields of ours over its defaults, as JSON (the batch must "
                                         f"stay {ITERATION_STEPS} steps)", parse_ppo_fields, "{}")
     out: Path = _setting(ROOT / "benchmarks" / "data" / "time_to_return.json", "results JSON (resumable)", Path,
@@ -209,6 +213,8 @@ class BenchSettings:
                     "max_seconds": self.max_seconds, "window": self.window, "torch_threads": self.torch_threads}
         if learner == "ours" and self.ours_ppo:
             settings["ours_ppo"] = dict(self.ours_ppo)
+        if learner == "ours" and self.ours_cores != 1:  # files from before ran on one core
+            settings["ours_cores"] = self.ours_cores
         return settings
 
 
@@ -329,9 +335,11 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
     cfg = PPOConfig(**fields_set).validate()
     if cfg.batch_size != ITERATION_STEPS:
         raise RuntimeError(f"PPOConfig's batch is {cfg.batch_size} steps, the benchmark's iteration {ITERATION_STEPS}")
-    envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False)
+    cores = int(spec.get("ours_cores", 1))
+    envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False, physics_threads=cores)
+    ppo = None
     try:
-        ppo = PPO(envs, cfg, total_timesteps=spec["max_steps"], seed=spec["seed"])
+        ppo = PPO(envs, cfg, total_timesteps=spec["max_steps"], seed=spec["seed"], critic_process=cores >= 2)
         tracker.start_loop()
         for _ in range(ppo.num_iterations):
             # The returns of the iteration's episodes are given as their mean and count.
@@ -340,8 +348,11 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
             if tracker.record(ppo.global_step, [float(m["episode_return_mean"])] * n):
                 break
     finally:
+        if ppo is not None:
+            ppo.close()
         envs.close()
-    return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__}
+    return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__, "cores": cores,
+            "critic_process": bool(ppo is not None and ppo.parallel_update)}
 
 
 def _run_sb3(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
@@ -480,7 +491,7 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings)
     for r in runs:
         if r["task"] in settings.tasks:
             asked = settings.run_settings(r["task"], r["learner"])
-            keys = (*RUN_SETTINGS, "ours_ppo")  # ours_ppo: absent on both sides for the defaults
+            keys = (*RUN_SETTINGS, "ours_ppo", "ours_cores")  # absent on both sides for the defaults
             want, have = {k: asked.get(k) for k in keys}, {k: r.get(k) for k in keys}
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
                 diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in keys if want[k] != have[k])
@@ -494,7 +505,8 @@ def run_one(settings: BenchSettings, learner: str, task: str, seed: int) -> dict
         result = Path(tmp) / "run.json"
         spec = {"learner": learner, "task": task, "seed": seed, "target": settings.targets[task],
                 "max_steps": settings.max_steps, "max_seconds": settings.max_seconds, "window": settings.window,
-                "torch_threads": settings.torch_threads, "ours_ppo": settings.ours_ppo, "result": str(result)}
+                "torch_threads": settings.torch_threads, "ours_ppo": settings.ours_ppo,
+                "ours_cores": settings.ours_cores, "result": str(result)}
         spec["spawned_at"] = time.time()
         done = subprocess.run([sys.executable, str(Path(__file__).resolve()), CHILD, json.dumps(spec)], cwd=ROOT)
         if done.returncode != 0 or not result.exists():
@@ -573,7 +585,8 @@ def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
         f"machine{'s' if len(machines) > 1 else ''}: " + "; ".join(f"{n} ({c} cores)" for n, c in machines)
         + (f"; {dates[0]}..{dates[-1]}" if dates else "") + "; " + ", ".join(versions)
         + "; torch threads: " + ", ".join(threads)
-        + (f"; ours with PPOConfig fields {json.dumps(settings.ours_ppo)}" if settings.ours_ppo else ""),
+        + (f"; ours with PPOConfig fields {json.dumps(settings.ours_ppo)}" if settings.ours_ppo else "")
+        + (f"; ours on {settings.ours_cores} cores (--ours-cores)" if settings.ours_cores != 1 else ""),
         "t_process: from the learner's process start (imports, env and model built); t_loop: training only. "
         "Speed-up: the other's time / ours, per seed (≥/≤: a bound, one of the two did not reach the target "
         "and its whole run is used), median in bold.",

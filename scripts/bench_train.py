@@ -78,19 +78,21 @@ def random_peers(env_id: str, obs_dim: int, act_dim: int, count: int, hidden=(64
 
 
 def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str, metric: str = "l2",
-             fast_step: bool = True, hidden: tuple[int, ...] = (64, 64)) -> float:
+             fast_step: bool = True, hidden: tuple[int, ...] = (64, 64), cores: int = 1) -> float:
     cfg = PPOConfig(actor_hidden=hidden, critic_hidden=hidden)
     envs = SocialInfluenceVectorEnv(
-        make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False, fast_step=fast_step),
+        make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False, fast_step=fast_step,
+                         physics_threads=cores),
         peers,
         # never fires: plain PPO's dynamics plus the peers' cost
         constraint=ConstraintSpec(threshold=0.0, metric=metric),
     )
-    ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed)
+    ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed, critic_process=cores >= 2)
     t = time.perf_counter()
     for _ in range(ppo.num_iterations):
         ppo.train_iteration()
     elapsed = time.perf_counter() - t
+    ppo.close()
     envs.close()
     return ppo.global_step / elapsed
 
@@ -195,6 +197,8 @@ def main() -> None:
         "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=args.sb3_threads or default_threads),
         "sync": lambda r: ours([], r, "sync"),
         "sync_gym": lambda r: ours([], r, "sync", fast_step=False),
+        "sync_2cores": lambda r: ours([], r, "sync", cores=2),
+        "sync_ipd_2cores": lambda r: ours(peers, r, "sync", cores=2),
         "split": lambda r: ours([], r, "split"),
         "sync_ipd": lambda r: ours(peers, r, "sync"),
         "split_ipd": lambda r: ours(peers, r, "split"),
@@ -226,6 +230,8 @@ def main() -> None:
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, 1 env, n_steps 2048, batch 64, 10 epochs)",
         "sync": "ipd-zoo PPO, 8 envs in one process",
         "sync_gym": "ipd-zoo PPO, 8 envs in one process, each stepped through its Gymnasium wrappers (`fast_step=False`)",
+        "sync_2cores": "ipd-zoo PPO, 8 envs in one process, on 2 cores (`--cores 2`: physics threads, critic process)",
+        "sync_ipd_2cores": f"ipd-zoo IPD, {args.peers} peers, one process, on 2 cores (`--cores 2`)",
         "split": "ipd-zoo PPO, 8 envs split over 2 processes",
         "sync_ipd": f"ipd-zoo IPD, {args.peers} peers, one process",
         "split_ipd": f"ipd-zoo IPD, {args.peers} peers, 2 processes",
@@ -240,9 +246,11 @@ def main() -> None:
             if mode in results and f"{mode}_{kind}" in results:
                 print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
                       f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")
+    if "sync" in results and "sync_2cores" in results:
+        print(f"2 cores over 1 (median of per-round ratios): {ratio('sync_2cores', 'sync'):.2f}x")
     if "sync" in results and "sync_gym" in results:
         print(f"fast locomotion step over Gymnasium's wrappers (median of per-round ratios): {ratio('sync', 'sync_gym'):.2f}x")
-    modes = [m for m in ("sync", "split") if m in results]
+    modes = [m for m in ("sync", "split", "sync_2cores") if m in results]
     if modes:
         print(f"speed-up over SB3 (best mode, median of per-round ratios): {max(ratio(m, 'sb3') for m in modes):.2f}x")
 

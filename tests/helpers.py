@@ -22,6 +22,7 @@ def small_population_config(out: Path, **overrides) -> PopulationConfig:
         eval_episodes=2,
         checkpoint_every=1,
         progress=False,
+        cores=1,  # pytest runs a worker per core; tests/test_critic_process.py covers --cores 2
         ppo={"num_minibatches": 4, "update_epochs": 2},
     )
     settings.update(overrides)

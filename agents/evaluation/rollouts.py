@@ -58,14 +58,16 @@ def evaluate_policy(
     episodes: int = 10,
     seed: int = 0,
     max_states: int = 5000,
+    physics_threads: int = 1,
 ) -> Evaluation:
     """Run ``episodes`` deterministic episodes of the plain task side by side.
 
     :param policy: maps raw observations ``(B, obs_dim)`` to actions (e.g. a FrozenMLP).
     :param max_states: keep at most this many visited states (evenly thinned), enough for
         a stable estimate of ``D^rho``.
+    :param physics_threads: threads stepping the episodes' physics (the same numbers for any count).
     """
-    envs = make_vector_task(task, episodes, keep_task_info=False)
+    envs = make_vector_task(task, episodes, keep_task_info=False, physics_threads=physics_threads)
     try:
         low, high = envs.single_action_space.low, envs.single_action_space.high
         obs, _ = envs.reset(seed=seed)

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from .mlp import FlatParameters, NumpyMLP
+from .mlp import Allocate, FlatParameters, NumpyMLP, _zeros
 from .ppo_config import PPOConfig
 from .ppo_loss import gaussian_entropy
 
@@ -56,14 +56,16 @@ class ActorCritic(nn.Module):
     A ``torch.nn.Module`` for its parameters (initialisation, ``state_dict``, freezing), which
     live on one flat vector (:class:`~agents.learn.mlp.FlatParameters`); training computes on them
     in numpy (:meth:`forward_pass`, :meth:`backward_pass`, :mod:`agents.learn.mlp`).
+
+    :param allocate: where the flat parameter and gradient vectors live (:class:`FlatParameters`).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1):
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1, allocate: Allocate = _zeros):
         super().__init__()
         self.actor = _mlp(obs_dim, cfg.actor_hidden, act_dim, 0.01, squash=True)
         self.critic = _mlp(obs_dim, cfg.critic_hidden, num_values, 1.0, squash=False)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.log_std_init)))
-        self.flat = FlatParameters(self)
+        self.flat = FlatParameters(self, allocate)
         values, grads = self.flat.views(self.flat.values), self.flat.views(self.flat.grads)
         index = {id(p): i for i, p in enumerate(self.parameters())}
 
@@ -79,6 +81,20 @@ class ActorCritic(nn.Module):
         self.log_std_np = values[index[id(self.log_std)]]
         self._log_std_grad = grads[index[id(self.log_std)]]
 
+    def critic_slice(self) -> slice:
+        """Where the critic's parameters lie in the flat vectors: one contiguous range (the log-std
+        and the actor's come first, in ``parameters()`` order)."""
+        critic = {id(p) for p in self.critic.parameters()}
+        offset, where = 0, []
+        for p in self.parameters():
+            if id(p) in critic:
+                where.append((offset, offset + p.numel()))
+            offset += p.numel()
+        start, stop = where[0][0], where[-1][1]
+        if stop - start != sum(b - a for a, b in where):
+            raise RuntimeError("the critic's parameters are not contiguous in the flat vector")
+        return slice(start, stop)
+
     @property
     def grads(self) -> np.ndarray:
         """The flat gradient vector, laid out like the parameters (:meth:`backward_pass` writes it)."""
@@ -93,6 +109,11 @@ class ActorCritic(nn.Module):
         the action mean ``(B, A)``, the log-std ``(A,)`` and the values ``(B, V)``."""
         self.actor_np.backward(forward.actor, g_mean)
         self.critic_np.backward(forward.critic, g_value)
+        self._log_std_grad[:] = g_log_std
+
+    def backward_pass_actor(self, actor: list[np.ndarray], g_mean: np.ndarray, g_log_std: np.ndarray) -> None:
+        """:meth:`backward_pass`'s actor half (the critic's runs elsewhere, :mod:`agents.learn.critic_process`)."""
+        self.actor_np.backward(actor, g_mean)
         self._log_std_grad[:] = g_log_std
 
     def entropy(self) -> float:

@@ -9,7 +9,7 @@ square root.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -24,23 +24,34 @@ class FlatAdam:
     :param lr: learning rate (PPO anneals it through :attr:`lr`).
     :param betas: moment decay rates.
     :param eps: added to the root of the second moment (PPO uses 1e-5).
+    :param allocate: makes the moment vectors (by default in this process's memory; memory shared
+        with another process lets it step a part, :mod:`agents.learn.critic_process`).
     """
 
-    def __init__(self, params: np.ndarray, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+    def __init__(self, params: np.ndarray, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 allocate: Callable[[int], np.ndarray] | None = None):
         self.params = params
         self.lr = lr
         self.betas = betas
         self.eps = eps
         self.step_count = 0
-        self.exp_avg = np.zeros_like(params)
-        self.exp_avg_sq = np.zeros_like(params)
-        self._buffer = np.zeros_like(params)
+        make = allocate or (lambda size: np.zeros(size, dtype=params.dtype))
+        self.exp_avg = make(params.size)
+        self.exp_avg_sq = make(params.size)
+        self._buffer = make(params.size)
 
-    def step(self, grads: np.ndarray) -> None:
-        """One Adam step with these gradients."""
-        b1, b2 = self.betas
+    def step(self, grads: np.ndarray, parts: Sequence[slice] | None = None) -> None:
+        """One Adam step with these gradients, of every parameter or of ``parts`` alone.
+
+        Every operation is elementwise, so stepping the vector in parts (one process each)
+        gives the numbers of one whole step, bit for bit.
+        """
         self.step_count += 1
-        m, v, buf = self.exp_avg, self.exp_avg_sq, self._buffer
+        for part in parts if parts is not None else (slice(None),):
+            self._update(grads[part], self.exp_avg[part], self.exp_avg_sq[part], self._buffer[part], self.params[part])
+
+    def _update(self, grads: np.ndarray, m: np.ndarray, v: np.ndarray, buf: np.ndarray, params: np.ndarray) -> None:
+        b1, b2 = self.betas
         m *= b1
         m += (1.0 - b1) * grads
         v *= b2
@@ -52,7 +63,7 @@ class FlatAdam:
         buf += self.eps
         np.divide(m, buf, out=buf)
         buf *= self.lr / (1.0 - b1**self.step_count)
-        self.params -= buf
+        params -= buf
 
     def state_dict(self) -> dict[str, Any]:
         return {

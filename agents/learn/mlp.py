@@ -14,12 +14,20 @@ Layers use torch's ``nn.Linear`` layout: weight ``(out, in)``, ``y = x @ W.T + b
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
 
-__all__ = ["FlatParameters", "NumpyMLP"]
+__all__ = ["FlatParameters", "NumpyMLP", "Allocate"]
+
+#: ``(size,) -> a zeroed float32 vector``: where flat vectors live (``np.zeros``, or memory shared with
+#: another process, :func:`agents.learn.critic_process.shared_zeros`).
+Allocate = Callable[[int], np.ndarray]
+
+
+def _zeros(size: int) -> np.ndarray:
+    return np.zeros(size, dtype=np.float32)
 
 
 class FlatParameters:
@@ -31,22 +39,25 @@ class FlatParameters:
     view, in ``module.parameters()`` order.
 
     :param module: a module whose parameters are all float32.
+    :param allocate: makes the two vectors (by default in this process's memory).
     """
 
-    def __init__(self, module: torch.nn.Module):
+    def __init__(self, module: torch.nn.Module, allocate: Allocate = _zeros):
         params = list(module.parameters())
         if any(p.dtype != torch.float32 for p in params):
             raise ValueError("FlatParameters needs float32 parameters")
         self._sizes = [p.numel() for p in params]
         self._shapes = [tuple(p.shape) for p in params]
-        flat = torch.cat([p.detach().reshape(-1) for p in params])
+        values = allocate(sum(self._sizes))
+        values[:] = torch.cat([p.detach().reshape(-1) for p in params]).numpy()
+        flat = torch.from_numpy(values)
         offset = 0
         for p, n in zip(params, self._sizes):
             p.data = flat[offset : offset + n].view_as(p)
             offset += n
         self.tensor = flat
-        self.values: np.ndarray = flat.numpy()
-        self.grads: np.ndarray = np.zeros_like(self.values)
+        self.values: np.ndarray = values
+        self.grads: np.ndarray = allocate(values.size)
 
     @property
     def size(self) -> int:

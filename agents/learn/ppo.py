@@ -45,13 +45,14 @@ from threadpoolctl import threadpool_limits
 from ipd_zoo.core.gaussian import gaussian_rows
 from ipd_zoo.peers import FrozenMLP
 
+from . import critic_process as critic_proc
 from .adam import FlatAdam
 from .actor_critic import ActorCritic, LayerOutputs
 from .gradient_steps import GradientStep, LossSettings, bisector, ppo_gradient
 from .hooks import MethodHooks, StepSignals
 from .normalization import RewardScaler, RunningMeanStd
 from .ppo_config import PPOConfig
-from .ppo_loss import normalise_advantages, ppo_loss
+from .ppo_loss import normalise_advantages, policy_gradients, ppo_loss, surrogate_loss
 
 __all__ = ["PPOConfig", "PPO", "Rollout", "bisector"]
 
@@ -127,6 +128,10 @@ class PPO:
         shorthand for hooks without state).
     :param num_values: value heads (reward streams).
     :param gradient_step: turns a minibatch's loss into gradients (:mod:`agents.learn.gradient_steps`).
+    :param critic_process: run the critic's half of each minibatch step on a second process
+        (:mod:`agents.learn.critic_process`; the same numbers, bit for bit; worth it on a free
+        second core). Taken where the platform allows it and the gradient step is the plain one
+        (:attr:`parallel_update` says whether it was); call :meth:`close` to end the process.
     """
 
     def __init__(
@@ -140,6 +145,7 @@ class PPO:
         reward_streams: Callable[[np.ndarray, np.ndarray], Sequence[np.ndarray]] | None = None,
         num_values: int = 1,
         gradient_step: GradientStep = ppo_gradient,
+        critic_process: bool = False,
     ):
         self.cfg = config.validate()
         _check_vector_env(envs, config.num_envs)
@@ -160,8 +166,13 @@ class PPO:
         self.hooks = hooks
         self.num_values = num_values = self.hooks.num_values
         self.gradient_step = self.hooks.gradient_step
-        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values)
-        self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5)
+        # The critic process shares the flat vectors: they are made in shared memory before it forks.
+        self.parallel_update = critic_process and critic_proc.supported() and self.gradient_step is ppo_gradient
+        allocate = critic_proc.shared_zeros if self.parallel_update else None
+        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values, **({"allocate": allocate} if allocate else {}))
+        self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5, allocate=allocate)
+        self._critic = (critic_proc.CriticProcess(self.agent, self.optimizer, config.batch_size, config.max_grad_norm)
+                        if self.parallel_update else None)
         self.obs_rms = RunningMeanStd((self.obs_dim,))
         self.reward_scalers = [RewardScaler(config.num_envs, config.gamma) for _ in range(num_values)]
         low, high = envs.single_action_space.low, envs.single_action_space.high
@@ -300,6 +311,8 @@ class PPO:
         :param batch: from :meth:`collect`.
         :param clip: this iteration's clip range.
         """
+        if self._critic is not None:
+            return self._update_in_two(batch, clip)
         cfg, agent = self.cfg, self.agent
         advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
         returns = advantages + batch.values
@@ -326,7 +339,58 @@ class PPO:
                     log_ratios.append(loss.log_ratio)
             if cfg.target_kl is not None and _approx_kl(log_ratios[-cfg.num_minibatches :]) > cfg.target_kl:
                 break
-        return _update_metrics(loss, agent.entropy(), log_ratios, clip, batch.values, returns)
+        return _update_metrics(loss.policy, loss.value, agent.entropy(), log_ratios, clip, batch.values, returns)
+
+    def _update_in_two(self, batch: Rollout, clip: float) -> dict[str, float]:
+        """:meth:`update` with the critic's half of each minibatch step on the critic process: the
+        same operations on the same numbers (``ppo_loss`` split into its two halves, one gradient
+        clip over the whole vector, Adam in two parts)."""
+        cfg, agent, critic = self.cfg, self.agent, self._critic
+        advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
+        returns = advantages + batch.values
+        n, size = cfg.batch_size, cfg.minibatch_size
+        obs, act, logp, adv_all, ret, val = (x.reshape(n, -1) for x in (batch.obs, batch.actions, batch.logp,
+                                                                        advantages, returns, batch.values))
+        log_ratios: list[np.ndarray] = []
+        policy = None
+        critic.begin(clip, cfg.vf_coef, cfg.clip_vloss, size)
+        try:
+            for epoch in range(cfg.update_epochs):
+                order = self.rng.permutation(n)
+                critic.gather(obs, ret, val, order)
+                b_obs, b_act, b_logp, b_adv = critic.obs, act[order], logp[order], adv_all[order]
+                diagnose = cfg.target_kl is not None or epoch == cfg.update_epochs - 1
+                weights = [1.0] + [0.0] * (b_adv.shape[1] - 1)
+                for start in range(0, n, size):
+                    mb = slice(start, start + size)
+                    critic.start(start)
+                    adv = normalise_advantages(b_adv[mb]) if cfg.norm_adv else b_adv[mb]
+                    acts = agent.actor_np.forward(b_obs[mb])
+                    policy = surrogate_loss(acts[-1], agent.log_std_np, b_act[mb], b_logp[mb, 0], adv, clip)
+                    g_mean, g_log_std = policy_gradients(policy, weights, cfg.ent_coef)
+                    agent.backward_pass_actor(acts, g_mean, g_log_std)
+                    scale = critic.gradient_scale()
+                    if scale < 1.0:
+                        for part in critic.actor_parts:
+                            agent.grads[part] *= scale
+                    self.optimizer.step(agent.grads, critic.actor_parts)
+                    if diagnose:
+                        log_ratios.append(policy.log_ratio)
+                if cfg.target_kl is not None and _approx_kl(log_ratios[-cfg.num_minibatches :]) > cfg.target_kl:
+                    break
+        except BaseException:
+            # Interrupted between the two halves of a step: the critic process would wait for it
+            # forever. End it; any later update runs serially (the same numbers).
+            critic.abandon()
+            self._critic = None
+            raise
+        value_losses = critic.finish()
+        return _update_metrics(policy.policy, value_losses, agent.entropy(), log_ratios, clip, batch.values, returns)
+
+    def close(self) -> None:
+        """End the critic process, if there is one (the learner can still sample, not update)."""
+        if self._critic is not None:
+            self._critic.close()
 
     # ------------------------------------------------------------------ freezing
     def freeze(self) -> FrozenMLP:
@@ -442,14 +506,15 @@ def _approx_kl(log_ratios: Sequence[np.ndarray]) -> float:
     return float((np.expm1(log_ratio) - log_ratio).mean())
 
 
-def _update_metrics(loss, entropy: float, log_ratios: list, clip: float, values: np.ndarray, returns: np.ndarray) -> dict:
+def _update_metrics(policy_loss: np.ndarray, value_loss: np.ndarray, entropy: float, log_ratios: list, clip: float,
+                    values: np.ndarray, returns: np.ndarray) -> dict:
     n = values.shape[0] * values.shape[1]
     y_pred, y_true = values.reshape(n, -1)[:, 0], returns.reshape(n, -1)[:, 0]
     var_y = np.var(y_true)
     log_ratio = np.concatenate(log_ratios)
     return {
-        "policy_loss": float(loss.policy[0]),
-        "value_loss": float(loss.value.sum()),
+        "policy_loss": float(policy_loss[0]),
+        "value_loss": float(value_loss.sum()),
         "entropy": entropy,
         "approx_kl": _approx_kl(log_ratios),
         "clipfrac": float((np.abs(np.expm1(log_ratio)) > clip).mean()),

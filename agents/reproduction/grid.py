@@ -262,7 +262,9 @@ class Grid:
             threshold=threshold,
             ppo=dict(settings["ppo"]),
             **constraint,
-            **dict(self.common),
+            # Ray gives each population one CPU: a second core for its physics and its critic
+            # process would be shared with the next population, whose waits it would lengthen.
+            **{"cores": 1, **dict(self.common)},
             **extra,
         )
 

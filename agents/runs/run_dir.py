@@ -47,8 +47,9 @@ ATTEMPTS = "attempts"
 
 #: Settings that may change between a run and its resumption without changing the members'
 #: results: ``out`` (the directory may be moved), ``members`` (a population may grow; member
-#: ``i`` trains the same whatever the total) and ``compare_selections`` (only adds evaluations).
-RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "out", "members", "compare_selections")
+#: ``i`` trains the same whatever the total), ``compare_selections`` (only adds evaluations) and
+#: ``cores`` (the same numbers on any count).
+RESUMABLE_CHANGES = ("progress", "checkpoint_every", "vectorization", "cores", "out", "members", "compare_selections")
 #: Settings compared through the one that resolves them, where both sides record it: the extra
 #: PPO settings (``ppo``) are what ``ppo_resolved`` is built from, so the same PPO resumes however
 #: it is spelt (a ``--ppo`` that names a default's value, say, after that default changed).

@@ -8,6 +8,7 @@ task's default) or ``"auto"``, and ``enforce`` is not a setting: the method deci
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -119,6 +120,11 @@ class PopulationConfig:
     num_steps: int = _setting(256, "steps per environment per PPO iteration")
     vectorization: str = _setting("sync", "env copies in one process, or shared over two processes (same results)",
                                   choices=("sync", "split"))
+    cores: int = _setting(
+        0, "CPU cores one training uses, with the same results for any count: N >= 2 steps the copies' physics on "
+        "N threads and runs the critic's half of each update on a second process (busy-waiting: give each training "
+        "cores of its own, e.g. --cores 1 for two trainings on two cores); 0 = 2 where 2 are free to this process, "
+        "else 1", show="auto")
     seed: int = _setting(0, "run seed (member i uses seed*1000 + i)")
     threshold_seed: int | None = _setting(
         None, "seed of the evaluation episodes that measure --threshold auto (ipd-reproduce gives every "
@@ -179,6 +185,11 @@ class PopulationConfig:
     def iterations(self) -> int:
         """Whole PPO iterations per member."""
         return self.timesteps // self.batch_size
+
+    @property
+    def cores_used(self) -> int:
+        """``cores`` resolved (``0``: 2 where this process may run on two or more cores, else 1)."""
+        return self.cores or min(2, available_cores())
 
     def ppo_config(self) -> PPOConfig:
         """PPO's hyper-parameters: the run's sizes, then the extra ``ppo`` settings."""
@@ -244,6 +255,8 @@ class PopulationConfig:
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
+        if not isinstance(self.cores, int) or self.cores < 0:
+            raise ValueError(f"--cores must be a whole number >= 0 (0: auto), got {self.cores!r}")
         for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every",
                      "select_min_episodes", "select_every", "select_episodes", "attempts"):
             if getattr(self, name) < 1:
@@ -374,3 +387,10 @@ def _check_task(env_id: str) -> None:
 
 def _flag(name: str) -> str:
     return name.replace("_", "-")
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the platform has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1

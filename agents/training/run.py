@@ -251,7 +251,8 @@ class PopulationRun:
     def make_envs(self, peers: list[FrozenMLP]) -> SocialInfluenceVectorEnv:
         """The member's training envs: the task's copies, the peers and the run's constraint."""
         cfg = self.cfg
-        task = make_vector_task(cfg.env, cfg.num_envs, vectorization=cfg.vectorization, keep_task_info=False)
+        task = make_vector_task(cfg.env, cfg.num_envs, vectorization=cfg.vectorization, keep_task_info=False,
+                                physics_threads=cfg.cores_used)
         return SocialInfluenceVectorEnv(task, peers, constraint=cfg.constraint_spec(self.threshold))
 
     def make_learner(self, envs: SocialInfluenceVectorEnv, seed: int, plain: bool = False) -> PPO:
@@ -263,10 +264,11 @@ class PopulationRun:
             method: for a member with no peers, which has nothing to be novel against (TNB's
             novelty head would learn only noise and bend the task gradient towards it).
         """
+        two = self.cfg.cores_used >= 2  # the critic's half of each update on a second process
         if plain:
-            return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed)
+            return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed, critic_process=two)
         hooks = self.method.make_hooks(self.cfg.method_context(self.threshold))
-        return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed, hooks=hooks)
+        return PPO(envs, self.cfg.ppo_config(), self.cfg.timesteps, seed=seed, hooks=hooks, critic_process=two)
 
     def _trains_plain(self, name: str, peers: list[FrozenMLP]) -> bool:
         """Whether the member trains as plain PPO: when it has no peers, unless it resumes a
@@ -353,6 +355,7 @@ class PopulationRun:
         envs = self.make_envs(peers)
         filed = attempt_name(name, attempt)
         seed = attempt_seed(self.member_seed(index), attempt)
+        ppo: PPO | None = None
         try:
             ppo = self.make_learner(envs, seed, plain=self._trains_plain(filed, peers))
             state = load_checkpoint(self.dir.checkpoint(filed), ppo)
@@ -362,9 +365,12 @@ class PopulationRun:
             self.metrics.trim(index, ppo.iteration)
             self._train(ppo, index, filed, state, seed)
         finally:
+            if ppo is not None:
+                ppo.close()
             envs.close()
         policy, chosen = self._selection(state, seed, ppo.num_iterations).choose(self.cfg.select, ppo.freeze())
-        evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed))
+        evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed),
+                                     physics_threads=self.cfg.cores_used)
         return ppo, state, peers, evaluation, policy, chosen
 
     def _train(self, ppo: PPO, index: int, name: str, state: MemberState, seed: int) -> None:
@@ -436,7 +442,8 @@ class PopulationRun:
         episodes, env = cfg.select_episodes, cfg.env
 
         def evaluate(policy: FrozenMLP) -> float:
-            return float(evaluate_policy(policy, env, episodes, seed=selection_seed(seed), max_states=2).returns.mean())
+            return float(evaluate_policy(policy, env, episodes, seed=selection_seed(seed), max_states=2,
+                                         physics_threads=cfg.cores_used).returns.mean())
 
         last = cfg.iterations if last is None else last
         return BestEvaluated(state.selection, evaluate=evaluate, every=cfg.select_every,
@@ -519,7 +526,8 @@ class PopulationRun:
             others["best"] = official["best"]["policy"]
         for rule, policy in others.items():
             if rule not in returns:
-                played = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed), max_states=2)
+                played = evaluate_policy(policy, cfg.env, cfg.eval_episodes, seed=evaluation_seed(seed), max_states=2,
+                                         physics_threads=cfg.cores_used)
                 returns[rule] = float(played.returns.mean())
         return returns
 
@@ -547,7 +555,8 @@ class PopulationRun:
         except RunDirectoryError as exc:
             self.log(f"{exc}: evaluating {member.name} again")
         seed = evaluation_seed(member.metadata.get("seed", self.member_seed(member.index)))
-        evaluation = evaluate_policy(member.policy, self.cfg.env, self.cfg.eval_episodes, seed=seed)
+        evaluation = evaluate_policy(member.policy, self.cfg.env, self.cfg.eval_episodes, seed=seed,
+                                     physics_threads=self.cfg.cores_used)
         save_evaluation(path, evaluation)
         return evaluation.states
 
