@@ -347,12 +347,13 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
             n = int(m["episodes"])
             if tracker.record(ppo.global_step, [float(m["episode_return_mean"])] * n):
                 break
+        in_two = ppo.updates_in_two
     finally:
         if ppo is not None:
             ppo.close()
         envs.close()
     return {"torch_threads_used": torch.get_num_threads(), "torch": torch.__version__, "cores": cores,
-            "critic_process": bool(ppo is not None and ppo.parallel_update)}
+            "updates_on_two_processes": in_two}
 
 
 def _run_sb3(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:

@@ -55,6 +55,8 @@ def alive(pid: int) -> bool:
     {"ent_coef": 0.01, "clip_vloss": False, "vf_coef": 0.3, "max_grad_norm": 0.05},  # the clip scales every step
     {"target_kl": 0.001},  # epochs cut short
     {"num_values": 2, "reward_streams": lambda reward, uniqueness: [reward, 0.5 * reward]},  # two value heads
+    {"num_values": 2, "reward_streams": lambda reward, uniqueness: [reward, -reward], "max_grad_norm": 0.01,
+     "norm_adv": False, "anneal_clip": True},
 ])
 def test_the_same_training_bit_for_bit(settings):
     serial, two = learner(False, threads=1, **dict(settings)), learner(True, threads=2, **dict(settings))
@@ -75,6 +77,21 @@ def test_a_checkpoint_resumes_the_same_on_either():
     assert train(serial, 2) == train(two, 2)
     assert np.array_equal(serial.agent.flat.values, two.agent.flat.values)
     two.close()
+
+
+def test_after_close_the_updates_run_serially_with_the_same_numbers():
+    ppo, reference = learner(True, iterations=4), learner(False, iterations=4)
+    assert train(ppo, 1) == train(reference, 1)
+    ppo.close()
+    assert ppo._critic is None and ppo.updates_in_two == 1
+    assert train(ppo, 2) == train(reference, 2)
+    assert np.array_equal(ppo.agent.flat.values, reference.agent.flat.values)
+
+
+def test_the_vectors_must_be_shared():
+    ppo = learner(False)
+    with pytest.raises(ValueError, match="not in shared memory"):
+        critic_process.CriticProcess(ppo.agent, ppo.optimizer, ppo.cfg.batch_size, ppo.cfg.max_grad_norm)
 
 
 def test_tnb_steps_serially():
@@ -121,6 +138,30 @@ def test_an_interrupted_update_goes_on_serially(monkeypatch):
         ppo.train_iteration()
     assert ppo._critic is None and not alive(pid)
     train(ppo, 1)  # no hang: the next update is serial
+
+
+def test_an_interrupt_while_ending_an_update_hangs_nothing(monkeypatch):
+    ppo = learner(True)
+    pid = ppo._critic.pid
+
+    def interrupted(self):
+        self._seq += 1  # the counter moved, the critic process was never told: the worst moment
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(critic_process.CriticProcess, "finish", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        ppo.train_iteration()
+    assert ppo._critic is None and not alive(pid)
+    ppo.close()
+
+
+def test_closing_a_process_that_waits_mid_update_kills_it():
+    ppo = learner(True)
+    critic = ppo._critic
+    critic.begin(0.2, 0.5, True, 32)
+    critic.start(0)  # the critic process computes, then waits for a scale that never comes
+    critic.close()
+    assert not alive(critic.pid)
 
 
 def _metrics(run) -> list[dict[str, str]]:

@@ -31,7 +31,7 @@ class FlatAdam:
     def __init__(self, params: np.ndarray, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  allocate: Callable[[int], np.ndarray] | None = None):
         self.params = params
-        self.lr = lr
+        self.lr = float(lr)
         self.betas = betas
         self.eps = eps
         self.step_count = 0

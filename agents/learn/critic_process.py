@@ -35,6 +35,8 @@ import os
 import platform
 import signal
 import sys
+import threading
+import time
 import traceback
 import warnings
 import weakref
@@ -56,9 +58,10 @@ _INTS = 8
 _SCALE, _CLIP, _VF_COEF, _LR = range(4)
 _VALUE_LOSS = 4  # one float per value head from here
 _END = -1  # a _START that ends the update
-_LIVENESS_SPINS = 1 << 16  # spins between checks that the other process still lives (a few ms)
+_LIVENESS_S = 0.05  # seconds between checks, while waiting, that the other process still lives
 _YIELD_AFTER = 2000  # spins (~150 us) after which a waiter yields its core at each spin: on cores shared
 #                      with other work the process waited for may need this one
+_REAP_S = 2.0  # seconds a closed critic process gets to exit before it is killed
 
 
 class CriticProcessError(RuntimeError):
@@ -94,6 +97,12 @@ class CriticProcess:
     """
 
     def __init__(self, agent: "ActorCritic", optimizer: "FlatAdam", batch_size: int, max_grad_norm: float):
+        for name, vector in (("parameters", agent.flat.values), ("gradients", agent.flat.grads),
+                             ("Adam's first moments", optimizer.exp_avg), ("Adam's second moments", optimizer.exp_avg_sq),
+                             ("Adam's buffer", optimizer._buffer)):
+            if not _in_shared_memory(vector):
+                raise ValueError(f"the {name} are not in shared memory: build the agent and the optimiser with "
+                                 "allocate=shared_zeros before the critic process")
         self.agent, self.optimizer = agent, optimizer
         self.critic_part = agent.critic_slice()
         size = agent.flat.size
@@ -110,16 +119,22 @@ class CriticProcess:
         self._seq = 0
         wake_read, wake_write = os.pipe()
         parent = os.getpid()
+        # Only a process forked from the main thread may ask to die with its parent: Linux sends
+        # PR_SET_PDEATHSIG when the forking *thread* ends. prctl is looked up before the fork.
+        prctl = _prctl() if threading.current_thread() is threading.main_thread() else None
         with warnings.catch_warnings():
             # Python 3.12+ warns on forking a process with threads (the physics pool's): the child
             # runs numpy on its own memory only and takes none of their locks.
             warnings.simplefilter("ignore", DeprecationWarning)
             pid = os.fork()
         if pid == 0:  # the critic process
-            os.close(wake_write)
+            # Keep only the standard streams and the wake-up pipe: an inherited descriptor would
+            # hold the parent's locks (a store's flock), pipes and other critic processes' ends open.
+            os.closerange(3, wake_read)
+            os.closerange(wake_read + 1, _max_fd())
             code = 0
             try:
-                self._serve(wake_read, parent)
+                self._serve(wake_read, parent, prctl)
             except BaseException:  # noqa: BLE001 - report and die; the main process raises
                 traceback.print_exc()
                 code = 1
@@ -171,7 +186,7 @@ class CriticProcess:
         return self._floats[_VALUE_LOSS:].astype(self.agent.flat.values.dtype)
 
     def close(self) -> None:
-        """End the critic process (it is idle between updates)."""
+        """End the critic process (killed if it does not stop at once)."""
         self._finalizer()
 
     def abandon(self) -> None:
@@ -190,19 +205,23 @@ class CriticProcess:
         return self._finalizer.alive
 
     def _write(self, command: bytes) -> None:
+        if not self.alive:
+            raise CriticProcessError(f"the critic process (pid {self.pid}) was closed")
         try:
             os.write(self._wake, command)
         except OSError as exc:
             raise CriticProcessError(f"the critic process (pid {self.pid}) is gone ({exc})") from None
 
     def _wait(self, slot: int, value: int) -> None:
-        ints, spins = self._ints, 0
+        ints, spins, check = self._ints, 0, 0.0
         while ints[slot] < value:
             spins += 1
             if spins > _YIELD_AFTER:
                 os.sched_yield()
-                if spins % _LIVENESS_SPINS == 0:
+                now = time.monotonic()
+                if now >= check:
                     self._check_alive()
+                    check = now + _LIVENESS_S
 
     def _check_alive(self) -> None:
         try:
@@ -215,12 +234,15 @@ class CriticProcess:
                                      "middle of an update; its error, if any, is printed above")
 
     # ------------------------------------------------------------------ the critic process's side
-    def _serve(self, wake: int, parent: int) -> None:
+    def _serve(self, wake: int, parent: int, prctl) -> None:
         # Ctrl-C and a group's SIGTERM are for the main process, which keeps a checkpoint and then
         # ends this one (a close, a closed pipe or, if it dies, PR_SET_PDEATHSIG).
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        _die_with(parent)
+        if prctl is not None:
+            prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG: killed with the main process
+        if os.getppid() != parent:  # it died before the request took effect
+            os._exit(1)
         while os.read(wake, 1) == b"u":  # EOF (the main process closed or died) or b"x": stop
             self._update(parent)
 
@@ -252,35 +274,58 @@ class CriticProcess:
             optimizer.step(agent.grads, [self.critic_part])
 
     def _wait_parent(self, slot: int, value: int, parent: int) -> None:
-        ints, spins = self._ints, 0
+        ints, spins, check = self._ints, 0, 0.0
         while ints[slot] < value:
             spins += 1
             if spins > _YIELD_AFTER:
                 os.sched_yield()
-                if spins % _LIVENESS_SPINS == 0 and os.getppid() != parent:
-                    os._exit(1)
+                now = time.monotonic()
+                if now >= check:
+                    if os.getppid() != parent:
+                        os._exit(1)
+                    check = now + _LIVENESS_S
 
 
 def _shut_down(pid: int, wake: int) -> None:
-    """Tell the critic process to stop and reap it."""
+    """Tell the critic process to stop and reap it; kill it if it does not stop (it may be waiting
+    for a step that an interrupt cut short)."""
     try:
         os.write(wake, b"x")
     except OSError:
         pass
     os.close(wake)
+    deadline = time.monotonic() + _REAP_S
     try:
-        os.waitpid(pid, 0)
-    except ChildProcessError:
+        while os.waitpid(pid, os.WNOHANG)[0] == 0:
+            if time.monotonic() > deadline:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return
+            time.sleep(0.001)
+    except (ChildProcessError, ProcessLookupError):
         pass
 
 
-def _die_with(parent: int) -> None:
-    """Ask Linux to kill this process when its parent dies (``PR_SET_PDEATHSIG``), so that a killed
-    trainer leaves no critic process spinning."""
+def _prctl():
+    """libc's ``prctl`` where there is one, else ``None``."""
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:  # the parent died before the request took effect
-        os._exit(1)
+        return None
+
+
+def _max_fd() -> int:
+    try:
+        return int(os.sysconf("SC_OPEN_MAX"))
+    except (OSError, ValueError):
+        return 1 << 16
+
+
+def _in_shared_memory(vector: np.ndarray) -> bool:
+    """Whether ``vector``'s memory is an ``mmap`` (as :func:`shared_zeros` makes it)."""
+    base = vector
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    if isinstance(base, memoryview):
+        base = base.obj
+    return isinstance(base, mmap.mmap)

@@ -131,7 +131,8 @@ class PPO:
     :param critic_process: run the critic's half of each minibatch step on a second process
         (:mod:`agents.learn.critic_process`; the same numbers, bit for bit; worth it on a free
         second core). Taken where the platform allows it and the gradient step is the plain one
-        (:attr:`parallel_update` says whether it was); call :meth:`close` to end the process.
+        (:attr:`parallel_update` says whether it was; :attr:`updates_in_two` counts the updates
+        it ran); call :meth:`close` to end the process.
     """
 
     def __init__(
@@ -173,6 +174,7 @@ class PPO:
         self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5, allocate=allocate)
         self._critic = (critic_proc.CriticProcess(self.agent, self.optimizer, config.batch_size, config.max_grad_norm)
                         if self.parallel_update else None)
+        self.updates_in_two = 0  #: updates whose critic half ran on the critic process
         self.obs_rms = RunningMeanStd((self.obs_dim,))
         self.reward_scalers = [RewardScaler(config.num_envs, config.gamma) for _ in range(num_values)]
         low, high = envs.single_action_space.low, envs.single_action_space.high
@@ -234,8 +236,8 @@ class PPO:
         cfg = self.cfg
         frac = 1.0 - self.iteration / self.num_iterations
         lr = cfg.learning_rate * (frac if cfg.anneal_lr else 1.0)
-        self.optimizer.lr = lr
-        return lr, cfg.clip_coef * (frac if cfg.anneal_clip else 1.0)
+        self.optimizer.lr = lr = float(lr)
+        return lr, float(cfg.clip_coef * (frac if cfg.anneal_clip else 1.0))
 
     def collect(self) -> Rollout:
         """Step every env ``num_steps`` times with the current policy; return the batch."""
@@ -346,6 +348,7 @@ class PPO:
         same operations on the same numbers (``ppo_loss`` split into its two halves, one gradient
         clip over the whole vector, Adam in two parts)."""
         cfg, agent, critic = self.cfg, self.agent, self._critic
+        clip = float(clip)  # a numpy scalar would compute in float64 here and in float32 there
         advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
         returns = advantages + batch.values
         n, size = cfg.batch_size, cfg.minibatch_size
@@ -353,8 +356,8 @@ class PPO:
                                                                         advantages, returns, batch.values))
         log_ratios: list[np.ndarray] = []
         policy = None
-        critic.begin(clip, cfg.vf_coef, cfg.clip_vloss, size)
         try:
+            critic.begin(clip, cfg.vf_coef, cfg.clip_vloss, size)
             for epoch in range(cfg.update_epochs):
                 order = self.rng.permutation(n)
                 critic.gather(obs, ret, val, order)
@@ -378,19 +381,22 @@ class PPO:
                         log_ratios.append(policy.log_ratio)
                 if cfg.target_kl is not None and _approx_kl(log_ratios[-cfg.num_minibatches :]) > cfg.target_kl:
                     break
+            value_losses = critic.finish()
         except BaseException:
-            # Interrupted between the two halves of a step: the critic process would wait for it
-            # forever. End it; any later update runs serially (the same numbers).
+            # Interrupted (or the critic process failed) part-way: it could wait for a step that
+            # never comes. End it; later updates run serially, with the same numbers.
             critic.abandon()
             self._critic = None
             raise
-        value_losses = critic.finish()
+        self.updates_in_two += 1
         return _update_metrics(policy.policy, value_losses, agent.entropy(), log_ratios, clip, batch.values, returns)
 
     def close(self) -> None:
-        """End the critic process, if there is one (the learner can still sample, not update)."""
+        """End the critic process, if there is one; later updates (if any) run serially, with the
+        same numbers."""
         if self._critic is not None:
             self._critic.close()
+            self._critic = None
 
     # ------------------------------------------------------------------ freezing
     def freeze(self) -> FrozenMLP:

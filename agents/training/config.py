@@ -123,8 +123,8 @@ class PopulationConfig:
     cores: int = _setting(
         0, "CPU cores one training uses, with the same results for any count: N >= 2 steps the copies' physics on "
         "N threads and runs the critic's half of each update on a second process (busy-waiting: give each training "
-        "cores of its own, e.g. --cores 1 for two trainings on two cores); 0 = 2 where 2 are free to this process, "
-        "else 1", show="auto")
+        "cores of its own, e.g. --cores 1 for two trainings on two cores); 0 = 2 where this process may run on 2 "
+        "or more cores, else 1 (with --vectorization split only the critic process)", show="auto")
     seed: int = _setting(0, "run seed (member i uses seed*1000 + i)")
     threshold_seed: int | None = _setting(
         None, "seed of the evaluation episodes that measure --threshold auto (ipd-reproduce gives every "
@@ -255,7 +255,7 @@ class PopulationConfig:
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"--{_flag(f.name)} must be one of {', '.join(choices)}, got {getattr(self, f.name)!r}")
-        if not isinstance(self.cores, int) or self.cores < 0:
+        if isinstance(self.cores, bool) or not isinstance(self.cores, int) or self.cores < 0:
             raise ValueError(f"--cores must be a whole number >= 0 (0: auto), got {self.cores!r}")
         for name in ("members", "timesteps", "num_envs", "num_steps", "eval_episodes", "checkpoint_every",
                      "select_min_episodes", "select_every", "select_episodes", "attempts"):

@@ -209,7 +209,11 @@ class FastSyncVectorEnv(gym.vector.SyncVectorEnv):
         plan, qpos, qvel = self._plan, self._qpos, self._qvel
         first, *others = self._shares
         pending = [self._pool.submit(self._advance, actions, lo, hi) for lo, hi in others] if others else []
-        self._advance(actions, *first)
+        try:
+            self._advance(actions, *first)
+        finally:  # no thread may still step a copy once this returns, error or not
+            for job in pending:
+                job.exception()
         for job in pending:
             job.result()  # re-raises a share's error here
         truncated = np.zeros(self.num_envs, dtype=bool)
