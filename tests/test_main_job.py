@@ -19,7 +19,7 @@ def test_the_main_job_trains_reports_and_films(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "OUT": str(out), "RETRY_BELOW": "none"}  # a one-iteration member misses any bar
     done = subprocess.run(
-        ["bash", "scripts/main.sh", "--members", "2", "--timesteps", "2048", "--no-progress"],
+        ["bash", "scripts/main.sh", "--members", "2", "--timesteps", "2048", "--no-progress", "--cores", "1"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
