@@ -40,7 +40,7 @@ import time
 import traceback
 import warnings
 import weakref
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -213,15 +213,7 @@ class CriticProcess:
             raise CriticProcessError(f"the critic process (pid {self.pid}) is gone ({exc})") from None
 
     def _wait(self, slot: int, value: int) -> None:
-        ints, spins, check = self._ints, 0, 0.0
-        while ints[slot] < value:
-            spins += 1
-            if spins > _YIELD_AFTER:
-                os.sched_yield()
-                now = time.monotonic()
-                if now >= check:
-                    self._check_alive()
-                    check = now + _LIVENESS_S
+        _spin_until(self._ints, slot, value, self._check_alive)
 
     def _check_alive(self) -> None:
         try:
@@ -274,16 +266,25 @@ class CriticProcess:
             optimizer.step(agent.grads, [self.critic_part])
 
     def _wait_parent(self, slot: int, value: int, parent: int) -> None:
-        ints, spins, check = self._ints, 0, 0.0
-        while ints[slot] < value:
-            spins += 1
-            if spins > _YIELD_AFTER:
-                os.sched_yield()
-                now = time.monotonic()
-                if now >= check:
-                    if os.getppid() != parent:
-                        os._exit(1)
-                    check = now + _LIVENESS_S
+        def check_parent() -> None:
+            if os.getppid() != parent:
+                os._exit(1)
+
+        _spin_until(self._ints, slot, value, check_parent)
+
+
+def _spin_until(ints: np.ndarray, slot: int, value: int, check: Callable[[], None]) -> None:
+    """Spin until ``ints[slot] >= value``; after ~150 us yield the core at each spin and call
+    ``check`` (which raises or exits if the other process is gone) every ``_LIVENESS_S`` seconds."""
+    spins, next_check = 0, 0.0
+    while ints[slot] < value:
+        spins += 1
+        if spins > _YIELD_AFTER:
+            os.sched_yield()
+            now = time.monotonic()
+            if now >= next_check:
+                check()
+                next_check = now + _LIVENESS_S
 
 
 def _shut_down(pid: int, wake: int) -> None:
