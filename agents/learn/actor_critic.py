@@ -57,15 +57,17 @@ class ActorCritic(nn.Module):
     live on one flat vector (:class:`~agents.learn.mlp.FlatParameters`); training computes on them
     in numpy (:meth:`forward_pass`, :meth:`backward_pass`, :mod:`agents.learn.mlp`).
 
-    :param allocate: where the flat parameter and gradient vectors live (:class:`FlatParameters`).
+    :param allocate: where the flat parameter and gradient vectors live (:class:`FlatParameters`;
+        ``None``: this process's memory).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1, allocate: Allocate = _zeros):
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_values: int = 1,
+                 allocate: Allocate | None = None):
         super().__init__()
         self.actor = _mlp(obs_dim, cfg.actor_hidden, act_dim, 0.01, squash=True)
         self.critic = _mlp(obs_dim, cfg.critic_hidden, num_values, 1.0, squash=False)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.log_std_init)))
-        self.flat = FlatParameters(self, allocate)
+        self.flat = FlatParameters(self, allocate or _zeros)
         values, grads = self.flat.views(self.flat.values), self.flat.views(self.flat.grads)
         index = {id(p): i for i, p in enumerate(self.parameters())}
 

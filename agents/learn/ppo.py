@@ -170,7 +170,7 @@ class PPO:
         # The critic process shares the flat vectors: they are made in shared memory before it forks.
         self.parallel_update = critic_process and critic_proc.supported() and self.gradient_step is ppo_gradient
         allocate = critic_proc.shared_zeros if self.parallel_update else None
-        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values, **({"allocate": allocate} if allocate else {}))
+        self.agent = ActorCritic(self.obs_dim, self.act_dim, config, num_values, allocate=allocate)
         self.optimizer = FlatAdam(self.agent.flat.values, lr=config.learning_rate, eps=1e-5, allocate=allocate)
         self._critic = (critic_proc.CriticProcess(self.agent, self.optimizer, config.batch_size, config.max_grad_norm)
                         if self.parallel_update else None)
@@ -316,8 +316,7 @@ class PPO:
         if self._critic is not None:
             return self._update_in_two(batch, clip)
         cfg, agent = self.cfg, self.agent
-        advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
-        returns = advantages + batch.values
+        advantages, returns = self._advantages(batch)
         n, size = cfg.batch_size, cfg.minibatch_size
         flat = [x.reshape(n, -1) for x in (batch.obs, batch.actions, batch.logp, advantages, returns, batch.values)]
         settings = LossSettings(clip, cfg.ent_coef, cfg.vf_coef, cfg.clip_vloss)
@@ -349,8 +348,7 @@ class PPO:
         clip over the whole vector, Adam in two parts)."""
         cfg, agent, critic = self.cfg, self.agent, self._critic
         clip = float(clip)  # a numpy scalar would compute in float64 here and in float32 there
-        advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
-        returns = advantages + batch.values
+        advantages, returns = self._advantages(batch)
         n, size = cfg.batch_size, cfg.minibatch_size
         obs, act, logp, adv_all, ret, val = (x.reshape(n, -1) for x in (batch.obs, batch.actions, batch.logp,
                                                                         advantages, returns, batch.values))
@@ -390,6 +388,12 @@ class PPO:
             raise
         self.updates_in_two += 1
         return _update_metrics(policy.policy, value_losses, agent.entropy(), log_ratios, clip, batch.values, returns)
+
+    def _advantages(self, batch: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        """The batch's GAE advantages and returns (advantages + values), ``(T, K, V)`` each."""
+        cfg = self.cfg
+        advantages = _gae(batch.rewards, batch.values, batch.dones, batch.last_value, cfg.gamma, cfg.gae_lambda)
+        return advantages, advantages + batch.values
 
     def close(self) -> None:
         """End the critic process, if there is one; later updates (if any) run serially, with the
