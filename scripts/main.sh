@@ -10,9 +10,9 @@
 # early training episodes and lets it learn past them (at 0.8 it ended most episodes and
 # held the members back). A member whose deterministic return is under 2000 (a PPO seed that
 # stands or falls early, RESULTS 6b) is trained again from a fresh seed, at most 3 times in all.
-# The members' networks are 128-128 (actor and critic) and each keeps the iteration whose mean
-# action did best in deterministic episodes (--select eval): the setting that put every one of
-# ten Hopper seeds at 2500 or more at 1M (RESULTS 6n), where the 64-64 defaults lose seeds.
+# The members train with PPO's defaults: 128-128 networks (actor and critic), each member kept at
+# the iteration whose mean action did best in deterministic episodes (--select eval), the setting
+# that put every one of ten Hopper seeds at 2500 or more at 1M (RESULTS 6n, 6v).
 # Set-up installs only the extras the job needs (training, the report, the videos).
 # THRESHOLD=..., RETRY_BELOW=... (none: no retries; a run directory made before retries
 # resumes only with RETRY_BELOW=none) and OUT=... change them.
@@ -28,7 +28,6 @@ case "$RETRY_BELOW" in none | "") retry=() ;; esac
 IPD_ZOO_EXTRAS=${IPD_ZOO_EXTRAS:-train,report,render} bash scripts/setup.sh
 .venv/bin/python scripts/train_population.py \
     --env Hopper-v5 --method ipd --members 3 --timesteps 500000 --threshold "$THRESHOLD" \
-    --hidden 128,128 --ppo '{"critic_hidden": [128, 128]}' --select eval \
     "${retry[@]}" --out "$OUT" "$@"
 
 echo

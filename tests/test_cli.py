@@ -128,7 +128,7 @@ def test_help_documents_every_flag_once(capsys):
     for flag in ("--vote-rule", "--metric", "--bound", "--start-step", "--rule", "--constraint", "--novelty-offset"):
         assert flag in text
     assert "Hopper 0.6, Walker2d 1.1, HalfCheetah 1.3, and 0.5 for other tasks" in text
-    assert "(default: 64,64)" in text and "rounded down to whole PPO iterations" in text
+    assert "(default: 128,128)" in text and "rounded down to whole PPO iterations" in text
 
 
 def test_flags_reach_the_config():

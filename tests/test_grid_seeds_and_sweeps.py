@@ -49,10 +49,40 @@ def test_a_grid_begun_before_per_population_seeds_resumes_with_its_seeds(tmp_pat
     (tmp_path / "grid.json").write_text(json.dumps(old))
     run = GridRun(grid, tmp_path)
     assert {cfg.seed for cfg in run.configs.values()} == {3}
-    assert run.seed_note and "keeps run seed 3" in run.seed_note
+    assert len(run.notes) == 1 and "keeps run seed 3" in run.notes[0]
     assert run.grid.to_dict() == old  # so check_grid_file finds the same grid
     fresh = GridRun(grid, tmp_path / "new")
-    assert fresh.seed_note is None and fresh.configs[next(p for p in fresh.configs if p.method == "ipd")].seed != 3
+    assert fresh.notes == [] and fresh.configs[next(p for p in fresh.configs if p.method == "ipd")].seed != 3
+
+
+@pytest.mark.parametrize("preset", ["default", "paper"])
+def test_a_grid_begun_under_the_old_defaults_resumes_with_them(tmp_path, preset):
+    """A grid.json without ``defaults`` was written when PPO's networks were 64-64 and the rule
+    ``best``: its populations keep those, the file compares equal, and a new folder gets today's."""
+    from agents.reproduction.grid import DEFAULTS
+
+    grid = resolve_grid(["Hopper-v5"], ["ppo", "ipd"], 2, timesteps=2048, seed=3, preset=preset, **SMALL)
+    assert grid.to_dict()["defaults"] == DEFAULTS == 2
+    old = grid.to_dict()
+    old.pop("defaults")
+    if preset == "default":
+        old["per_task"]["Hopper-v5"]["hidden"] = [64, 64]  # what generation 1 resolved
+    (tmp_path / "grid.json").write_text(json.dumps(old))
+    run = GridRun(grid, tmp_path)
+    assert run.grid.to_dict() == old  # so check_grid_file finds the same grid
+    assert any("before 2026-12-23" in note for note in run.notes)
+    for cfg in run.configs.values():
+        assert cfg.select == "best"
+        assert cfg.ppo_config().critic_hidden == (64, 64)
+        assert cfg.hidden == ((64, 64) if preset == "default" else (32, 10))
+    fresh = GridRun(grid, tmp_path / "new")
+    assert fresh.notes == []
+    for cfg in fresh.configs.values():
+        assert cfg.select == "eval"
+        # today's networks, but the paper preset keeps the official implementation's 64-64 critic
+        assert cfg.ppo_config().critic_hidden == ((128, 128) if preset == "default" else (64, 64))
+        assert cfg.hidden == ((128, 128) if preset == "default" else (32, 10))
+    assert "(critic 64,64)" in "\n".join(fresh.grid.describe(cores=2)) or preset == "default"
 
 
 def test_a_sweep_has_one_population_per_cell_and_ppo_once_per_task(tmp_path):
@@ -171,13 +201,13 @@ def test_a_grid_passes_the_checkpoint_rule_and_the_peer_bar_to_every_population(
 
     plain = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default")
     assert not {"select", "peers_min_return"} & set(plain.to_dict()["common"])  # older grids read the same
-    grid = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", select="eval",
+    grid = resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", select="best",
                         peers_min_return=2000)
     for method in ("ppo", "ipd"):
         config = grid.population_config("Hopper-v5", method, Path("/tmp/g"))
-        assert (config.select, config.peers_min_return) == ("eval", 2000.0)
+        assert (config.select, config.peers_min_return) == ("best", 2000.0)
     default = plain.population_config("Hopper-v5", "ipd", Path("/tmp/g"))
-    assert (default.select, default.peers_min_return) == ("best", None)
+    assert (default.select, default.peers_min_return) == ("eval", None)
     with pytest.raises(GridError, match="--select must be one of"):
         resolve_grid(["Hopper-v5"], ["ipd"], 2, timesteps=4096, preset="default", select="mean")
     with pytest.raises(GridError, match="--peers-min-return must be a finite number"):

@@ -98,15 +98,17 @@ def test_an_old_run_config_whose_ppo_set_the_batch_shape_is_refused_naming_the_f
     from agents.runs.run_dir import RunDirectory
     from agents.training import PopulationConfig
 
-    old = PopulationConfig(out=str(tmp_path / "run")).to_dict()
+    old = PopulationConfig(out=str(tmp_path / "run"), hidden=(64, 64)).to_dict()  # that day's networks
     del old["ppo_resolved"]
     old["ppo"] = {"num_envs": 4, "num_steps": 128}
     run = RunDirectory(tmp_path / "run")
     run.create(old)
     saved = PopulationConfig.from_saved(json.loads(run.settings.read_text()))
     assert (saved["num_envs"], saved["num_steps"], saved["ppo"]) == (4, 128, {})
-    with pytest.raises(ValueError, match=r"\(num_envs: 4 -> 8, num_steps: 128 -> 256\); "
-                                         r"resume it with --num-envs 4 --num-steps 128, or"):
+    assert saved["ppo_resolved"]["critic_hidden"] == [64, 64]  # LEGACY_PPO_DEFAULTS
+    with pytest.raises(ValueError, match=r"\(hidden: \[64, 64\] -> \[128, 128\], num_envs: 4 -> 8, num_steps: 128 -> 256, "
+                                         r"ppo_resolved.critic_hidden: \[64, 64\] -> \[128, 128\]\); resume it with "
+                                         r"--hidden 64,64 --num-envs 4 --num-steps 128 --ppo '\{\"critic_hidden\": \[64, 64\]\}'"):
         run.check_settings(PopulationConfig(out=str(run.path)).to_dict(), PopulationConfig.from_saved)
-    run.check_settings(PopulationConfig(out=str(run.path), num_envs=4, num_steps=128).to_dict(),
-                       PopulationConfig.from_saved)
+    run.check_settings(PopulationConfig(out=str(run.path), num_envs=4, num_steps=128, hidden=(64, 64),
+                                        ppo={"critic_hidden": [64, 64]}).to_dict(), PopulationConfig.from_saved)

@@ -178,7 +178,7 @@ def test_table_numbers_equal_the_run_files(grid, report):
         done = n > 0
         early += (n[done] * e[done]).sum() / n[done].sum() / 2  # mean over the two members
     assert float(ipd["early_ratio"]) == pytest.approx(early, rel=1e-9, abs=1e-12)
-    assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"].startswith("best (window ≥ 2,048 steps")
+    assert int(ipd["steps_per_member"]) == 2048 and float(ipd["threshold"]) == 0.6 and ipd["select"] == "eval (3 episodes every 5 iterations from 50% of training)"
 
 
 def _members_csv(report: Path) -> list[dict[str, str]]:
@@ -342,8 +342,7 @@ def test_task_without_baseline_gets_dashes_notes_and_its_heatmap(grid, tmp_path)
 @pytest.mark.slow  # shares the module's grid
 @pytest.mark.parametrize("rule, shown", [
     ({"select": "last"}, "last"),
-    ({"select": "eval", "select_every": 5, "select_from": 0.5, "select_episodes": 3},
-     "eval (3 episodes every 5 iterations from 50% of training)"),
+    ({"select": "best", "select_min_steps": 2048, "select_min_episodes": 10}, "best (window ≥ 2,048 steps, ≥ 10 episodes)"),
 ])
 def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tmp_path, rule, shown):
     mixed = tmp_path / "mixed"
@@ -359,7 +358,7 @@ def test_methods_with_different_checkpoint_rules_get_a_selection_column(grid, tm
     column = [cell.strip() for cell in header.strip("|").split("|")].index("Selection")
     cells = {line.split("|")[2].strip(): line.strip("|").split("|")[column].strip()
              for line in text.splitlines() if line.startswith(f"| {TASK} |")}
-    assert cells["IPD"] == shown and cells["PPO"].startswith("best (window")
+    assert cells["IPD"] == shown and cells["PPO"] == "eval (3 episodes every 5 iterations from 50% of training)"
 
 
 def _gl_missing() -> str | None:

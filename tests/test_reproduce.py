@@ -57,9 +57,10 @@ def test_default_preset_keeps_project_defaults_and_user_ppo_wins():
                         ppo={"ent_coef": 0.02})
     assert not grid.baseline_added and grid.budgets == {"Hopper-v5": 5000}
     cfg = grid.population_config("Hopper-v5", "ipd", "out")
-    assert cfg.hidden == (64, 64) and cfg.threshold is None
+    assert cfg.hidden == (128, 128) and cfg.threshold is None and cfg.select == "eval"
     ppo = cfg.ppo_config()
     assert ppo.gamma == 0.99 and ppo.num_minibatches == 32 and ppo.ent_coef == 0.02 and ppo.norm_obs
+    assert ppo.critic_hidden == (128, 128)
     paper = resolve_grid(["Hopper-v5"], ["ppo"], 2, num_envs=4, num_steps=256, ppo={"gamma": 0.9})
     assert paper.per_task["Hopper-v5"]["ppo"]["num_minibatches"] == 4  # batch 1024 / 256
     assert paper.per_task["Hopper-v5"]["ppo"]["gamma"] == 0.9

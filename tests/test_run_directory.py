@@ -301,11 +301,34 @@ def test_other_settings_are_refused_naming_the_flags_that_resume_the_run(tmp_pat
     new = PopulationConfig(out=str(run.path), select="eval", seed=4)
     with pytest.raises(ValueError, match=r"\(select: 'best' -> 'eval'\); resume it with --select best, or use"):
         run.check_settings(new.to_dict(), PopulationConfig.from_saved)
-    # A setting with no one-word flag value (a list) gets no hint that could not be typed.
+    # Layer sizes are typed as 64,64; a setting with no flag value that could be typed gets no hint.
     wide = PopulationConfig(out=str(run.path), select="best", seed=4, hidden=(32, 32))
-    with pytest.raises(ValueError, match=r"hidden: \[64, 64\] -> \[32, 32\]\); use another --out$"):
+    with pytest.raises(ValueError, match=r"hidden: \[128, 128\] -> \[32, 32\]\); resume it with --hidden 128,128, "):
         run.check_settings(wide.to_dict(), PopulationConfig.from_saved)
+    peers = PopulationConfig(out=str(run.path), select="best", seed=4, peers_from="/elsewhere")
+    with pytest.raises(ValueError, match=r"peers_from: None -> '/elsewhere'\); use another --out$"):
+        run.check_settings(peers.to_dict(), PopulationConfig.from_saved)
     run.check_settings(old.to_dict(), PopulationConfig.from_saved)  # the same settings resume
+
+
+def test_a_run_begun_under_the_old_defaults_is_refused_naming_every_flag_that_resumes_it(tmp_path):
+    """PPO's defaults changed on 2026-12-23 (64-64 networks and --select best before): a run begun
+    before resumes with the flags the refusal names, and only with them."""
+    from agents.runs.run_dir import RunDirectory
+    from agents.training.config import PopulationConfig
+
+    run = RunDirectory(tmp_path / "run")
+    old = PopulationConfig(out=str(run.path), seed=4, hidden=(64, 64), select="best",
+                           ppo={"critic_hidden": (64, 64), "ent_coef": 0.01})
+    run.create(old.to_dict())
+    today = PopulationConfig(out=str(run.path), seed=4, ppo={"ent_coef": 0.01})
+    with pytest.raises(ValueError) as refused:
+        run.check_settings(today.to_dict(), PopulationConfig.from_saved)
+    hint = str(refused.value).split("resume it with ", 1)[1]
+    assert hint.startswith("--hidden 64,64 --select best --ppo '{\"critic_hidden\": [64, 64], \"ent_coef\": 0.01}'")
+    given = PopulationConfig(out=str(run.path), seed=4, hidden=(64, 64), select="best",
+                             ppo={"ent_coef": 0.01, "critic_hidden": [64, 64]})
+    run.check_settings(given.to_dict(), PopulationConfig.from_saved)
 
 
 def test_a_run_whose_ppo_defaults_changed_since_it_began_is_refused_naming_the_ppo_json_that_resumes_it(
@@ -332,9 +355,10 @@ def test_a_run_whose_ppo_defaults_changed_since_it_began_is_refused_naming_the_p
     # A file from before the record resumes under today's defaults while none has changed ...
     del saved["ppo_resolved"]
     run.settings.write_text(json.dumps(saved))
+    monkeypatch.setattr(config_module, "LEGACY_PPO_DEFAULTS", {})
     run.check_settings(old.to_dict(), PopulationConfig.from_saved)
     # ... and is read with the old value of one that has.
     monkeypatch.setattr(config_module, "LEGACY_PPO_DEFAULTS", {"critic_hidden": (32, 32)})
-    with pytest.raises(ValueError, match=r"ppo_resolved.critic_hidden: \[32, 32\] -> \[64, 64\]\); resume it with "
+    with pytest.raises(ValueError, match=r"ppo_resolved.critic_hidden: \[32, 32\] -> \[128, 128\]\); resume it with "
                                          r"--ppo '\{\"ent_coef\": 0.01, \"critic_hidden\": \[32, 32\]\}'"):
         run.check_settings(old.to_dict(), PopulationConfig.from_saved)

@@ -192,6 +192,7 @@ def test_eval_selection_config_is_checked():
         small_population_config("unused", select="mean").validate()
     saved = PopulationConfig.from_saved({"env": "Hopper-v5"})  # a run_config.json from before --select eval
     assert (saved["select_every"], saved["select_from"], saved["select_episodes"]) == (5, 0.5, 3)
+    assert (saved["select"], saved["hidden"]) == ("best", (64, 64))  # that day's defaults (LEGACY_RUN_DEFAULTS)
 
 
 @pytest.mark.slow
@@ -200,7 +201,7 @@ def test_eval_selection_trains_the_same_rows_and_records_its_pick(tmp_path):
     (but the clock), and each member records the evaluation return it was picked on."""
     common = dict(method="ppo", members=1, timesteps=6 * 1024, num_steps=256, select_min_steps=0,
                   select_min_episodes=1)
-    best = train_population(small_population_config(tmp_path / "best", **common), log=lambda _: None)
+    best = train_population(small_population_config(tmp_path / "best", select="best", **common), log=lambda _: None)
     picked = train_population(small_population_config(tmp_path / "eval", select="eval", select_every=2,
                                                       select_from=0.0, select_episodes=2, **common),
                               log=lambda _: None)
@@ -222,7 +223,7 @@ def test_compare_selections_records_what_each_rule_would_have_kept_on_the_same_e
     `eval` run's figure for `best` is the `best` run's own return, to the bit, and both agree on `last`."""
     common = dict(method="ppo", members=1, timesteps=6 * 1024, num_steps=256, select_min_steps=0,
                   select_min_episodes=1, compare_selections=True)
-    best = train_population(small_population_config(tmp_path / "best", **common), log=lambda _: None)
+    best = train_population(small_population_config(tmp_path / "best", select="best", **common), log=lambda _: None)
     picked = train_population(small_population_config(tmp_path / "eval", select="eval", select_every=2,
                                                       select_from=0.0, select_episodes=2, **common),
                               log=lambda _: None)

@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--attempts", type=int, default=None,
                         help="most trainings of one member under --retry-below, the first included (default: 3)")
     parser.add_argument("--select", choices=SELECT_CHOICES, default=None,
-                        help="every member's checkpoint rule (train_population.py's --select; default: best)")
+                        help="every member's checkpoint rule (train_population.py's --select; default: eval, or best in a "
+                             "grid begun before 2026-12-23)")
     parser.add_argument("--peers-min-return", type=float, default=None, metavar="RETURN",
                         help="keep a policy whose deterministic return is below RETURN out of every peer set: a "
                              "seeded PPO member is skipped, a member is not promoted (default: every member is a peer)")
@@ -187,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         refresh = args.refresh if args.refresh is not None else (5.0 if interactive else 60.0)
         run = GridRun(grid, out, RayOptions(args.address, args.num_cpus, args.max_retries),
                       checkpoint_every=args.checkpoint_every, refresh_s=refresh)
-        for line in run.grid.describe(cores=args.num_cpus) + ([run.seed_note] if run.seed_note else []):
+        for line in run.grid.describe(cores=args.num_cpus) + run.notes:
             print(line, flush=True)
         run.prepare()
     except (ValueError, OSError) as exc:  # GridError, SetupError and the populations' own checks

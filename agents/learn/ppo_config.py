@@ -22,13 +22,16 @@ def _hp(default: Any, help: str) -> Any:
 
 @dataclass
 class PPOConfig:
-    """Hyper-parameters. Defaults follow CleanRL's MuJoCo settings, spread over 8 envs."""
+    """Hyper-parameters. Defaults follow CleanRL's MuJoCo settings, spread over 8 envs, with 128-128
+    networks where CleanRL has 64-64: on ten Hopper seeds at 1M steps the wider networks lost no seed
+    where 64-64 lost four (benchmarks/RESULTS.md, 6v)."""
 
     num_envs: int = _hp(8, "parallel environments (sampling is vectorised over them)")
     num_steps: int = _hp(256, "steps per environment per iteration (batch = num_envs * num_steps)")
     actor_hidden: tuple[int, ...] = _hp(
-        (64, 64), "hidden sizes of the actor (the paper uses (32, 10) Hopper, (32, 64) Walker2d, (32, 256) HalfCheetah)")
-    critic_hidden: tuple[int, ...] = _hp((64, 64), "hidden sizes of the critic, e.g. 64,64")
+        (128, 128), "hidden sizes of the actor (the paper uses (32, 10) Hopper, (32, 64) Walker2d, (32, 256) HalfCheetah)")
+    critic_hidden: tuple[int, ...] = _hp((128, 128), "hidden sizes of the critic, e.g. 128,128 (the official IPD "
+                                                     "code and CleanRL use 64,64)")
     learning_rate: float = _hp(3e-4, "Adam's learning rate (annealed with --anneal-lr)")
     anneal_lr: bool = _hp(True, "linearly anneal the learning rate to 0")
     anneal_clip: bool = _hp(False, "linearly anneal the clip range to 0 (the official IPD code does)")

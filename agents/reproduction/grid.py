@@ -17,6 +17,12 @@ member of one method shares a seed with a member of another (``grid.json`` lists
 ``seeds``). A grid written before this rule (its ``grid.json`` has no ``seed_rule``) resumes
 with the rule it began with: every population at run seed ``k``.
 
+Defaults: a grid resolves under the project's defaults of its day, numbered (:data:`DEFAULTS`) in
+``grid.json``'s ``defaults``. Generation 2 (2026-12-23) trains 128-128 networks and keeps each
+member by ``--select eval``; a ``grid.json`` without the key is of generation 1 (64-64 networks,
+``--select best``: :data:`LEGACY_DEFAULTS`) and resumes under those (:func:`adopt_saved_grid`).
+The ``paper`` preset keeps the official implementation's 64-64 critic in every generation.
+
 Settings come from a preset (one table, :data:`PRESETS`), then the user's pass-through flags.
 The resolved grid is written to ``OUT/grid.json``; a rerun in the same ``OUT`` must resolve to
 the same grid.
@@ -34,20 +40,24 @@ from typing import Any, Mapping, NamedTuple, Sequence
 from ipd_zoo.core.metrics import CONSTRAINT_KINDS, check_metric
 from ipd_zoo.fileio.atomic import atomic_write_bytes
 
+from ..learn.ppo_config import PPOConfig
 from ..methods import METHODS
 from ..methods.roles import BASELINE
 from ..runs.grid_layout import GRID_FILE, population_directory, sweep_cells
 from ..runs.run_dir import RunDirectory
 from ..training.config import SELECT_CHOICES, PopulationConfig
 from ..training.seeds import population_seed
-from ..training.paper import PAPER, family
+from ..training.paper import OFFICIAL_CRITIC_HIDDEN, PAPER, family
 from ..training.thresholds import default_threshold
 
 __all__ = [
     "SEED_RULES",
     "PAPER_BUDGETS",
     "Population",
+    "adopt_saved_grid",
     "adopt_seed_rule",
+    "DEFAULTS",
+    "LEGACY_DEFAULTS",
     "PRESETS",
     "Grid",
     "Preset",
@@ -92,6 +102,12 @@ class Population(NamedTuple):
         return population_directory(out, self.task, self.method, self.cell)
 
 
+#: The generation of the project's defaults a new grid resolves under (see the module's docstring).
+DEFAULTS = 2
+#: Generation 1's settings where generation 2 differs: the networks and the checkpoint rule.
+LEGACY_DEFAULTS: Mapping[str, Any] = {"hidden": (64, 64), "critic_hidden": (64, 64), "select": "best"}
+
+
 class GridError(ValueError):
     """An impossible grid (bad flag, or one that differs from the grid already in ``OUT``)."""
 
@@ -103,6 +119,8 @@ class Preset:
     description: str
     hidden: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     """actor hidden sizes by task family (empty: the project's default)"""
+    critic_hidden: tuple[int, ...] | None = None
+    """the critic's hidden sizes (``None``: the project's default), unless ``--ppo`` sets them"""
     threshold: Mapping[str, float] = field(default_factory=dict)
     """r0 by task family (empty: the task's default)"""
     ppo: Mapping[str, Any] = field(default_factory=dict)
@@ -117,6 +135,7 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset(
         description="the official implementation's settings",
         hidden={name: task.hidden for name, task in PAPER.items()},
+        critic_hidden=OFFICIAL_CRITIC_HIDDEN,
         threshold={name: task.threshold for name, task in PAPER.items()},
         ppo={
             "gamma": 0.995,
@@ -177,6 +196,8 @@ class Grid:
     """start steps tS of the constraint (two or more: swept; one: every population's; empty: the default)"""
     metric: str | None = None
     """the constraint's metric of every population with peers, in every sweep cell (``None``: the default, l2)"""
+    defaults: int = DEFAULTS
+    """the generation of the project's defaults it resolves under (1: :data:`LEGACY_DEFAULTS`)"""
 
     # ------------------------------------------------------------------ the populations
     @property
@@ -249,6 +270,10 @@ class Grid:
             constraint["metric"] = self.metric
         if threshold == "auto" and self.seed_rule != "shared":
             constraint["threshold_seed"] = self.seed  # one r0 for every population of the task
+        ppo = dict(settings["ppo"])
+        if "critic_hidden" not in ppo and self._critic_pin() is not None:
+            ppo["critic_hidden"] = list(self._critic_pin())
+        common = {"select": LEGACY_DEFAULTS["select"], **self.common} if self.defaults == 1 else dict(self.common)
         return PopulationConfig(
             peers_from=str(self.seed_store(task, out)) if seeded else None,
             env=task,
@@ -260,13 +285,25 @@ class Grid:
             progress=False,
             hidden=tuple(settings["hidden"]),
             threshold=threshold,
-            ppo=dict(settings["ppo"]),
+            ppo=ppo,
             **constraint,
             # Ray gives each population one CPU: a second core for its physics and its critic
             # process would be shared with the next population, whose waits it would lengthen.
-            **{"cores": 1, **dict(self.common)},
+            **{"cores": 1, **common},
             **extra,
         )
+
+    def _critic_pin(self) -> tuple[int, ...] | None:
+        """The critic's sizes the grid sets where ``--ppo`` does not (``None``: PPOConfig's default)."""
+        return LEGACY_DEFAULTS["critic_hidden"] if self.defaults == 1 else PRESETS[self.preset].critic_hidden
+
+    def critic_hidden(self, task: str) -> tuple[int, ...]:
+        """The critic's hidden sizes of the task's populations.
+
+        :param task: one of ``self.tasks``.
+        """
+        chosen = self.per_task[task]["ppo"].get("critic_hidden") or self._critic_pin()
+        return tuple(chosen or PPOConfig().critic_hidden)
 
     def seed_store(self, task: str, out: Path | str) -> Path:
         """The store of the task's plain-PPO population, the seed of the others' peers."""
@@ -289,7 +326,17 @@ class Grid:
         if self.seed_rule != "shared":
             extra["seed_rule"] = self.seed_rule
             extra["seeds"] = self.seeds()
+        if self.defaults != 1:
+            extra["defaults"] = self.defaults
         return {**self._base_dict(), **extra}
+
+    def with_legacy_defaults(self) -> "Grid":
+        """This grid as generation 1 of the defaults resolved it (:data:`LEGACY_DEFAULTS`): 64-64
+        networks where the preset sets no sizes, and ``--select best`` unless asked otherwise."""
+        sized = PRESETS[self.preset].hidden
+        per_task = {t: {**s, "hidden": tuple(s["hidden"]) if family(t) in sized else LEGACY_DEFAULTS["hidden"]}
+                    for t, s in self.per_task.items()}
+        return replace(self, per_task=per_task, defaults=1)
 
     def _base_dict(self) -> dict[str, Any]:
         return json.loads(
@@ -338,7 +385,8 @@ class Grid:
             s = self.per_task[task]
             ppo = json.dumps(s["ppo"], sort_keys=True) if s["ppo"] else "{} (PPOConfig defaults)"
             lines.append(
-                f"{task}: {self.budgets[task]:,} steps per member, hidden {','.join(map(str, s['hidden']))}, "
+                f"{task}: {self.budgets[task]:,} steps per member, hidden {','.join(map(str, s['hidden']))} "
+                f"(critic {','.join(map(str, self.critic_hidden(task)))}), "
                 f"r0 {default_threshold(task) if s['threshold'] is None else s['threshold']}, ppo {ppo}"
             )
         lines.append(self.size_line(cores))
@@ -590,6 +638,29 @@ def adopt_seed_rule(out: Path | str, grid: Grid) -> tuple[Grid, str | None]:
     return replace(grid, seed_rule="shared"), (
         f"note: {path} was written before per-population seeds: every population of this grid keeps run "
         f"seed {grid.seed}, so members of different methods share seeds (a new --out gives each its own)")
+
+
+def adopt_saved_grid(out: Path | str, grid: Grid) -> tuple[Grid, list[str]]:
+    """The grid with the seed rule and the defaults of the grid already in ``out``, and a note for
+    each it keeps from an older version (:func:`adopt_seed_rule`; a ``grid.json`` without
+    ``defaults`` resumes under :data:`LEGACY_DEFAULTS`).
+
+    :param out: the grid's output folder.
+    :param grid: the grid the flags ask for.
+    """
+    grid, seed_note = adopt_seed_rule(out, grid)
+    notes = [seed_note] if seed_note else []
+    path = Path(out) / GRID_FILE
+    try:
+        theirs = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return grid, notes
+    if isinstance(theirs, dict) and "defaults" not in theirs and grid.defaults != 1:
+        grid = grid.with_legacy_defaults()
+        notes.append(f"note: {path} was written under the defaults before 2026-12-23: its populations keep "
+                     "64-64 networks (where the preset sets none) and --select best unless asked otherwise "
+                     "(a new --out trains with today's)")
+    return grid, notes
 
 
 def check_grid_file(out: Path | str, grid: Grid) -> None:

@@ -27,7 +27,7 @@ from ipd_zoo.fileio.atomic import atomic_write_bytes
 from ..training.config import PopulationConfig
 from ..training.run import train_population
 from ..runs.run_dir import RunDirectory
-from .grid import BASELINE, Grid, Population, adopt_seed_rule, check_grid_file, write_grid_file
+from .grid import BASELINE, Grid, Population, adopt_saved_grid, check_grid_file, write_grid_file
 from ..runs.locks import DirectoryLock, LockedError
 from .status_board import PopulationStatus, StatusBoard
 
@@ -184,9 +184,9 @@ class GridRun:
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
-        #: a line to print when ``out`` holds a grid begun under the old seed rule (it keeps that rule)
-        self.seed_note: str | None = None
-        self.grid, self.seed_note = adopt_seed_rule(self.out, self.grid)
+        #: lines to print when ``out`` holds a grid begun under an older seed rule or older defaults (it keeps them)
+        self.notes: list[str] = []
+        self.grid, self.notes = adopt_saved_grid(self.out, self.grid)
         self.configs: dict[Population, PopulationConfig] = {
             p: self.grid.population_config(p.task, p.method, self.out, p.cell, checkpoint_every=self.checkpoint_every)
             for p in self.grid.populations()

@@ -194,11 +194,15 @@ def _is_word(value: Any) -> bool:
     return isinstance(value, (str, int, float)) and not isinstance(value, bool)
 
 
+def _is_sizes(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+
+
 def _resume_flags(theirs: Mapping[str, Any], mine: Mapping[str, Any], differ: list[str]) -> list[str] | None:
     """The flags that give the saved values back, when every difference has one (``None`` otherwise).
 
     A setting whose default changed since the run began is the usual cause. A one-word value is
-    ``--name value`` (a method's settings have flags of their own); the PPO settings
+    ``--name value``, layer sizes ``--name 64,64`` (a method's settings have flags of their own); the PPO settings
     (``ppo_resolved``, any JSON value) go back through one ``--ppo`` object, the run's own extra
     settings included.
     """
@@ -217,6 +221,8 @@ def _resume_flags(theirs: Mapping[str, Any], mine: Mapping[str, Any], differ: li
                 return None
         elif _is_word(old):
             flags.append(f"--{key.replace('_', '-')} {old}")
+        elif _is_sizes(old):  # layer sizes, typed as 64,64
+            flags.append(f"--{key.replace('_', '-')} {','.join(map(str, old))}")
         else:
             return None
     if ppo:

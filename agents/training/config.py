@@ -41,7 +41,11 @@ _RUN_FIELD_OF = {"num_envs": "num_envs", "num_steps": "num_steps", "actor_hidden
 #: recorded the resolved PPO settings (``ppo_resolved``). A file without that key trained with
 #: these wherever its ``ppo`` was silent, and :meth:`PopulationConfig.from_saved` reads it so; a
 #: default that changes must add its old value here, or old runs would resume under the new one.
-LEGACY_PPO_DEFAULTS: dict[str, Any] = {}
+LEGACY_PPO_DEFAULTS: dict[str, Any] = {"actor_hidden": (64, 64), "critic_hidden": (64, 64)}
+#: Run settings whose defaults changed (2026-12-23: 128-128 networks and ``--select eval``), as they
+#: were before: a ``run_config.json`` without one of these keys was written when it did not exist,
+#: and trained with the value here.
+LEGACY_RUN_DEFAULTS: dict[str, Any] = {"hidden": (64, 64), "select": "best"}
 
 
 def parse_threshold(text: str) -> float | str:
@@ -114,8 +118,9 @@ class PopulationConfig:
         parse=parse_offset,
         show="0",
     )
-    hidden: tuple[int, ...] = _setting((64, 64), "actor hidden sizes, e.g. 64,64 or the paper's 32,10",
-                                       parse=parse_sizes, show="64,64", metavar="SIZES")
+    hidden: tuple[int, ...] = _setting((128, 128), "actor hidden sizes, e.g. 128,128 or the paper's 32,10 (the "
+                                       "critic's are PPO's critic_hidden, also 128,128)",
+                                       parse=parse_sizes, show="128,128", metavar="SIZES")
     num_envs: int = _setting(8, "parallel environments per member")
     num_steps: int = _setting(256, "steps per environment per PPO iteration")
     vectorization: str = _setting("sync", "env copies in one process, or shared over two processes (same results)",
@@ -133,12 +138,13 @@ class PopulationConfig:
     peers_from: str | None = _setting(None, "population store whose members seed the peer set (same task)",
                                       show="none")
     select: str = _setting(
-        "best",
-        "checkpoint kept per member: best = the iteration with the best mean_return x (1 - early_ratio) over its "
-        "trailing window of whole episodes (the official rule; see --select-min-steps/--select-min-episodes), "
-        "or the last; eval = the iteration whose mean action returns most over --select-episodes "
+        "eval",
+        "checkpoint kept per member: eval = the iteration whose mean action returns most over --select-episodes "
         "deterministic episodes (x (1 - early_ratio) of its training window), evaluated every --select-every "
-        "iterations from --select-from of training on",
+        "iterations from --select-from of training on (it kept every one of ten Hopper seeds that best lost "
+        "when its sampled policy trained well); best = the iteration with the best mean_return x "
+        "(1 - early_ratio) over its trailing window of whole episodes (the official rule; see "
+        "--select-min-steps/--select-min-episodes); last = the last",
         choices=SELECT_CHOICES,
     )
     select_min_steps: int = _setting(2048, "steps of whole finished episodes a checkpoint's score must rest on")
@@ -337,6 +343,8 @@ class PopulationConfig:
             data["ppo"] = {k: v for k, v in ppo.items() if k not in RUN_PPO_FLAGS}
             for key in set(ppo) & set(RUN_PPO_FLAGS):
                 data[_RUN_FIELD_OF[key]] = ppo[key]
+        for key, value in LEGACY_RUN_DEFAULTS.items():
+            data.setdefault(key, value)
         if "ppo_resolved" not in data:  # written before the record: resolve it as that version did
             defaults = {f.name: field_default(f) for f in fields(cls)}
             sizes = [data.get(k, defaults[k]) for k in ("num_envs", "num_steps", "hidden")]

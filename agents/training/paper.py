@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["PaperTask", "PAPER", "FALLBACK_THRESHOLD", "family"]
+__all__ = ["PaperTask", "PAPER", "OFFICIAL_CRITIC_HIDDEN", "FALLBACK_THRESHOLD", "family"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,8 @@ PAPER: dict[str, PaperTask] = {
     "Walker2d": PaperTask(threshold=1.1, budget=1_600_000, hidden=(32, 64)),
     "HalfCheetah": PaperTask(threshold=1.3, budget=3_000_000, hidden=(32, 256)),
 }
+#: The critic's hidden sizes in the official implementation, on every task.
+OFFICIAL_CRITIC_HIDDEN = (64, 64)
 #: r0 for task families the paper did not train on.
 FALLBACK_THRESHOLD = 0.5
 
