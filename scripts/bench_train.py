@@ -177,7 +177,10 @@ def main() -> None:
                         help="SB3's torch threads (0: torch's default, as a user runs it)")
     parser.add_argument("--variants", default=None,
                         help="comma-separated subset of the variants to run (default: all; sb3 is always run)")
-    parser.add_argument("--hidden", default="64,64", help="hidden sizes of our actor and critic, e.g. 128,128")
+    parser.add_argument("--hidden", default="64,64",
+                        help="hidden sizes of our actor and critic and of the random peers (which stand for earlier "
+                             "members): 64,64 is SB3's size, so the default compares like with like; PPO's default "
+                             "is 128,128")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     if args.whole_process:
@@ -189,9 +192,9 @@ def main() -> None:
     probe = make_vector_task(args.env, 1)
     obs_dim, act_dim = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
-    peers = random_peers(args.env, obs_dim, act_dim, args.peers)
-    samples = state_peers(args.env, args.peers, np.random.default_rng(0))
     hidden = tuple(int(h) for h in args.hidden.split(","))
+    peers = random_peers(args.env, obs_dim, act_dim, args.peers, hidden=hidden)
+    samples = state_peers(args.env, args.peers, np.random.default_rng(0))
     ours = partial(run_ours, args.env, args.steps, hidden=hidden)
     variants = {
         "sb3": lambda r: run_sb3(args.env, args.steps, seed=r, threads=args.sb3_threads or default_threads),
