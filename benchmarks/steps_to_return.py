@@ -1,0 +1,67 @@
+"""Steps each member of finished runs took to a training return, read from their ``metrics.csv``.
+
+The same measure as ``scripts/bench_time_to_return.py`` (a 5-iteration rolling mean of the
+iterations' training returns, counting only iterations in which an episode ended), but read off
+runs already trained, so ten seeds of a 1M grid give ten samples of "steps to 2000" for free,
+where the benchmark times three fresh runs. Steps only: the runs' clocks were shared.
+
+    .venv/bin/python benchmarks/steps_to_return.py --target 2000 \
+        benchmarks/data/ppo-hopper-1m-defaults-eval-amd/defaults-eval-s2 benchmarks/data/ppo-hopper-1m-w128-eval-amd/w128-eval-s2
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import statistics
+from pathlib import Path
+
+
+def steps_to(metrics: Path, target: float, window: int = 5) -> dict[int, int | None]:
+    """Member index -> the global step at which its rolling training return first reached ``target``
+    (``None``: never).
+
+    :param metrics: a run's ``metrics.csv``.
+    :param target: the training return to reach.
+    :param window: iterations of the rolling mean.
+    """
+    with metrics.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    by_member: dict[int, list[dict[str, str]]] = {}
+    for row in rows:
+        by_member.setdefault(int(row["member"]), []).append(row)
+    reached: dict[int, int | None] = {}
+    for member, member_rows in sorted(by_member.items()):
+        returns: list[float | None] = []
+        reached[member] = None
+        for row in member_rows:
+            value = row["episode_return_mean"]
+            returns.append(None if value in ("", "nan") or math.isnan(float(value)) else float(value))
+            if len(returns) < window:
+                continue
+            have = [r for r in returns[-window:] if r is not None]
+            if have and statistics.fmean(have) >= target:
+                reached[member] = int(row["global_step"])
+                break
+    return reached
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run directories (each with a metrics.csv)")
+    parser.add_argument("--target", type=float, default=2000.0)
+    parser.add_argument("--window", type=int, default=5)
+    args = parser.parse_args()
+    for run in args.runs:
+        path = run / "metrics.csv"
+        if not path.is_file():
+            raise SystemExit(f"{run}: no metrics.csv")
+        reached = steps_to(path, args.target, args.window)
+        hits = sorted(s for s in reached.values() if s is not None)
+        cells = ", ".join(f"m{m}: {'-' if s is None else f'{s:,}'}" for m, s in reached.items())
+        print(f"{run}: {cells}  ({len(hits)} of {len(reached)} reached {args.target:g})")
+
+
+if __name__ == "__main__":
+    main()

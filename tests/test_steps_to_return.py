@@ -1,0 +1,47 @@
+"""benchmarks/steps_to_return.py: the rolling training return of bench_time_to_return, read off runs."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "steps_to_return.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("steps_to_return", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write(run: Path, returns: dict[int, list[float | None]]) -> None:
+    run.mkdir()
+    with (run / "metrics.csv").open("w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(["member", "iteration", "global_step", "episode_return_mean"])
+        for member, values in returns.items():
+            for i, value in enumerate(values, start=1):
+                out.writerow([member, i, i * 100, "nan" if value is None else value])
+
+
+def test_the_rolling_mean_skips_iterations_without_episodes_and_needs_a_full_window(tmp_path):
+    run = tmp_path / "run"
+    # member 0: iterations 1-5 average 1800; at 6 the last five are four 2000s and an empty one (2000),
+    # at 7 three 2000s, the empty one and 2500 (2125). Member 1: a high first iteration is averaged
+    # with the next four once the window is full (1000), and it never gets there.
+    _write(run, {0: [1000, 2000, 2000, 2000, 2000, None, 2500, 3000], 1: [5000, 0, 0, 0, 0, 0]})
+    reached = _load().steps_to(run / "metrics.csv", target=2000)
+    assert reached == {0: 600, 1: None}
+    assert _load().steps_to(run / "metrics.csv", target=2100) == {0: 700, 1: None}
+    done = subprocess.run([sys.executable, str(SCRIPT), str(run), "--target", "2100"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "m0: 700, m1: -  (1 of 2 reached 2100)" in done.stdout
+
+
+def test_a_folder_without_metrics_is_named(tmp_path):
+    done = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode != 0 and f"{tmp_path}: no metrics.csv" in done.stderr
