@@ -105,7 +105,7 @@ class Population(NamedTuple):
 #: The generation of the project's defaults a new grid resolves under (see the module's docstring).
 DEFAULTS = 2
 #: Generation 1's settings where generation 2 differs: the networks and the checkpoint rule.
-LEGACY_DEFAULTS: Mapping[str, Any] = {"hidden": (64, 64), "critic_hidden": (64, 64), "select": "best"}
+LEGACY_DEFAULTS: Mapping[str, Any] = {"hidden": (64, 64), "select": "best", "ppo": {"critic_hidden": (64, 64)}}
 
 
 class GridError(ValueError):
@@ -119,8 +119,10 @@ class Preset:
     description: str
     hidden: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     """actor hidden sizes by task family (empty: the project's default)"""
-    critic_hidden: tuple[int, ...] | None = None
-    """the critic's hidden sizes (``None``: the project's default), unless ``--ppo`` sets them"""
+    pinned_ppo: Mapping[str, Any] = field(default_factory=dict)
+    """PPOConfig fields held at a value where ``--ppo`` does not set them, whatever the project's
+    defaults; kept out of ``grid.json``'s ``per_task`` (each population's ``run_config.json`` has them),
+    so a grid written before a pin reads the same"""
     threshold: Mapping[str, float] = field(default_factory=dict)
     """r0 by task family (empty: the task's default)"""
     ppo: Mapping[str, Any] = field(default_factory=dict)
@@ -135,7 +137,7 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset(
         description="the official implementation's settings",
         hidden={name: task.hidden for name, task in PAPER.items()},
-        critic_hidden=OFFICIAL_CRITIC_HIDDEN,
+        pinned_ppo={"critic_hidden": OFFICIAL_CRITIC_HIDDEN},
         threshold={name: task.threshold for name, task in PAPER.items()},
         ppo={
             "gamma": 0.995,
@@ -270,9 +272,7 @@ class Grid:
             constraint["metric"] = self.metric
         if threshold == "auto" and self.seed_rule != "shared":
             constraint["threshold_seed"] = self.seed  # one r0 for every population of the task
-        ppo = dict(settings["ppo"])
-        if "critic_hidden" not in ppo and self._critic_pin() is not None:
-            ppo["critic_hidden"] = list(self._critic_pin())
+        ppo = self.ppo_settings(task)
         common = {"select": LEGACY_DEFAULTS["select"], **self.common} if self.defaults == 1 else dict(self.common)
         return PopulationConfig(
             peers_from=str(self.seed_store(task, out)) if seeded else None,
@@ -293,17 +293,22 @@ class Grid:
             **extra,
         )
 
-    def _critic_pin(self) -> tuple[int, ...] | None:
-        """The critic's sizes the grid sets where ``--ppo`` does not (``None``: PPOConfig's default)."""
-        return LEGACY_DEFAULTS["critic_hidden"] if self.defaults == 1 else PRESETS[self.preset].critic_hidden
+    def ppo_settings(self, task: str) -> dict[str, Any]:
+        """The PPO settings the task's populations get: the pinned ones (the preset's, or generation
+        1's defaults), then the preset's and the user's (``per_task``).
+
+        :param task: one of ``self.tasks``.
+        """
+        pinned = LEGACY_DEFAULTS["ppo"] if self.defaults == 1 else PRESETS[self.preset].pinned_ppo
+        listed = {k: list(v) if isinstance(v, tuple) else v for k, v in pinned.items()}
+        return {**listed, **self.per_task[task]["ppo"]}
 
     def critic_hidden(self, task: str) -> tuple[int, ...]:
         """The critic's hidden sizes of the task's populations.
 
         :param task: one of ``self.tasks``.
         """
-        chosen = self.per_task[task]["ppo"].get("critic_hidden") or self._critic_pin()
-        return tuple(chosen or PPOConfig().critic_hidden)
+        return tuple(self.ppo_settings(task).get("critic_hidden") or PPOConfig().critic_hidden)
 
     def seed_store(self, task: str, out: Path | str) -> Path:
         """The store of the task's plain-PPO population, the seed of the others' peers."""
