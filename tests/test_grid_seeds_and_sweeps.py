@@ -78,11 +78,13 @@ def test_a_grid_begun_under_the_old_defaults_resumes_with_them(tmp_path, preset)
     fresh = GridRun(grid, tmp_path / "new")
     assert fresh.notes == []
     for cfg in fresh.configs.values():
-        assert cfg.select == "eval"
+        assert cfg.select == ("eval" if preset == "default" else "best")  # the paper preset: the official rule
         # today's networks, but the paper preset keeps the official implementation's 64-64 critic
         assert cfg.ppo_config().critic_hidden == ((128, 128) if preset == "default" else (64, 64))
         assert cfg.hidden == ((128, 128) if preset == "default" else (32, 10))
-    assert "(critic 64,64)" in "\n".join(fresh.grid.describe(cores=2)) or preset == "default"
+    described = "\n".join(fresh.grid.describe(cores=2))
+    assert "(critic 64,64)" in described or preset == "default"
+    assert f"checkpoint rule: --select {'eval' if preset == 'default' else 'best'}" in described
 
 
 def test_a_sweep_has_one_population_per_cell_and_ppo_once_per_task(tmp_path):

@@ -88,8 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--attempts", type=int, default=None,
                         help="most trainings of one member under --retry-below, the first included (default: 3)")
     parser.add_argument("--select", choices=SELECT_CHOICES, default=None,
-                        help="every member's checkpoint rule (train_population.py's --select; default: eval, or best in a "
-                             "grid begun before 2026-12-23)")
+                        help="every member's checkpoint rule (train_population.py's --select; default: eval, or best under "
+                             "--preset paper and in a grid begun before 2026-12-23)")
     parser.add_argument("--peers-min-return", type=float, default=None, metavar="RETURN",
                         help="keep a policy whose deterministic return is below RETURN out of every peer set: a "
                              "seeded PPO member is skipped, a member is not promoted (default: every member is a peer)")

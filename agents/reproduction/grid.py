@@ -21,7 +21,8 @@ Defaults: a grid resolves under the project's defaults of its day, numbered (:da
 ``grid.json``'s ``defaults``. Generation 2 (2026-12-23) trains 128-128 networks and keeps each
 member by ``--select eval``; a ``grid.json`` without the key is of generation 1 (64-64 networks,
 ``--select best``: :data:`LEGACY_DEFAULTS`) and resumes under those (:func:`adopt_saved_grid`).
-The ``paper`` preset keeps the official implementation's 64-64 critic in every generation.
+The ``paper`` preset keeps the official implementation's 64-64 critic and its checkpoint rule,
+``best``, in every generation.
 
 Settings come from a preset (one table, :data:`PRESETS`), then the user's pass-through flags.
 The resolved grid is written to ``OUT/grid.json``; a rerun in the same ``OUT`` must resolve to
@@ -119,6 +120,8 @@ class Preset:
     description: str
     hidden: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     """actor hidden sizes by task family (empty: the project's default)"""
+    select: str | None = None
+    """the checkpoint rule where ``--select`` is not given (``None``: the project's default)"""
     pinned_ppo: Mapping[str, Any] = field(default_factory=dict)
     """PPOConfig fields held at a value where ``--ppo`` does not set them, whatever the project's
     defaults; kept out of ``grid.json``'s ``per_task`` (each population's ``run_config.json`` has them),
@@ -137,6 +140,7 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset(
         description="the official implementation's settings",
         hidden={name: task.hidden for name, task in PAPER.items()},
+        select="best",  # the official rule
         pinned_ppo={"critic_hidden": OFFICIAL_CRITIC_HIDDEN},
         threshold={name: task.threshold for name, task in PAPER.items()},
         ppo={
@@ -273,7 +277,7 @@ class Grid:
         if threshold == "auto" and self.seed_rule != "shared":
             constraint["threshold_seed"] = self.seed  # one r0 for every population of the task
         ppo = self.ppo_settings(task)
-        common = {"select": LEGACY_DEFAULTS["select"], **self.common} if self.defaults == 1 else dict(self.common)
+        common = {"select": self.select_rule(), **self.common}
         return PopulationConfig(
             peers_from=str(self.seed_store(task, out)) if seeded else None,
             env=task,
@@ -302,6 +306,14 @@ class Grid:
         pinned = LEGACY_DEFAULTS["ppo"] if self.defaults == 1 else PRESETS[self.preset].pinned_ppo
         listed = {k: list(v) if isinstance(v, tuple) else v for k, v in pinned.items()}
         return {**listed, **self.per_task[task]["ppo"]}
+
+    def select_rule(self) -> str:
+        """Every member's checkpoint rule: ``--select``'s, else the preset's (``paper``: the official
+        ``best``), else the defaults' of the grid's generation."""
+        chosen = self.common.get("select")
+        if chosen is None and self.defaults != 1:
+            chosen = PRESETS[self.preset].select
+        return chosen or (LEGACY_DEFAULTS["select"] if self.defaults == 1 else PopulationConfig().select)
 
     def critic_hidden(self, task: str) -> tuple[int, ...]:
         """The critic's hidden sizes of the task's populations.
@@ -386,6 +398,8 @@ class Grid:
             lines.append(f"peers: every method with peers starts from the task's {BASELINE} members "
                          f"(it trains after the {BASELINE} population)")
         lines.append("common: " + ", ".join(f"{k} {v}" for k, v in self.common.items()))
+        if "select" not in self.common:
+            lines.append(f"checkpoint rule: --select {self.select_rule()}")
         for task in self.tasks:
             s = self.per_task[task]
             ppo = json.dumps(s["ppo"], sort_keys=True) if s["ppo"] else "{} (PPOConfig defaults)"
