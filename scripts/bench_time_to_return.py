@@ -3,9 +3,11 @@
 Three learners, each as its user would run it, every iteration a rollout of 2048 env steps:
 
 * ``ours``: :class:`agents.PPO` with :class:`agents.PPOConfig` defaults (8 envs x 256 steps,
-  1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``, or with the
-  fields ``--ours-ppo JSON`` sets (e.g. ``{"actor_hidden": [128, 128], "critic_hidden": [128, 128]}``,
-  a candidate default; recorded as ``ours_ppo`` in its runs); its learning rate anneals over
+  128-128 networks, 1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``,
+  or with the fields ``--ours-ppo JSON`` sets (e.g. ``{"actor_hidden": [64, 64], "critic_hidden":
+  [64, 64]}``, SB3's sizes and the defaults before 2026-12-23; recorded as ``ours_ppo`` in its runs,
+  and the networks it trained as ``ours_hidden``: a record without that key is from before, when the
+  defaults were 64-64); its learning rate anneals over
   ``total_timesteps = --max-steps``; with ``--ours-cores 2`` it steps the physics on two threads
   and runs the critic's half of each update on a second process (the trainer's ``--cores``; the
   same numbers, recorded as ``ours_cores``);
@@ -208,14 +210,31 @@ class BenchSettings:
 
     def run_settings(self, task: str, learner: str | None = None) -> dict[str, Any]:
         """What a record of ``task`` (by ``learner``) must match to be skipped (as written in the JSON):
-        ours' records also carry ``ours_ppo`` when it sets anything (files from before have none)."""
+        ours' records also carry ``ours_ppo`` when it sets anything (files from before have none) and
+        ``ours_hidden``, the network sizes it trained."""
         settings = {"target": _finite(self.targets[task]), "max_steps": self.max_steps,
                     "max_seconds": self.max_seconds, "window": self.window, "torch_threads": self.torch_threads}
         if learner == "ours" and self.ours_ppo:
             settings["ours_ppo"] = dict(self.ours_ppo)
+        if learner == "ours":
+            settings["ours_hidden"] = ours_hidden(self.ours_ppo)
         if learner == "ours" and self.ours_cores != 1:  # files from before ran on one core
             settings["ours_cores"] = self.ours_cores
         return settings
+
+
+#: Our PPO's network sizes before 2026-12-23: a record without ``ours_hidden`` trained with these
+#: wherever its ``ours_ppo`` was silent.
+LEGACY_OURS_HIDDEN = {"actor_hidden": [64, 64], "critic_hidden": [64, 64]}
+
+
+def ours_hidden(ours_ppo: Mapping[str, Any] | None, legacy: bool = False) -> dict[str, list[int]]:
+    """The actor's and critic's hidden sizes ours trains with: ``ours_ppo``'s, else PPOConfig's
+    defaults (``legacy``: those of a record from before ``ours_hidden``)."""
+    from agents.learn.ppo_config import PPOConfig  # light: no torch
+
+    base = LEGACY_OURS_HIDDEN if legacy else {k: list(getattr(PPOConfig(), k)) for k in LEGACY_OURS_HIDDEN}
+    return {k: list((ours_ppo or {}).get(k, base[k])) for k in base}
 
 
 def _finite(x: float | None) -> float | None:
@@ -492,8 +511,10 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings)
     for r in runs:
         if r["task"] in settings.tasks:
             asked = settings.run_settings(r["task"], r["learner"])
-            keys = (*RUN_SETTINGS, "ours_ppo", "ours_cores")  # absent on both sides for the defaults
+            keys = (*RUN_SETTINGS, "ours_ppo", "ours_cores", "ours_hidden")  # absent on both sides for the defaults
             want, have = {k: asked.get(k) for k in keys}, {k: r.get(k) for k in keys}
+            if r["learner"] == "ours" and have["ours_hidden"] is None:  # a record from before the key
+                have["ours_hidden"] = ours_hidden(r.get("ours_ppo"), legacy=True)
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
                 diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in keys if want[k] != have[k])
                 raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "

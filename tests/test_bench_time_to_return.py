@@ -127,3 +127,32 @@ def test_ours_with_other_ppo_fields_is_recorded_and_not_mixed_with_the_defaults(
         capture_output=True, text=True, timeout=120, cwd=tmp_path,
     )
     assert again.returncode == 2 and "already has ours Hopper-v5 seed 0 with ours_ppo" in again.stderr
+
+
+def test_a_record_from_before_the_network_sizes_were_recorded_reads_as_64_64(tmp_path):
+    """The defaults became 128-128 on 2026-12-23: a record without ``ours_hidden`` trained 64-64
+    (unless its ``ours_ppo`` said otherwise), so today's defaults must not resume into its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_time_to_return", SCRIPT)
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench  # its dataclasses look their module up while it loads
+    try:
+        spec.loader.exec_module(bench)
+    finally:
+        del sys.modules[spec.name]
+    settings = bench.BenchSettings(tasks=("Hopper-v5",), targets={"Hopper-v5": 2000.0}, learners=("ours",),
+                                   seeds=(0,), out=tmp_path / "ttr.json")
+    assert settings.run_settings("Hopper-v5", "ours")["ours_hidden"] == {"actor_hidden": [128, 128],
+                                                                          "critic_hidden": [128, 128]}
+    assert "ours_hidden" not in settings.run_settings("Hopper-v5", "sb3")
+    old = {"learner": "ours", "task": "Hopper-v5", "seed": 0,
+           **{k: v for k, v in settings.run_settings("Hopper-v5", "ours").items() if k != "ours_hidden"}}
+    with pytest.raises(ValueError, match=r"ours_hidden \{'actor_hidden': \[64, 64\], 'critic_hidden': \[64, 64\]\} "
+                                         r"\(asked: \{'actor_hidden': \[128, 128\]"):
+        bench._check_resumable([old], settings)
+    # The same old record with 128-128 asked through ours_ppo is the run asked for.
+    wide = {"actor_hidden": [128, 128], "critic_hidden": [128, 128]}
+    bench._check_resumable([{**old, "ours_ppo": wide}], bench.BenchSettings(
+        tasks=("Hopper-v5",), targets={"Hopper-v5": 2000.0}, learners=("ours",), seeds=(0,), out=tmp_path / "ttr.json",
+        ours_ppo=wide))

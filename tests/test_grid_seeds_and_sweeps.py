@@ -83,7 +83,9 @@ def test_a_grid_begun_under_the_old_defaults_resumes_with_them(tmp_path, preset)
         assert cfg.ppo_config().critic_hidden == ((128, 128) if preset == "default" else (64, 64))
         assert cfg.hidden == ((128, 128) if preset == "default" else (32, 10))
     described = "\n".join(fresh.grid.describe(cores=2))
-    assert "(critic 64,64)" in described or preset == "default"
+    assert f"(critic {'128,128' if preset == 'default' else '64,64'})" in described
+    assert "(critic 64,64)" in "\n".join(run.grid.describe(cores=2))
+    assert "checkpoint rule: --select best" in "\n".join(run.grid.describe(cores=2))
     assert f"checkpoint rule: --select {'eval' if preset == 'default' else 'best'}" in described
 
 

@@ -318,14 +318,16 @@ def test_a_run_begun_under_the_old_defaults_is_refused_naming_every_flag_that_re
     from agents.training.config import PopulationConfig
 
     run = RunDirectory(tmp_path / "run")
+    # As that version wrote it: the critic's size only in the resolved record, not in `ppo`.
     old = PopulationConfig(out=str(run.path), seed=4, hidden=(64, 64), select="best",
-                           ppo={"critic_hidden": (64, 64), "ent_coef": 0.01})
-    run.create(old.to_dict())
+                           ppo={"critic_hidden": (64, 64), "ent_coef": 0.01}).to_dict()
+    old["ppo"] = {"ent_coef": 0.01}
+    run.create(old)
     today = PopulationConfig(out=str(run.path), seed=4, ppo={"ent_coef": 0.01})
     with pytest.raises(ValueError) as refused:
         run.check_settings(today.to_dict(), PopulationConfig.from_saved)
     hint = str(refused.value).split("resume it with ", 1)[1]
-    assert hint.startswith("--hidden 64,64 --select best --ppo '{\"critic_hidden\": [64, 64], \"ent_coef\": 0.01}'")
+    assert hint.startswith("--hidden 64,64 --select best --ppo '{\"ent_coef\": 0.01, \"critic_hidden\": [64, 64]}'")
     given = PopulationConfig(out=str(run.path), seed=4, hidden=(64, 64), select="best",
                              ppo={"ent_coef": 0.01, "critic_hidden": [64, 64]})
     run.check_settings(given.to_dict(), PopulationConfig.from_saved)

@@ -1,6 +1,6 @@
 """Small tanh MLPs computed in numpy, forward and backward, on one flat parameter vector.
 
-PPO's networks are tiny (64-64) and its minibatches small (64 samples). On a CPU core such a
+PPO's networks are small (128-128 by default) and its minibatches small (64 samples). On a CPU core such a
 step is bound by per-call overhead, not arithmetic: PyTorch's dispatcher and autograd engine
 cost ~5-10 us per op, numpy's ~1 us. So the update runs here, by hand: a forward pass that
 keeps its activations, a backward pass that writes each parameter's gradient straight into

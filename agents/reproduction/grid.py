@@ -79,6 +79,7 @@ PAPER_BUDGETS = {name: task.budget for name, task in PAPER.items()}
 PAPER_TASKS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 #: Training steps per second of one IPD population with the paper preset on one core (README,
 #: "Cost of the full protocol"), for the estimate printed at start; other tasks count as Hopper.
+#: ``--preset default`` trains 128-128 networks, about 10-20 % slower (RESULTS 6l, 6u): its estimate is low.
 STEPS_PER_S = {"Hopper": 3060, "Walker2d": 2620, "HalfCheetah": 4420}
 
 #: ``per-population``: each population its own run seed (today's rule); ``shared``: every
