@@ -75,6 +75,10 @@ def test_a_grid_begun_under_the_old_defaults_resumes_with_them(tmp_path, preset)
         assert cfg.select == "best"
         assert cfg.ppo_config().critic_hidden == (64, 64)
         assert cfg.hidden == ((64, 64) if preset == "default" else (32, 10))
+    # Asking for the rule such a grid already has is the same grid.
+    explicit = resolve_grid(["Hopper-v5"], ["ppo", "ipd"], 2, timesteps=2048, seed=3, preset=preset, select="best",
+                            **SMALL)
+    assert GridRun(explicit, tmp_path).grid.to_dict() == old
     fresh = GridRun(grid, tmp_path / "new")
     assert fresh.notes == []
     for cfg in fresh.configs.values():

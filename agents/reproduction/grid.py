@@ -677,6 +677,9 @@ def adopt_saved_grid(out: Path | str, grid: Grid) -> tuple[Grid, list[str]]:
         return grid, notes
     if isinstance(theirs, dict) and "defaults" not in theirs and grid.defaults != 1:
         grid = grid.with_legacy_defaults()
+        if grid.common.get("select") == LEGACY_DEFAULTS["select"] and "select" not in (theirs.get("common") or {}):
+            # --select best asks for what such a grid already does: the same grid
+            grid = replace(grid, common={k: v for k, v in grid.common.items() if k != "select"})
         notes.append(f"note: {path} was written under the defaults before 2026-12-23: its populations keep "
                      "64-64 networks (where the preset sets none) and --select best unless asked otherwise "
                      "(a new --out trains with today's)")
