@@ -223,18 +223,16 @@ class BenchSettings:
         return settings
 
 
-#: Our PPO's network sizes before 2026-12-23: a record without ``ours_hidden`` trained with these
-#: wherever its ``ours_ppo`` was silent.
-LEGACY_OURS_HIDDEN = {"actor_hidden": [64, 64], "critic_hidden": [64, 64]}
-
-
 def ours_hidden(ours_ppo: Mapping[str, Any] | None, legacy: bool = False) -> dict[str, list[int]]:
     """The actor's and critic's hidden sizes ours trains with: ``ours_ppo``'s, else PPOConfig's
-    defaults (``legacy``: those of a record from before ``ours_hidden``)."""
+    defaults (``legacy``: those before 2026-12-23, 64-64, with which a record without ``ours_hidden``
+    trained wherever its ``ours_ppo`` was silent)."""
     from agents.learn.ppo_config import PPOConfig  # light: no torch
+    from agents.training.config import LEGACY_PPO_DEFAULTS
 
-    base = LEGACY_OURS_HIDDEN if legacy else {k: list(getattr(PPOConfig(), k)) for k in LEGACY_OURS_HIDDEN}
-    return {k: list((ours_ppo or {}).get(k, base[k])) for k in base}
+    names = ("actor_hidden", "critic_hidden")
+    base = LEGACY_PPO_DEFAULTS if legacy else {k: getattr(PPOConfig(), k) for k in names}
+    return {k: list((ours_ppo or {}).get(k, base[k])) for k in names}
 
 
 def _finite(x: float | None) -> float | None:

@@ -46,7 +46,7 @@ from ..methods import METHODS
 from ..methods.roles import BASELINE
 from ..runs.grid_layout import GRID_FILE, population_directory, sweep_cells
 from ..runs.run_dir import RunDirectory
-from ..training.config import SELECT_CHOICES, PopulationConfig
+from ..training.config import LEGACY_PPO_DEFAULTS, LEGACY_RUN_DEFAULTS, SELECT_CHOICES, PopulationConfig
 from ..training.seeds import population_seed
 from ..training.paper import OFFICIAL_CRITIC_HIDDEN, PAPER, family
 from ..training.thresholds import default_threshold
@@ -107,7 +107,8 @@ class Population(NamedTuple):
 #: The generation of the project's defaults a new grid resolves under (see the module's docstring).
 DEFAULTS = 2
 #: Generation 1's settings where generation 2 differs: the networks and the checkpoint rule.
-LEGACY_DEFAULTS: Mapping[str, Any] = {"hidden": (64, 64), "select": "best", "ppo": {"critic_hidden": (64, 64)}}
+LEGACY_DEFAULTS: Mapping[str, Any] = {"hidden": LEGACY_RUN_DEFAULTS["hidden"], "select": LEGACY_RUN_DEFAULTS["select"],
+                                      "ppo": {"critic_hidden": LEGACY_PPO_DEFAULTS["critic_hidden"]}}
 
 
 class GridError(ValueError):
@@ -648,12 +649,20 @@ def adopt_seed_rule(out: Path | str, grid: Grid) -> tuple[Grid, str | None]:
     :param out: the grid's output folder.
     :param grid: the grid the flags ask for.
     """
-    path = Path(out) / GRID_FILE
+    return _keep_seed_rule(_saved_grid(out), Path(out) / GRID_FILE, grid)
+
+
+def _saved_grid(out: Path | str) -> dict[str, Any] | None:
+    """The ``grid.json`` already in ``out`` (``None``: none yet, or unreadable: check_grid_file says so)."""
     try:
-        theirs = json.loads(path.read_text())
+        theirs = json.loads((Path(out) / GRID_FILE).read_text())
     except (OSError, ValueError):
-        return grid, None  # none yet (or unreadable: check_grid_file says so)
-    if not isinstance(theirs, dict) or "seed_rule" in theirs or grid.seed_rule == "shared":
+        return None
+    return theirs if isinstance(theirs, dict) else None
+
+
+def _keep_seed_rule(theirs: dict[str, Any] | None, path: Path, grid: Grid) -> tuple[Grid, str | None]:
+    if theirs is None or "seed_rule" in theirs or grid.seed_rule == "shared":
         return grid, None
     return replace(grid, seed_rule="shared"), (
         f"note: {path} was written before per-population seeds: every population of this grid keeps run "
@@ -668,14 +677,10 @@ def adopt_saved_grid(out: Path | str, grid: Grid) -> tuple[Grid, list[str]]:
     :param out: the grid's output folder.
     :param grid: the grid the flags ask for.
     """
-    grid, seed_note = adopt_seed_rule(out, grid)
+    path, theirs = Path(out) / GRID_FILE, _saved_grid(out)
+    grid, seed_note = _keep_seed_rule(theirs, path, grid)
     notes = [seed_note] if seed_note else []
-    path = Path(out) / GRID_FILE
-    try:
-        theirs = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return grid, notes
-    if isinstance(theirs, dict) and "defaults" not in theirs and grid.defaults != 1:
+    if theirs is not None and "defaults" not in theirs and grid.defaults != 1:
         grid = grid.with_legacy_defaults()
         if grid.common.get("select") == LEGACY_DEFAULTS["select"] and "select" not in (theirs.get("common") or {}):
             # --select best asks for what such a grid already does: the same grid
