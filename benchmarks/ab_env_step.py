@@ -3,13 +3,14 @@
 A refactor of the step path must not slow it down, and on a shared 2-core machine two
 separate benchmark runs differ by more than the effect sought. This loads the environment
 package of an older checkout under another name (``ipd_zoo_old``), builds the same variants
-from both (ParallelEnv with 9 peers, the vector env with 8 copies and 9 peers), and times
-them interleaved in rounds on the same actions; the figure is the median over rounds of
-new / old.
+from both (ParallelEnv without peers, with 9 peers and with 9 state peers of 5000 states each, the
+vector env with 8 copies and 9 peers), and times them interleaved in rounds on the same actions;
+the figure is the median over rounds of new / old.
 
-Before timing, both packages run the same episodes (every view, every constraint rule, both
-metrics, peers that clip and peers that do not) and every returned object is compared bit for
-bit, so a speed-up that changes a result is caught (``--check-steps 0`` skips this).
+Before timing, both packages run the same episodes (every view, every constraint rule, the
+action metrics and the state metric, peers that clip and peers that do not) and every returned
+object is compared bit for bit, so a speed-up that changes a result is caught (``--check-steps 0``
+skips this).
 
     git worktree add /tmp/base <commit>
     .venv/bin/python benchmarks/ab_env_step.py --old-tree /tmp/base [--steps 3000] [--rounds 7]
@@ -30,6 +31,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 import ipd_zoo
@@ -60,6 +62,29 @@ def random_actor(pkg, obs_dim: int, act_dim: int, seed: int, obs_clip: float = 1
         weights, biases, ("tanh",) * 3,
         obs_mean=0.1 * rng.normal(size=obs_dim), obs_std=1.0 + rng.random(obs_dim), obs_clip=obs_clip,
     )
+
+
+def task_states(task: str, count: int, size: int = 5000) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` samples of ``size`` states of the task (random actions): observations and time steps."""
+    env, rng = gym.make(task), np.random.default_rng(2)
+    obs, _ = env.reset(seed=2)
+    visited, steps, t = [], [], 0
+    while len(visited) < count * size:
+        visited.append(obs)
+        steps.append(t)
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        t += 1
+        if terminated or truncated:
+            obs, _ = env.reset()
+            t = 0
+    env.close()
+    visited, steps = np.array(visited), np.array(steps)
+    return [(visited[j::count][:size], steps[j::count][:size]) for j in range(count)]
+
+
+def state_peers(pkg, samples: list[tuple[np.ndarray, np.ndarray]]) -> list:
+    """The samples as the package's own state samples (peers judged by ``metric="state"``)."""
+    return [pkg.StateSample(obs, steps) for obs, steps in samples]
 
 
 def first_difference(a: Any, b: Any, where: str = "") -> str | None:
@@ -98,6 +123,7 @@ CHECKED_SPECS = (
     dict(threshold=2.0, constraint="average", metric="l1", start_step=5),
     dict(threshold=1.5, constraint="instant", vote_rule="majority", start_step=3),
     dict(threshold=3.0, bound=0.5, vote_rule=2, enforce=False),
+    dict(threshold=0.6, bound=5.0, metric="state"),
 )
 
 
@@ -110,11 +136,15 @@ def check_same(old, task: str, obs_dim: int, act_dim: int, steps: int) -> int:
     actions = rng.uniform(-1, 1, size=(steps, 8, act_dim)).astype(np.float32)
     mus = np.clip(actions + rng.normal(scale=0.3, size=actions.shape), -1, 1)
     compared = 0
+    samples = task_states(task, 9, 500)
     for n, spec in enumerate(CHECKED_SPECS):
         clip = (10.0, 0.5)[n % 2]  # tight windows make the peers clip (the exact path)
         envs = {}
         for name, pkg in (("old", old), ("new", ipd_zoo)):
-            peers = [random_actor(pkg, obs_dim, act_dim, seed, clip) for seed in range(9)]
+            if spec.get("metric") == "state":
+                peers = state_peers(pkg, samples)
+            else:
+                peers = [random_actor(pkg, obs_dim, act_dim, seed, clip) for seed in range(9)]
             settings = {("rule" if k == "constraint" else k): v for k, v in spec.items()}
             as_spec = dict(constraint=pkg.ConstraintSpec(**settings))  # both packages take a spec
             envs[name] = (
@@ -165,11 +195,14 @@ def time_vector(envs, actions: np.ndarray, seed: int) -> float:
     return (time.perf_counter() - t) / (len(batches) * k)
 
 
-def variants(pkg, task: str, act_dim: int, obs_dim: int):
+def variants(pkg, task: str, act_dim: int, obs_dim: int, samples: list[tuple[np.ndarray, np.ndarray]]):
     peers = [random_actor(pkg, obs_dim, act_dim, seed) for seed in range(9)]
+    alone = pkg.parallel_env(task)
     par = pkg.parallel_env(task, peers, threshold=0.1)
+    by_state = pkg.parallel_env(task, state_peers(pkg, samples), constraint=pkg.ConstraintSpec(threshold=0.1, metric="state"))
     vec = pkg.SocialInfluenceVectorEnv(pkg.make_vector_task(task, 8, keep_task_info=False), peers, threshold=0.1)
-    return {"ParallelEnv, 9 peers": (par, time_parallel), "vector env, 8 copies, 9 peers": (vec, time_vector)}
+    return {"ParallelEnv, no peers": (alone, time_parallel), "ParallelEnv, 9 peers": (par, time_parallel),
+            "ParallelEnv, 9 state peers": (by_state, time_parallel), "vector env, 8 copies, 9 peers": (vec, time_vector)}
 
 
 def main() -> None:
@@ -199,7 +232,9 @@ def main() -> None:
         obs_dim, act_dim = probe.obs_dim, probe.act_dim
         probe.close()
         actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
-        both = {"old": variants(old, task, act_dim, obs_dim), "new": variants(ipd_zoo, task, act_dim, obs_dim)}
+        samples = task_states(task, 9)
+        both = {"old": variants(old, task, act_dim, obs_dim, samples),
+                "new": variants(ipd_zoo, task, act_dim, obs_dim, samples)}
         for name in both["new"]:
             times = {"old": [], "new": []}
             for r in range(args.rounds):

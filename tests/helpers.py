@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from agents.training import PopulationConfig
@@ -42,3 +43,25 @@ def gl_works() -> bool:
 
 #: Skips a test that films members where there is no off-screen GL (see scripts/setup.sh).
 needs_gl = pytest.mark.skipif(not gl_works(), reason="no off-screen GL here (see scripts/setup.sh)")
+
+
+def assert_same(a, b, where: str) -> None:
+    """Equal values, dtypes and structure (infos included), bit for bit."""
+    if isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), f"{where}: {type(a).__name__} of {len(a)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), f"{where}: keys {list(a)} != {list(b)}"
+        for key in a:
+            assert_same(a[key], b[key], f"{where}[{key!r}]")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, \
+            f"{where}: {a.dtype}{a.shape} != {getattr(b, 'dtype', type(b))}{getattr(b, 'shape', '')}"
+        if a.dtype == object:
+            for i, (x, y) in enumerate(zip(a, b)):
+                assert_same(x, y, f"{where}[{i}]")
+        else:
+            assert np.array_equal(a, b, equal_nan=True), f"{where}: values differ"
+    else:
+        assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"

@@ -11,27 +11,7 @@ from ipd_zoo.envs.fast_locomotion import DropStepInfo, FastSyncVectorEnv, fast_s
 from ipd_zoo.envs.split_vector import SplitVectorEnv
 from ipd_zoo.envs.vector import make_vector_task
 
-
-def assert_same(a, b, where: str) -> None:
-    """Equal values, dtypes and structure (infos included), bit for bit."""
-    if isinstance(a, (tuple, list)):
-        assert type(a) is type(b) and len(a) == len(b), f"{where}: {type(a).__name__} of {len(a)}"
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{where}[{i}]")
-    elif isinstance(a, dict):
-        assert isinstance(b, dict) and list(a) == list(b), f"{where}: keys {list(a)} != {list(b)}"
-        for key in a:
-            assert_same(a[key], b[key], f"{where}[{key!r}]")
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, \
-            f"{where}: {a.dtype}{a.shape} != {getattr(b, 'dtype', type(b))}{getattr(b, 'shape', '')}"
-        if a.dtype == object:
-            for i, (x, y) in enumerate(zip(a, b)):
-                assert_same(x, y, f"{where}[{i}]")
-        else:
-            assert np.array_equal(a, b, equal_nan=True), f"{where}: values differ"
-    else:
-        assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"
+from helpers import assert_same
 
 
 def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, threads: int = 1, **kwargs):

@@ -35,7 +35,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
 __all__ = ["DropStepInfo", "FastSyncVectorEnv", "FastStepPlan", "VERIFIED_GYMNASIUM", "fast_step_plan",
-           "sync_vector_env"]
+           "sync_vector_env", "task_plan"]
 
 #: Gymnasium releases (major.minor) whose Hopper, Walker2d and HalfCheetah v5 steps the fast path
 #: reproduces, as ``tests/test_fast_locomotion.py`` checked (the lock's release).
@@ -118,14 +118,25 @@ def fast_step_plan(env: gym.Env, drop_info: type | None = None) -> FastStepPlan 
     :param drop_info: the wrapper type that drops the step's info (the outermost one); without
         it the task's info is kept and only the usual step gives it.
     """
+    _, known = _wrappers(env, drop_info)
+    if not known or getattr(env.unwrapped, "render_mode", None) is not None:
+        return None
+    return task_plan(env)
+
+
+def task_plan(env: gym.Env) -> FastStepPlan | None:
+    """The plan of ``env``'s task (:class:`FastStepPlan`), or None where no fast step reproduces it:
+    a Gymnasium release the tests have not compared (:data:`VERIFIED_GYMNASIUM`), a task other than
+    Gymnasium's own Hopper, Walker2d or HalfCheetah class, or observations that are not float64.
+    The wrappers above the task are the caller's to check.
+
+    :param env: the task, wrapped or not.
+    """
     if ".".join(gym.__version__.split(".")[:2]) not in VERIFIED_GYMNASIUM:
         return None
-    _, known = _wrappers(env, drop_info)
     task = env.unwrapped
     kind = _task_classes().get(type(task))
-    if not known or kind is None or getattr(task, "render_mode", None) is not None:
-        return None
-    if env.observation_space.dtype != np.float64:  # the batch is built from MuJoCo's float64 state
+    if kind is None or env.observation_space.dtype != np.float64:  # built from MuJoCo's float64 state
         return None
     if kind == "cheetah":
         return FastStepPlan(

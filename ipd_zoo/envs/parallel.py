@@ -22,6 +22,7 @@ from pettingzoo import ParallelEnv
 from ..core.constraint import ConstraintSpec
 from ..peers import ExternalPeer
 from . import infos as info_dicts
+from .fast_task import fast_task
 from .checks import check_box_action, check_discrete_action, check_probabilities, one_hot, resolve_spec
 from .learner_action import LearnerActionSource
 from .pipeline import StepPipeline, check_action_space, resolve_peers
@@ -114,7 +115,8 @@ class SocialInfluenceEnv(ParallelEnv):
             raise ValueError("peers_as_agents=False needs every peer held by the env (no ExternalPeer)")
         spec.check_peers(len(peers))  # before building anything heavy
         self.spec = spec
-        self.task = make_task(task, render_mode=task_render_mode, **task_kwargs)
+        # The task's own step, without its Python layers where that is exact (fast_task.py).
+        self.task = fast_task(make_task(task, render_mode=task_render_mode, **task_kwargs))
         self.task_id = task if isinstance(task, str) else getattr(self.task.spec, "id", None)
         # "human" without a display is kept as asked (no window, render() gives None)
         self.render_mode = render_mode if render_mode == "human" else self.task.render_mode
