@@ -1,0 +1,53 @@
+"""benchmarks/state_budget.py: how long episodes would last under the state constraint's budget."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ipd_zoo import ConstraintSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "state_budget.py"
+PPO = ROOT / "benchmarks" / "data" / "repro" / "hopper-5x1m-ppo" / "Hopper-v5" / "ppo" / "population"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("state_budget", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_budget_is_spent_at_the_rate_the_margin_says():
+    # One peer at a constant distance 0.5 with r0 = 0.75: the margin is -0.25 a step (exact in binary)
+    # from tS = 0 on, so a bound of 1 is spent on the fourth step (t = 3) and a bound of 3 on the
+    # twelfth; a learner at 1.0 banks +0.25 a step and keeps the whole episode.
+    kept = _load().kept_fraction
+    close, far = [np.full((100, 1), 0.5)], [np.full((100, 1), 1.0)]
+    assert kept(close, ConstraintSpec(threshold=0.75, bound=1.0, start_step=0, metric="state")) == 0.04
+    assert kept(close, ConstraintSpec(threshold=0.75, bound=3.0, start_step=0, metric="state")) == 0.12
+    assert kept(far, ConstraintSpec(threshold=0.75, bound=0.1, start_step=0, metric="state")) == 1.0
+    # the nearest peer counts: a second, closer peer ends it as if alone
+    both = [np.concatenate([np.full((100, 1), 1.0), np.full((100, 1), 0.5)], axis=1)]
+    assert kept(both, ConstraintSpec(threshold=0.75, bound=1.0, start_step=0, metric="state")) == 0.04
+
+
+@pytest.mark.slow
+def test_it_replays_a_store_against_itself_leaving_each_member_out():
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--peers", str(PPO), "--learners", str(PPO), "--episodes", "1",
+         "--thresholds", "0.7", "--bounds", "0.1", "100"],
+        capture_output=True, text=True, cwd=ROOT, timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("(4 peers)") == 5  # every member judged by the other four
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| 0.7 |")]
+    assert len(rows) == 2
+    # independent seeds are walled in at the shared start without a budget (episodes end at tS + 1)
+    assert rows[0].startswith("| 0.7 | 0.1 | 0.02 [")
