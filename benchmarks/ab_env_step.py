@@ -31,10 +31,12 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import ipd_zoo
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+from bench_env import random_action_states  # noqa: E402
 
 TASKS = ("Hopper-v5", "HalfCheetah-v5")
 
@@ -66,20 +68,7 @@ def random_actor(pkg, obs_dim: int, act_dim: int, seed: int, obs_clip: float = 1
 
 def task_states(task: str, count: int, size: int = 5000) -> list[tuple[np.ndarray, np.ndarray]]:
     """``count`` samples of ``size`` states of the task (random actions): observations and time steps."""
-    env, rng = gym.make(task), np.random.default_rng(2)
-    obs, _ = env.reset(seed=2)
-    visited, steps, t = [], [], 0
-    while len(visited) < count * size:
-        visited.append(obs)
-        steps.append(t)
-        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
-        t += 1
-        if terminated or truncated:
-            obs, _ = env.reset()
-            t = 0
-    env.close()
-    visited, steps = np.array(visited), np.array(steps)
-    return [(visited[j::count][:size], steps[j::count][:size]) for j in range(count)]
+    return random_action_states(task, count, size, np.random.default_rng(2), seed=2)
 
 
 def state_peers(pkg, samples: list[tuple[np.ndarray, np.ndarray]]) -> list:

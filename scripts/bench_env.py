@@ -45,12 +45,13 @@ def random_actor(obs_dim: int, act_dim: int, rng: np.random.Generator) -> Frozen
     )
 
 
-def state_peers(task: str, count: int, rng: np.random.Generator) -> list[StateSample]:
-    """``count`` samples of the task's states (random actions), as many states as a member records."""
+def random_action_states(task: str, count: int, size: int, rng: np.random.Generator,
+                         seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` samples of ``size`` states of the task under random actions: observations and time steps."""
     env = gym.make(task)
-    obs, _ = env.reset(seed=0)
+    obs, _ = env.reset(seed=seed)
     visited, steps, t = [], [], 0
-    while len(visited) < count * MAX_STATES:
+    while len(visited) < count * size:
         visited.append(obs)
         steps.append(t)
         obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
@@ -60,7 +61,12 @@ def state_peers(task: str, count: int, rng: np.random.Generator) -> list[StateSa
             t = 0
     env.close()
     visited, steps = np.array(visited), np.array(steps)
-    return [StateSample(visited[j::count][:MAX_STATES], steps[j::count][:MAX_STATES]) for j in range(count)]
+    return [(visited[j::count][:size], steps[j::count][:size]) for j in range(count)]
+
+
+def state_peers(task: str, count: int, rng: np.random.Generator) -> list[StateSample]:
+    """``count`` samples of the task's states (random actions), as many states as a member records."""
+    return [StateSample(obs, steps) for obs, steps in random_action_states(task, count, MAX_STATES, rng)]
 
 
 def thin(sample: StateSample, size: int) -> StateSample:

@@ -65,3 +65,19 @@ def assert_same(a, b, where: str) -> None:
             assert np.array_equal(a, b, equal_nan=True), f"{where}: values differ"
     else:
         assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"
+
+
+#: Tasks and settings the fast steps (``fast_locomotion``, ``fast_task``) are compared on, with the
+#: scale of the random actions: defaults, truncations at the time limit, every task setting they read.
+LOCOMOTION_CASES = [
+    ("Hopper-v5", {}, 1.0),
+    ("Hopper-v5", {}, 0.2),  # longer episodes: truncations at the time limit
+    ("Walker2d-v5", {}, 1.0),
+    ("HalfCheetah-v5", {"max_episode_steps": 300}, 1.0),
+    ("Hopper-v5", {"terminate_when_unhealthy": False, "healthy_reward": 2.0, "ctrl_cost_weight": 0.01,
+                   "exclude_current_positions_from_observation": False, "frame_skip": 3,
+                   "max_episode_steps": 200}, 1.0),
+    ("Walker2d-v5", {"max_episode_steps": 50, "reset_noise_scale": 0.1, "forward_reward_weight": 2.0,
+                     "terminate_when_unhealthy": False}, 1.0),
+    ("HalfCheetah-v5", {"exclude_current_positions_from_observation": False, "max_episode_steps": 100}, 1.5),
+]

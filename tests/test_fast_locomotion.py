@@ -11,7 +11,7 @@ from ipd_zoo.envs.fast_locomotion import DropStepInfo, FastSyncVectorEnv, fast_s
 from ipd_zoo.envs.split_vector import SplitVectorEnv
 from ipd_zoo.envs.vector import make_vector_task
 
-from helpers import assert_same
+from helpers import LOCOMOTION_CASES, assert_same
 
 
 def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, threads: int = 1, **kwargs):
@@ -39,20 +39,7 @@ def run_both(task: str, steps: int, seed: int, scale: float, num_envs: int = 8, 
     return ends
 
 
-@pytest.mark.parametrize(
-    "task, kwargs, scale",
-    [
-        ("Hopper-v5", {}, 1.0),
-        ("Hopper-v5", {}, 0.2),  # longer episodes: truncations at the time limit
-        ("Walker2d-v5", {}, 1.0),
-        ("HalfCheetah-v5", {"max_episode_steps": 300}, 1.0),
-        ("Hopper-v5", {"terminate_when_unhealthy": False, "healthy_reward": 2.0, "ctrl_cost_weight": 0.01,
-                       "exclude_current_positions_from_observation": False, "frame_skip": 3,
-                       "max_episode_steps": 200}, 1.0),
-        ("Walker2d-v5", {"max_episode_steps": 50, "reset_noise_scale": 0.1, "forward_reward_weight": 2.0}, 1.0),
-        ("HalfCheetah-v5", {"exclude_current_positions_from_observation": False, "max_episode_steps": 100}, 1.5),
-    ],
-)
+@pytest.mark.parametrize("task, kwargs, scale", LOCOMOTION_CASES)
 def test_the_fast_step_is_gymnasiums_bit_for_bit(task, kwargs, scale):
     ends = run_both(task, 1200, seed=len(kwargs) + int(10 * scale), scale=scale, **kwargs)
     assert ends > 0  # terminations, truncations and their autoresets were compared too

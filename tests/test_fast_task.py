@@ -11,7 +11,7 @@ import pytest
 
 import ipd_zoo
 from ipd_zoo.envs.fast_task import FastTaskStep, fast_task
-from helpers import assert_same
+from helpers import LOCOMOTION_CASES, assert_same
 
 
 def run_both(task: str, steps: int, seed: int, scale: float, dtype=np.float32, **kwargs) -> int:
@@ -36,29 +36,12 @@ def run_both(task: str, steps: int, seed: int, scale: float, dtype=np.float32, *
     return ends
 
 
-@pytest.mark.parametrize(
-    "task, kwargs, scale",
-    [
-        ("Hopper-v5", {}, 1.0),
-        ("Hopper-v5", {}, 0.2),  # longer episodes: truncations at the time limit
-        ("Walker2d-v5", {}, 1.0),
-        ("HalfCheetah-v5", {"max_episode_steps": 300}, 1.0),
-        ("Hopper-v5", {"terminate_when_unhealthy": False, "healthy_reward": 2.0, "ctrl_cost_weight": 0.01,
-                       "exclude_current_positions_from_observation": False, "frame_skip": 3,
-                       "max_episode_steps": 200}, 1.0),
-        ("Walker2d-v5", {"max_episode_steps": 50, "reset_noise_scale": 0.1, "forward_reward_weight": 2.0,
-                         "terminate_when_unhealthy": False}, 1.0),
-        ("HalfCheetah-v5", {"exclude_current_positions_from_observation": False, "max_episode_steps": 100}, 1.5),
-    ],
-)
-def test_the_fast_task_step_is_the_tasks_bit_for_bit(task, kwargs, scale):
-    ends = run_both(task, 1500, seed=len(kwargs) + int(10 * scale), scale=scale, **kwargs)
-    assert ends > 0  # terminations, truncations and the resets after them were compared too
-
-
-@pytest.mark.parametrize("task", ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"])
-def test_float64_actions_give_the_tasks_float64_cost(task):
-    assert run_both(task, 400, seed=7, scale=1.0, dtype=np.float64, max_episode_steps=150) > 0
+@pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["float32", "float64"])
+@pytest.mark.parametrize("task, kwargs, scale", LOCOMOTION_CASES)
+def test_the_fast_task_step_is_the_tasks_bit_for_bit(task, kwargs, scale, dtype):
+    # float64 actions give the task a float64 control cost, float32 ones a float32 cost: both compared
+    seed = len(kwargs) + int(10 * scale)
+    assert run_both(task, 1000, seed=seed, scale=scale, dtype=dtype, **kwargs) > 0  # episode ends were compared too
 
 
 class _Extra(gym.Wrapper):

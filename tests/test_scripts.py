@@ -71,6 +71,21 @@ def test_bench_env_prints_every_variant():
 
 
 @pytest.mark.slow
+def test_ab_env_step_finds_a_tree_identical_to_itself():
+    # The A/A comparison: the working tree as its own "old" tree; every view and setting (the state
+    # metric's too) is compared bit for bit before the (tiny) timing.
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "ab_env_step.py"), "--old-tree", str(ROOT),
+                           "--steps", "20", "--rounds", "1", "--check-steps", "30"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for task in ("Hopper-v5", "HalfCheetah-v5"):
+        assert f"# {task}: old and new outputs identical bit for bit over 450 steps (5 settings x 3 views)" in done.stdout
+        for variant in ("ParallelEnv, no peers", "ParallelEnv, 9 peers", "ParallelEnv, 9 state peers",
+                        "vector env, 8 copies, 9 peers"):
+            assert f"| {task} | {variant} |" in done.stdout, (task, variant)
+
+
+@pytest.mark.slow
 def test_bench_train_runs_side_by_side():
     pytest.importorskip("stable_baselines3")
     done = _script("bench_train.py", "--steps", "2048", "--rounds", "1", timeout=600)
