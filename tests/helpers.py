@@ -62,9 +62,11 @@ def assert_same(a, b, where: str) -> None:
             for i, (x, y) in enumerate(zip(a, b)):
                 assert_same(x, y, f"{where}[{i}]")
         else:
-            assert np.array_equal(a, b, equal_nan=True), f"{where}: values differ"
+            assert a.tobytes() == b.tobytes(), f"{where}: values differ"
+    elif isinstance(a, (float, np.floating)):  # every bit: 0.0 and -0.0 differ, NaNs compare
+        assert type(a) is type(b) and np.asarray(a).tobytes() == np.asarray(b).tobytes(), f"{where}: {a!r} != {b!r}"
     else:
-        assert type(a) is type(b) and (a == b or (a != a and b != b)), f"{where}: {a!r} != {b!r}"
+        assert type(a) is type(b) and a == b, f"{where}: {a!r} != {b!r}"
 
 
 #: Tasks and settings the fast steps (``fast_locomotion``, ``fast_task``) are compared on, with the
@@ -80,4 +82,8 @@ LOCOMOTION_CASES = [
     ("Walker2d-v5", {"max_episode_steps": 50, "reset_noise_scale": 0.1, "forward_reward_weight": 2.0,
                      "terminate_when_unhealthy": False}, 1.0),
     ("HalfCheetah-v5", {"exclude_current_positions_from_observation": False, "max_episode_steps": 100}, 1.5),
+    # ranges that are crossed: Hopper's healthy state (every joint and velocity), height and angle
+    ("Hopper-v5", {"healthy_state_range": (-2.0, 2.0), "healthy_z_range": (0.9, 2.0),
+                   "healthy_angle_range": (-0.15, 0.15)}, 0.5),
+    ("Walker2d-v5", {"healthy_z_range": (0.95, 1.8), "healthy_angle_range": (-0.5, 0.5)}, 0.5),
 ]

@@ -10,8 +10,9 @@
   :mod:`~ipd_zoo.envs.split_vector` to share task copies over processes.
 
 The task itself is built by :func:`ipd_zoo.tasks.make_task`, below the peers; the single-task
-views step it through :mod:`~ipd_zoo.envs.fast_task` and the vector envs through
-:mod:`~ipd_zoo.envs.fast_locomotion` (the same numbers as the task's own step, faster).
+views step it through :mod:`~ipd_zoo.envs.fast_task` and the vector envs, without the task's
+per-step info (``keep_task_info=False``), through :mod:`~ipd_zoo.envs.fast_locomotion` (the same
+numbers as the task's own step, faster).
 """
 
 from .aec import SocialInfluenceAECEnv, env

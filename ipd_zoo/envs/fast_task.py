@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
-from .fast_locomotion import FastStepPlan, task_plan
+from .fast_locomotion import task_plan
 
 __all__ = ["FastTaskStep", "fast_task"]
 
@@ -48,14 +48,19 @@ def _make_wrappers(env: gym.Env) -> list[gym.Wrapper] | None:
     return chain
 
 
-class FastTaskStep(gym.Wrapper):
+class FastTaskStep(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """``env`` with its ``step`` done by :mod:`ipd_zoo.envs.fast_task`'s fast path where it is
     exact (:attr:`fast` says whether it can be); everything else is ``env``'s own.
+
+    Every setting the step uses (the physics, ``frame_skip``, the reward weights, the healthy ranges)
+    is read from the task at each step, so a task changed after construction, or rebuilt by a copy
+    or by unpickling, steps as itself.
 
     :param env: one task as ``gymnasium.make`` builds it.
     """
 
     def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)  # the spec can still rebuild the env
         super().__init__(env)
         chain = _make_wrappers(env)
         task = env.unwrapped
@@ -63,12 +68,10 @@ class FastTaskStep(gym.Wrapper):
         self.fast = plan is not None
         if plan is None:
             return
-        self._plan: FastStepPlan = plan
-        self._kind = "cheetah" if plan.healthy_z is None else ("hopper" if plan.healthy_state is not None else "walker")
+        # Only what a task's class fixes is kept (which of the three it is), and the task itself: a copy
+        # or an unpickled wrapper refers to the copied task, whose physics may be new objects.
         self._task = task
-        self._model, self._data = task.model, task.data
-        self._frame_skip = task.frame_skip
-        self._action_shape = (task.model.nu,)
+        self._kind = "cheetah" if plan.healthy_z is None else ("hopper" if plan.healthy_state is not None else "walker")
         self._limit = next((w for w in chain if isinstance(w, TimeLimit)), None)
         self._order = next((w for w in chain if isinstance(w, OrderEnforcing)), None)
         self._checker = next((w for w in chain if isinstance(w, PassiveEnvChecker)), None)
@@ -81,31 +84,36 @@ class FastTaskStep(gym.Wrapper):
         return checker is not None and not (checker.checked_step and checker.checked_data_reuse)
 
     def step(self, action: Any):
-        if not self.fast or np.shape(action) != self._action_shape or self._usual():
+        if not self.fast or np.shape(action) != (self._task.model.nu,) or self._usual():
             return self.env.step(action)
-        plan, task, data = self._plan, self._task, self._data
         # MujocoEnv.do_simulation, then the task's step, expression for expression.
+        task = self._task
+        model, data = task.model, task.data
         x_position_before = data.qpos[0]
         data.ctrl[:] = action
-        mujoco.mj_step(self._model, data, nstep=self._frame_skip)
-        mujoco.mj_rnePostConstraint(self._model, data)
+        mujoco.mj_step(model, data, nstep=task.frame_skip)
+        mujoco.mj_rnePostConstraint(model, data)
         qpos, qvel = data.qpos, data.qvel
         x_position_after = qpos[0]
         x_velocity = (x_position_after - x_position_before) / task.dt
-        velocity = qvel if plan.clip_qvel is None else np.clip(qvel, -plan.clip_qvel, plan.clip_qvel)
-        observation = np.concatenate((qpos[plan.first_obs_qpos:], velocity))
-        forward_reward = plan.forward_reward_weight * x_velocity
-        ctrl_cost = plan.ctrl_cost_weight * np.sum(np.square(action))
+        if self._kind == "cheetah":
+            velocity = qvel
+        else:
+            velocity = np.clip(qvel, -10, 10)
+        first = 1 if task._exclude_current_positions_from_observation else 0
+        observation = np.concatenate((qpos[first:], velocity))
+        forward_reward = task._forward_reward_weight * x_velocity
+        ctrl_cost = task._ctrl_cost_weight * np.sum(np.square(action))
         if self._kind == "cheetah":
             reward = forward_reward - ctrl_cost
             terminated = False
             info = {"x_position": x_position_after, "x_velocity": x_velocity,
                     "reward_forward": forward_reward, "reward_ctrl": -ctrl_cost}
         else:
-            is_healthy = self._is_healthy(qpos, qvel)
-            healthy_reward = is_healthy * plan.healthy_reward
+            is_healthy = self._is_healthy(task, qpos, qvel)
+            healthy_reward = is_healthy * task._healthy_reward
             reward = (forward_reward + healthy_reward) - ctrl_cost
-            terminated = (not is_healthy) and plan.terminate_when_unhealthy
+            terminated = (not is_healthy) and task._terminate_when_unhealthy
             info = {"x_position": x_position_after, "z_distance_from_origin": qpos[1] - task.init_qpos[1],
                     "x_velocity": x_velocity, "reward_forward": forward_reward, "reward_ctrl": -ctrl_cost,
                     "reward_survive": healthy_reward}
@@ -117,17 +125,16 @@ class FastTaskStep(gym.Wrapper):
                 truncated = True
         return observation, reward, terminated, truncated, info
 
-    def _is_healthy(self, qpos: np.ndarray, qvel: np.ndarray):
+    def _is_healthy(self, task: Any, qpos: np.ndarray, qvel: np.ndarray):
         """The task's ``is_healthy``, with its types (a Python bool for Hopper, numpy's for Walker2d)."""
-        plan = self._plan
         z, angle = qpos[1:3]
-        min_z, max_z = plan.healthy_z
-        min_angle, max_angle = plan.healthy_angle
+        min_z, max_z = task._healthy_z_range
+        min_angle, max_angle = task._healthy_angle_range
         healthy_z = min_z < z < max_z
         healthy_angle = min_angle < angle < max_angle
         if self._kind == "walker":
             return healthy_z and healthy_angle
-        min_state, max_state = plan.healthy_state
+        min_state, max_state = task._healthy_state_range
         state = np.concatenate((qpos, qvel))[2:]
         healthy_state = np.all(np.logical_and(min_state < state, state < max_state))
         return all((healthy_state, healthy_z, healthy_angle))
