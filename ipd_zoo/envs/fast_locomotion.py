@@ -35,7 +35,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
 __all__ = ["DropStepInfo", "FastSyncVectorEnv", "FastStepPlan", "VERIFIED_GYMNASIUM", "fast_step_plan",
-           "sync_vector_env", "task_plan"]
+           "sync_vector_env", "task_plan", "MAKE_WRAPPERS", "wrapper_chain", "only_make_wrappers"]
 
 #: Gymnasium releases (major.minor) whose Hopper, Walker2d and HalfCheetah v5 steps the fast path
 #: reproduces, as ``tests/test_fast_locomotion.py`` checked (the lock's release).
@@ -94,21 +94,31 @@ def _task_classes() -> dict[type, str]:
     return {HopperEnv: "hopper", Walker2dEnv: "walker", HalfCheetahEnv: "cheetah"}
 
 
-def _wrappers(env: gym.Env, drop_info: type | None) -> tuple[list[gym.Wrapper], bool]:
-    """The wrappers above the task, outermost first, and whether they are all ones the fast path knows."""
-    chain, known = [], True
-    allowed = [TimeLimit, OrderEnforcing, PassiveEnvChecker]
+#: The wrappers ``gymnasium.make`` may put above a task, outermost first (each optional).
+MAKE_WRAPPERS = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
+
+
+def wrapper_chain(env: gym.Env) -> list[gym.Wrapper]:
+    """The wrappers above the task, outermost first."""
+    chain = []
     while isinstance(env, gym.Wrapper):
         chain.append(env)
         env = env.env
+    return chain
+
+
+def only_make_wrappers(chain: Sequence[gym.Wrapper]) -> bool:
+    """Whether ``chain`` holds only ``gymnasium.make``'s wrappers, each once, in its order."""
     kinds = [type(w) for w in chain]
-    if drop_info is None or not kinds or kinds[0] is not drop_info:
+    return kinds == [k for k in MAKE_WRAPPERS if k in kinds]
+
+
+def _wrappers(env: gym.Env, drop_info: type | None) -> tuple[list[gym.Wrapper], bool]:
+    """The wrappers above the task, outermost first, and whether they are all ones the fast path knows."""
+    chain = wrapper_chain(env)
+    if drop_info is None or not chain or type(chain[0]) is not drop_info:
         return chain, False  # the task's step info is kept: only the task's own step builds it
-    rest = kinds[1:]
-    order = [k for k in allowed if k in rest]
-    if rest != order:  # an unknown wrapper, a repeated one or another order
-        known = False
-    return chain, known
+    return chain, only_make_wrappers(chain[1:])  # else an unknown wrapper, a repeated one or another order
 
 
 def fast_step_plan(env: gym.Env, drop_info: type | None = None) -> FastStepPlan | None:

@@ -28,25 +28,9 @@ import mujoco
 import numpy as np
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
-from .fast_locomotion import task_plan
+from .fast_locomotion import only_make_wrappers, task_plan, wrapper_chain
 
 __all__ = ["FastTaskStep", "fast_task"]
-
-_MAKE_WRAPPERS = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
-
-
-def _make_wrappers(env: gym.Env) -> list[gym.Wrapper] | None:
-    """The wrappers above the task, outermost first, or None if any is not one of
-    ``gymnasium.make``'s (or they are repeated or in another order)."""
-    chain = []
-    while isinstance(env, gym.Wrapper):
-        chain.append(env)
-        env = env.env
-    kinds = [type(w) for w in chain]
-    if kinds != [k for k in _MAKE_WRAPPERS if k in kinds]:
-        return None
-    return chain
-
 
 class FastTaskStep(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """``env`` with its ``step`` done by :mod:`ipd_zoo.envs.fast_task`'s fast path where it is
@@ -62,9 +46,10 @@ class FastTaskStep(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env):
         gym.utils.RecordConstructorArgs.__init__(self)  # the spec can still rebuild the env
         super().__init__(env)
-        chain = _make_wrappers(env)
+        chain = wrapper_chain(env)
         task = env.unwrapped
-        plan = task_plan(env) if chain is not None and getattr(task, "render_mode", None) != "human" else None
+        known = only_make_wrappers(chain) and getattr(task, "render_mode", None) != "human"
+        plan = task_plan(env) if known else None
         self.fast = plan is not None
         if plan is None:
             return
@@ -96,20 +81,17 @@ class FastTaskStep(gym.Wrapper, gym.utils.RecordConstructorArgs):
         qpos, qvel = data.qpos, data.qvel
         x_position_after = qpos[0]
         x_velocity = (x_position_after - x_position_before) / task.dt
-        if self._kind == "cheetah":
-            velocity = qvel
-        else:
-            velocity = np.clip(qvel, -10, 10)
         first = 1 if task._exclude_current_positions_from_observation else 0
-        observation = np.concatenate((qpos[first:], velocity))
         forward_reward = task._forward_reward_weight * x_velocity
         ctrl_cost = task._ctrl_cost_weight * np.sum(np.square(action))
         if self._kind == "cheetah":
+            observation = np.concatenate((qpos[first:], qvel))
             reward = forward_reward - ctrl_cost
             terminated = False
             info = {"x_position": x_position_after, "x_velocity": x_velocity,
                     "reward_forward": forward_reward, "reward_ctrl": -ctrl_cost}
         else:
+            observation = np.concatenate((qpos[first:], np.clip(qvel, -10, 10)))
             is_healthy = self._is_healthy(task, qpos, qvel)
             healthy_reward = is_healthy * task._healthy_reward
             reward = (forward_reward + healthy_reward) - ctrl_cost
