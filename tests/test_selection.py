@@ -283,3 +283,65 @@ def test_an_eval_run_killed_mid_training_keeps_its_best_across_the_resume(tmp_pa
     if member["selected_iteration"] == saved["iteration"]:
         assert member["selection_eval_return"] == saved["eval_return"]
     assert member["selection_time_s"] > 0
+
+
+def test_eval_selection_under_the_constraint_scores_by_the_episodes_own_early_ratio():
+    """An evaluation that returns ``(return, early ratio)`` (played with the peers, under the constraint)
+    is discounted by its own early ratio, not the training window's; an all-cut tie keeps the longest."""
+    played = {3: (1000.0, 1.0), 5: (800.0, 0.0), 7: (900.0, 1 / 3), 8: (100.0, 0.0)}
+    best, _ = _evaluated(played)
+    for i in range(1, 9):  # a training window with every episode ended: ignored here
+        best.offer(_row(i, 10, 100.0, early=1.0), lambda i=i: i)
+    policy, chosen = best.choose("eval", last_policy="last")
+    assert policy == 5 and chosen["score"] == 800.0 and chosen["eval_early_ratio"] == 0.0
+    cut, _ = _evaluated({3: (300.0, 1.0), 5: (700.0, 1.0), 7: (500.0, 1.0), 8: (200.0, 1.0)})
+    for i in range(1, 9):
+        cut.offer(_row(i, 10, 100.0), lambda i=i: i)
+    policy, chosen = cut.choose("eval", last_policy="last")
+    assert policy == 5 and chosen["score"] == 0.0 and chosen["eval_return"] == 700.0
+
+
+def test_evaluate_under_constraint_cuts_a_copy_of_a_peer_and_no_one_at_r0_zero(make_mlp):
+    """The peer itself as the learner, compared by its actions, is ended at the start step every
+    time; with r0 = 0 nothing is ended and the returns are the plain task's, to the bit."""
+    from agents.evaluation.rollouts import evaluate_policy, evaluate_under_constraint
+    from ipd_zoo import ConstraintSpec
+
+    peer = make_mlp(obs_dim=11, act_dim=3, seed=3)
+    returns, cut = evaluate_under_constraint(peer, "Hopper-v5", [peer], ConstraintSpec(threshold=0.5, start_step=5),
+                                             episodes=3, seed=7)
+    assert cut.all()
+    free, never = evaluate_under_constraint(make_mlp(obs_dim=11, act_dim=3, seed=4), "Hopper-v5", [peer],
+                                            ConstraintSpec(threshold=0.0), episodes=3, seed=7)
+    plain = evaluate_policy(make_mlp(obs_dim=11, act_dim=3, seed=4), "Hopper-v5", 3, seed=7)
+    assert not never.any() and np.array_equal(free, plain.returns)
+
+
+def test_select_under_constraint_is_a_setting_old_runs_read_as_off():
+    from agents.training.config import PopulationConfig
+
+    assert PopulationConfig.from_saved({"env": "Hopper-v5"})["select_under_constraint"] is False
+    assert small_population_config("unused", select="eval", select_under_constraint=True).validate()
+
+
+@pytest.mark.slow
+def test_select_under_constraint_trains_the_same_rows_and_judges_the_mean_action_with_the_peers(tmp_path):
+    """The flag changes which checkpoint is kept, never training: metrics.csv is the plain --select
+    eval run's row for row (but the clock). The member with a peer records the share of its
+    selection episodes the constraint ended; the first member has no peer and plays the plain task."""
+    common = dict(members=2, timesteps=4 * 1024, select="eval", select_every=1, select_from=0.0, select_episodes=2,
+                  select_min_steps=0, select_min_episodes=1, threshold=0.5)
+    plain = train_population(small_population_config(tmp_path / "plain", **common), log=lambda _: None)
+    judged = train_population(small_population_config(tmp_path / "judged", select_under_constraint=True, **common),
+                              log=lambda _: None)
+
+    def rows(run):
+        with open(tmp_path / run / "metrics.csv", newline="") as fh:
+            return [{k: v for k, v in r.items() if k != "sps"} for r in csv.DictReader(fh)]
+
+    assert rows("plain") == rows("judged")
+    first, second = judged["members"]
+    assert first["selection_eval_early_ratio"] is None and plain["members"][1]["selection_eval_early_ratio"] is None
+    assert second["selection_eval_early_ratio"] in (0.0, 0.5, 1.0)
+    assert second["selection_score"] == pytest.approx(
+        second["selection_eval_return"] * (1 - second["selection_eval_early_ratio"]))

@@ -9,12 +9,13 @@ import numpy as np
 
 from ipd_zoo.core.constraint import ConstraintSpec
 from ipd_zoo.core.distances import uniqueness_matrix
+from ipd_zoo.core.gaussian import gaussian_rows
 from ipd_zoo.core.metrics import get_metric
 from ipd_zoo.envs.pipeline import uniqueness_to_peers
-from ipd_zoo.envs.vector import make_vector_task
+from ipd_zoo.envs.vector import SocialInfluenceVectorEnv, make_vector_task
 from ipd_zoo.peers.states import MAX_STATES, StateSample
 
-__all__ = ["Evaluation", "evaluate_policy", "evaluation_seed", "population_uniqueness", "mean_pairwise_uniqueness"]
+__all__ = ["Evaluation", "evaluate_policy", "evaluate_under_constraint", "evaluation_seed", "population_uniqueness", "mean_pairwise_uniqueness"]
 
 #: Evaluation episodes are seeded apart from the training ones (a member's seed plus this).
 EVALUATION_SEED_OFFSET = 10_000
@@ -96,6 +97,50 @@ def evaluate_policy(
     if len(visited) > max_states:
         visited = visited[np.linspace(0, len(visited) - 1, max_states).astype(np.int64)]
     return Evaluation(returns, lengths, visited, sample)
+
+
+def evaluate_under_constraint(
+    policy: Callable[[np.ndarray], np.ndarray],
+    task: str,
+    peers: Sequence[Callable],
+    spec: ConstraintSpec,
+    episodes: int = 3,
+    seed: int = 0,
+    physics_threads: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run ``episodes`` deterministic episodes with ``peers`` watching under ``spec``'s constraint.
+
+    The episodes are those a learner trains on, played by the mean action: an episode ends when
+    the task ends it or when the constraint does, and its return is what it collected until then.
+    A policy whose mean action stays close to a peer is cut here even if its sampled actions,
+    which training sees, fall or wander off before the constraint binds.
+
+    :param policy: a frozen policy (its ``action_std`` is what ``metric="w2"`` compares).
+    :param peers: the frozen peers the member trained against.
+    :param spec: the run's constraint.
+    :returns: ``(returns, cut)``: each episode's return and whether the constraint ended it.
+    """
+    envs = SocialInfluenceVectorEnv(
+        make_vector_task(task, episodes, keep_task_info=False, physics_threads=physics_threads), peers, constraint=spec
+    )
+    try:
+        if envs.compares_gaussian and getattr(policy, "action_std", None) is None:
+            raise ValueError(f"metric {spec.metric!r} compares Gaussian policies: the policy records no action_std")
+        low, high = envs.single_action_space.low, envs.single_action_space.high
+        obs, _ = envs.reset(seed=seed)
+        running = np.ones(episodes, dtype=bool)
+        returns = np.zeros(episodes)
+        cut = np.zeros(episodes, dtype=bool)
+        while running.any():
+            mean = np.asarray(policy(obs), dtype=np.float64)
+            compared = gaussian_rows(mean, policy.action_std) if envs.compares_gaussian else mean
+            obs, reward, terminated, truncated, infos = envs.step(np.clip(mean, low, high), compared)
+            returns += reward * running
+            cut |= running & np.asarray(infos["constraint_terminated"], dtype=bool)
+            running &= ~(terminated | truncated)
+    finally:
+        envs.close()
+    return returns, cut
 
 
 def population_uniqueness(policies: Sequence[Callable], states: Sequence[np.ndarray], metric: str = "l2") -> np.ndarray:

@@ -113,6 +113,7 @@ def _member_row(member: Member, i: int, matrix: np.ndarray) -> dict[str, Any]:
         "selection_episodes": md.get("selection_episodes"),
         "selection_score": md.get("selection_score"),
         "selection_eval_return": md.get("selection_eval_return"),  # --select eval: what it was picked on
+        "selection_eval_early_ratio": md.get("selection_eval_early_ratio"),  # --select-under-constraint
         "eval_return_by_select": md.get("eval_return_by_select"),  # --compare-selections
         "selected": md.get("selected"),
         "promoted": member.promoted,  # in the peer set of later learners (see --peers-min-return)

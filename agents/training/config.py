@@ -154,6 +154,11 @@ class PopulationConfig:
                                   "start (the last iteration is always evaluated)")
     select_episodes: int = _setting(3, "--select eval: deterministic episodes per evaluation, on seeds of their "
                                     "own (not the final evaluation's)")
+    select_under_constraint: bool = _setting(
+        False, "--select eval, for a method whose constraint ends episodes (ipd): play the selection episodes "
+        "with the member's peers watching, under its constraint, and score them by their own early ratio, so the "
+        "kept mean action obeys the rule it trained under (on the plain task a mean action that stays close to "
+        "its peers can be kept while the sampled actions, which fall before the constraint binds, escape it)")
     eval_episodes: int = _setting(10, "deterministic evaluation episodes per member")
     compare_selections: bool = _setting(
         False, "also evaluate, on the same episodes, the policies the other --select rules would have kept (best's "
@@ -356,7 +361,7 @@ class PopulationConfig:
         for f in fields(cls):
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "select_every", "select_from", "select_episodes",
-                                                                      "threshold_seed", "retry_below", "attempts",
+                                                                      "select_under_constraint", "threshold_seed", "retry_below", "attempts",
                                                                       "peers_min_return"):
                 data[f.name] = field_default(f)
         return data

@@ -34,7 +34,7 @@ from ipd_zoo.store.population import Member, Population
 from ipd_zoo.versions import installed_versions
 
 from ..learn.ppo import PPO
-from ..evaluation.rollouts import evaluate_policy, evaluation_seed, selection_seed
+from ..evaluation.rollouts import evaluate_policy, evaluate_under_constraint, evaluation_seed, selection_seed
 from ..evaluation.summary import summarise
 from ..runs.member_record import TRAINED_AGAINST, peer_entries
 from ..runs.checkpoints import (MemberState, checkpoint_bytes, checkpoint_value_heads, load_checkpoint, load_visited_states,
@@ -368,7 +368,7 @@ class PopulationRun:
             if ppo is not None:
                 ppo.close()
             envs.close()
-        policy, chosen = self._selection(state, seed, ppo.num_iterations).choose(self.cfg.select, ppo.freeze())
+        policy, chosen = self._selection(state, seed, ppo.num_iterations, index).choose(self.cfg.select, ppo.freeze())
         evaluation = evaluate_policy(policy, self.cfg.env, self.cfg.eval_episodes, seed=evaluation_seed(seed),
                                      physics_threads=self.cfg.cores_used)
         return ppo, state, peers, evaluation, policy, chosen
@@ -380,7 +380,7 @@ class PopulationRun:
         if ppo.iteration >= ppo.num_iterations:  # a finished attempt, brought back: nothing to train or log
             return
         cfg, batch = self.cfg, ppo.cfg.batch_size
-        best = self._selection(state, seed, ppo.num_iterations)
+        best = self._selection(state, seed, ppo.num_iterations, index)
         # Under --select eval the official rule runs beside it (it only scores the logged rows), so
         # --compare-selections can evaluate its pick too; a member resumed from a checkpoint that
         # did not keep it has no whole history for it, and goes without.
@@ -431,17 +431,25 @@ class PopulationRun:
         """What a training-window score must rest on (``--select-min-steps``, ``--select-min-episodes``)."""
         return {"min_steps": self.cfg.select_min_steps, "min_episodes": self.cfg.select_min_episodes}
 
-    def _selection(self, state: MemberState, seed: int | None = None, last: int | None = None) -> BestIteration:
+    def _selection(self, state: MemberState, seed: int | None = None, last: int | None = None,
+                   index: int = 0) -> BestIteration:
         """The member's checkpoint rule, from its checkpointed state (``seed``: the attempt's
         training seed, which ``--select eval`` draws its episodes' seeds from; ``last``: the
-        learner's last iteration)."""
+        learner's last iteration; ``index``: the member, whose peers judge its episodes under
+        ``--select-under-constraint``)."""
         cfg = self.cfg
         window = self._window()
         if cfg.select != "eval" or seed is None:
             return BestIteration(state.selection, **window)
         episodes, env = cfg.select_episodes, cfg.env
+        peers = self.peers_for(index) if cfg.select_under_constraint and self.method.enforce else []
 
-        def evaluate(policy: FrozenMLP) -> float:
+        def evaluate(policy: FrozenMLP) -> float | tuple[float, float]:
+            if peers:  # the mean action judged by the rule it trained under
+                returns, cut = evaluate_under_constraint(policy, env, peers, cfg.constraint_spec(self.threshold),
+                                                         episodes, seed=selection_seed(seed),
+                                                         physics_threads=cfg.cores_used)
+                return float(returns.mean()), float(cut.mean())
             return float(evaluate_policy(policy, env, episodes, seed=selection_seed(seed), max_states=2,
                                          physics_threads=cfg.cores_used).returns.mean())
 
@@ -477,6 +485,8 @@ class PopulationRun:
             "selected_iteration": chosen["iteration"] if chosen else ppo.iteration,
             "selection_score": chosen["score"] if chosen else window["score"] if window else None,
             "selection_eval_return": chosen.get("eval_return") if chosen else None,
+            # --select-under-constraint: the share of those episodes the constraint ended
+            "selection_eval_early_ratio": chosen.get("eval_early_ratio") if chosen else None,
             "selection_episodes": window["episodes"] if window else 0,
             "selection_steps": window["steps"] if window else 0,
             "early_ratio": window["early_ratio"] if window else None,

@@ -105,19 +105,24 @@ class BestEvaluated(BestIteration):
     On a schedule (every ``every`` iterations from ``start`` on, and always at ``last``) the
     current policy's mean action plays ``episodes`` episodes of the plain task, on seeds of their
     own (``seed``; the member's final evaluation uses others, so the figure it reports is not
-    the one it was picked on). The score is their mean return x (1 - early_ratio), the early
-    ratio being that of the training window, so for a method with peers a policy the
-    constraint keeps ending still scores low. The evaluation draws nothing from the learner's
-    random streams: training is the same, row for row, as under ``--select best``.
+    the one it was picked on). The score is their mean return x (1 - early_ratio). On the plain
+    task the early ratio is that of the training window, so for a method with peers a policy the
+    constraint keeps ending still scores low. Played under the constraint, with the peers
+    watching (``--select-under-constraint``), the episodes carry their own: the mean action is
+    then judged by the rule it trained under, where the training window judges only the sampled
+    actions. The evaluation draws nothing from the learner's random streams: training is the
+    same, row for row, as under ``--select best``.
 
     :param saved: :meth:`state` from a checkpoint (``None`` to start afresh).
-    :param evaluate: ``(policy) -> mean return`` of its deterministic episodes.
+    :param evaluate: ``(policy) -> mean return`` of its deterministic episodes on the plain task,
+        or ``(policy) -> (mean return, early ratio)`` of episodes played under the constraint.
     :param every: iterations between evaluations.
     :param start: the first iteration evaluated.
     :param last: the run's last iteration (always evaluated).
     """
 
-    def __init__(self, saved: dict[str, Any] | None = None, *, evaluate: Callable[[FrozenMLP], float],
+    def __init__(self, saved: dict[str, Any] | None = None, *,
+                 evaluate: Callable[[FrozenMLP], float | tuple[float, float]],
                  every: int, start: int, last: int, min_steps: int = 2048, min_episodes: int = 10):
         super().__init__(saved, min_steps=min_steps, min_episodes=min_episodes)
         if every < 1:
@@ -137,12 +142,22 @@ class BestEvaluated(BestIteration):
         if not self.due(int(metrics["iteration"])):
             return scored
         window = scored or self.window(partial=True)
-        early = window.early_ratio if window is not None and math.isfinite(window.early_ratio) else 0.0
         policy = freeze()
-        eval_return = float(self.evaluate(policy))
+        played = self.evaluate(policy)
+        extra: dict[str, float] = {}
+        if isinstance(played, tuple):  # under the constraint: the episodes' own early ratio
+            eval_return, early = float(played[0]), float(played[1])
+            extra["eval_early_ratio"] = early
+        else:
+            eval_return = float(played)
+            early = window.early_ratio if window is not None and math.isfinite(window.early_ratio) else 0.0
         score = eval_return * (1.0 - early)
-        if self.best is None or score > self.best["score"]:
-            self._keep(score, metrics, policy, window, eval_return=eval_return)
+        # Under the constraint every evaluation of a member that never gets away from its peers
+        # scores 0; the one whose episodes ran longest before the cut is kept, not the first.
+        tied = bool(extra) and self.best is not None and score == self.best["score"] \
+            and eval_return > self.best.get("eval_return", -math.inf)
+        if self.best is None or score > self.best["score"] or tied:
+            self._keep(score, metrics, policy, window, eval_return=eval_return, **extra)
         return scored
 
 
