@@ -534,3 +534,39 @@ def test_figures_colour_methods_by_role(monkeypatch):
     monkeypatch.setitem(METHODS, "mine", replace(get_method("wsr"), name="mine", colour="#123456"))
     assert figures.method_color("mine") == "#123456"
     assert figures.method_color("unknown") == "black"
+
+
+@pytest.mark.slow  # shares the module's grid
+def test_the_kept_mean_action_is_replayed_under_its_own_constraint(grid, report):
+    """members.csv's own-constraint columns are those of the member's mean action replayed with the
+    peers it trained against, under its recorded constraint, on its evaluation seeds; members without
+    peers have none, and report.md tabulates them."""
+    from agents.evaluation.rollouts import evaluate_under_constraint, evaluation_seed
+    from agents.reporting.own_constraint import CONSTRAINT_EPISODES
+    from ipd_zoo import ConstraintSpec
+
+    rows = {(r["method"], int(r["member"])): r for r in _members_csv(report)}
+    assert rows["ppo", 0]["own_constraint_cut_ratio"] == rows["ppo", 1]["own_constraint_cut_ratio"] == ""
+    assert rows["ipd", 0]["own_constraint_cut_ratio"] == ""  # the first member has no peer
+    store = Population(grid / TASK / "ipd" / "population")
+    first, second = sorted(store.members(), key=lambda m: m.index)
+    spec = ConstraintSpec(threshold=second.metadata["threshold"], **{
+        k: v for k, v in second.metadata["constraint_spec"].items() if k not in ("threshold", "enforce")})
+    returns, cut = evaluate_under_constraint(second.policy, TASK, [first.policy], spec, CONSTRAINT_EPISODES,
+                                             seed=evaluation_seed(second.metadata["seed"]))
+    assert float(rows["ipd", 1]["own_constraint_cut_ratio"]) == pytest.approx(cut.mean())
+    assert float(rows["ipd", 1]["own_constraint_return"]) == pytest.approx(returns.mean())
+    text = (report / "report.md").read_text()
+    assert "## The kept policies under their own constraint" in text
+    assert re.search(r"\| Hopper-v5 \| IPD \| 1 \| [0-9.]+ \| [0-9-]+ \| [0-9-]+ \| [01] of 1 \|", text)
+
+
+def test_the_own_constraint_table_counts_members_never_ended_and_gives_intervals():
+    from agents.reporting.own_constraint import own_constraint_table
+
+    records = [{"task": "T", "method": "ipd", "own_constraint_cut_ratio": c, "own_constraint_return": r,
+                "eval_return": 3000.0} for c, r in ((0.0, 3000.0), (1.0, 900.0), (0.0, 3100.0), (0.6, 1500.0))]
+    records.append({"task": "T", "method": "ppo", "own_constraint_cut_ratio": None, "eval_return": 3000.0})
+    table = own_constraint_table(records)
+    assert len(table) == 3 and "| T | IPD | 4 | 0.40 [" in table[2] and table[2].endswith("| 2 of 4 |")
+    assert own_constraint_table(records[-1:]) == []

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import NoReturn, Sequence
 
 from ..reporting.behaviour import GAIT_EPISODES
+from ..reporting.own_constraint import CONSTRAINT_EPISODES
 from ..reporting.report import RenderSettings, write_report
 from ..reporting.sweep import is_sweep, write_sweep_report
 from ..runs.grid_results import GridResultsError
@@ -52,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gait-episodes", type=non_negative_int, default=GAIT_EPISODES,
                    help="episodes per member for gait descriptors that summary.json lacks; 0 skips them "
                    f"(default: {GAIT_EPISODES})")
+    p.add_argument("--constraint-episodes", type=non_negative_int, default=CONSTRAINT_EPISODES,
+                   help="episodes per member with peers of its mean action under its own constraint, the peers it "
+                   f"trained against watching; 0 skips them (default: {CONSTRAINT_EPISODES})")
     return p
 
 
@@ -79,9 +83,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         try:
             if is_sweep(args.run_dir):
                 write_sweep_report(args.run_dir, out, write_cell=lambda cell, cell_out: write_report(
-                    cell, cell_out, render=render, gait_episodes=args.gait_episodes))
+                    cell, cell_out, render=render, gait_episodes=args.gait_episodes,
+                    constraint_episodes=args.constraint_episodes))
             else:
-                write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes)
+                write_report(args.run_dir, out, render=render, gait_episodes=args.gait_episodes,
+                             constraint_episodes=args.constraint_episodes)
         except (GridResultsError, RenderError) as exc:
             _fail(str(exc))
 

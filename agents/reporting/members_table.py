@@ -13,6 +13,9 @@ forms of every figure:
   task's PPO-standardised state space, to the same members);
 * early-termination ratios: over all training episodes, the would-be ratio WSR and TNB measure
   (when ``metrics.csv`` logs it), and over the episodes behind the kept checkpoint's score;
+* the kept mean action under the member's own constraint, its peers watching
+  (:mod:`agents.reporting.own_constraint`: the share of episodes ended and the return), empty
+  for members without peers;
 * each method's own columns of ``metrics.csv`` at the member's last iteration (:data:`METHOD_FIELDS`:
   Lagrangian IPD's multiplier), empty for other methods;
 * the gait descriptors (:mod:`agents.evaluation.gait`).
@@ -23,7 +26,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -39,6 +42,7 @@ from ..evaluation.measures import (
     training_early_ratio,
     training_early_ratio_would_be,
 )
+from .own_constraint import OwnConstraint
 from .table1 import WINDOW
 
 __all__ = ["MEMBER_FIELDS", "METHOD_FIELDS", "member_records", "members_csv", "distances_npz"]
@@ -55,6 +59,7 @@ MEMBER_FIELDS = (
     "action_uniqueness_min", "action_uniqueness_mean", "state_uniqueness_min", "state_uniqueness_mean",
     "state_noise_floor",
     "early_ratio_training", "early_ratio_would_be", "early_ratio_selection",
+    "own_constraint_cut_ratio", "own_constraint_return",
     *METHOD_FIELDS,
 )
 
@@ -85,12 +90,15 @@ def _successes(grid: GridResults, task: str) -> dict[str, tuple[list[bool] | Non
     return out
 
 
-def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour]) -> list[dict[str, Any]]:
+def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour],
+                   own_constraint: Mapping[tuple[str, str, int], OwnConstraint] | None = None) -> list[dict[str, Any]]:
     """One record per member (see the module's text), task by task in behaviour order.
 
     :param grid: the grid.
     :param behaviours: :func:`~agents.reporting.behaviour.task_behaviour` of every task.
+    :param own_constraint: :func:`~agents.reporting.own_constraint.own_constraint_checks` (``None``: not run).
     """
+    own_constraint = own_constraint or {}
     records = []
     for b in behaviours:
         successes = _successes(grid, b.task)
@@ -120,6 +128,9 @@ def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour]) -> li
                 "early_ratio_would_be": _number(training_early_ratio_would_be(metrics)),
                 "early_ratio_selection": _number(member.get("early_ratio")),
             }
+            check = own_constraint.get((b.task, method, index))
+            record["own_constraint_cut_ratio"] = check.cut_ratio if check else None
+            record["own_constraint_return"] = check.return_under if check else None
             own = METHODS[method].metrics if method in METHODS else ()
             record.update({column: final_value(metrics, column) if column in own else None for column in METHOD_FIELDS})
             record.update(b.descriptors[row] or {})

@@ -49,6 +49,7 @@ from ..runs.run_dir import RunDirectory
 from ..evaluation.measures import FINAL_EPISODES, OFFICIAL_EARLY_LIMIT, early_column, rolling_mean
 from .members_table import MEMBER_FIELDS, distances_npz, member_records, members_csv
 from ..runs.member_record import TRAINED_AGAINST, PeerRecordError, recorded_constraint, recorded_peers
+from .own_constraint import CONSTRAINT_EPISODES, own_constraint_checks, own_constraint_table
 from .table1 import (
     WINDOW,
     TableRow,
@@ -256,6 +257,7 @@ def write_report(
     *,
     render: RenderSettings | None = None,
     gait_episodes: int = GAIT_EPISODES,
+    constraint_episodes: int = CONSTRAINT_EPISODES,
     log=print,
 ) -> Path:
     """Write ``report.md``, ``table1.csv``, ``members.csv``, ``comparisons.csv``, the distance
@@ -265,6 +267,8 @@ def write_report(
     :param out: the report folder (created).
     :param render: motion-strip settings; ``None`` skips the motion strips (``--no-render``).
     :param gait_episodes: episodes per member for gait descriptors that ``summary.json`` lacks (0: none).
+    :param constraint_episodes: episodes per member with peers of its mean action under its own
+        constraint (0: not measured).
     :param log: where progress lines go.
     :returns: the path of ``report.md``.
     :raises GridResultsError: the run directory cannot be reported on.
@@ -278,7 +282,7 @@ def write_report(
         check_gl()  # before anything is written: a missing GL library fails the report at once
     rows = table_rows(grid)
     behaviours = [task_behaviour(grid, task, gait_episodes=gait_episodes, log=log) for task in grid.tasks]
-    records = member_records(grid, behaviours)
+    records = member_records(grid, behaviours, own_constraint_checks(grid, constraint_episodes, log=log))
     found = comparisons(records)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "table1.csv", table_csv(rows))
@@ -305,6 +309,16 @@ def write_report(
                "foot touches the floor; torso height in m and pitch in rad; forward velocity in m/s; the dominant "
                "stride frequency of the first foot's contact in Hz), mean over members [bootstrap 95 % interval]; "
                "each member's are in members.csv and the behaviour map below.", ""] + gaits + [""]
+    obeys = own_constraint_table(records)
+    if obeys:
+        md += ["## The kept policies under their own constraint", "",
+               "Training ends episodes on the member's *sampled* actions; the member is kept and judged by its "
+               "*mean* action. Here each member's mean action plays its evaluation seeds again with the peers it "
+               f"trained against watching, under the constraint it trained under ({constraint_episodes} episodes; "
+               "enforced for every method, so for those that only measure it this is the share it *would* end; "
+               "an episode's return counts up to where the constraint ended it). A member whose episodes its "
+               "constraint ends is not unique by the rule it trained under, whatever its plain return. Means "
+               "over members [bootstrap 95 % interval]; each member's are in members.csv.", ""] + obeys + [""]
     md += ["## What this shows", ""]
     md += ["Each verdict is read off a 95 % interval: **above** or **below** when the whole interval of the "
            "difference (returns) or ratio (uniqueness) lies on one side of PPO's level, else **indistinguishable**; "
