@@ -9,6 +9,11 @@ per store. A workable setting keeps most of the episodes of members known to dif
 of those of independent seeds (a plain-PPO store against itself). Evaluation rollouts only; the
 stores are only read.
 
+``--noise SIGMA`` adds Gaussian noise of that std to every action (a seeded stream), as a sampled
+policy acts in training: a member whose mean action would be cut at step 300 but whose noisy
+actions make it fall at step 250 is never cut in training (REPRODUCTION.md, run 13). The kept
+fraction is then that of the noisy episodes' own, shorter, lengths.
+
     python benchmarks/state_budget.py --peers benchmarks/data/repro/hopper-5x1m-ppo/Hopper-v5/ppo/population \\
         --learners benchmarks/data/repro/hopper-5x1m-ppo/Hopper-v5/ppo/population \\
         benchmarks/data/repro/hopper-state-lagrangian/Hopper-v5/lagrangian/population \\
@@ -46,6 +51,21 @@ def kept_fraction(distances: list[np.ndarray], spec: ConstraintSpec) -> float:
     return float(np.mean(kept))
 
 
+def noisy(policy, sigma: float, seed: int):
+    """``policy`` with Gaussian noise of std ``sigma`` on its actions, from a stream seeded by ``seed``."""
+    if sigma < 0:
+        raise ValueError(f"--noise must be >= 0, got {sigma}")
+    if sigma == 0:
+        return policy
+    rng = np.random.default_rng(seed)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        mean = policy(obs)
+        return mean + sigma * rng.standard_normal(mean.shape)
+
+    return act
+
+
 def label(path: str) -> str:
     parts = Path(path).resolve().parts
     return parts[-2] if parts[-1] == "population" else parts[-1]
@@ -59,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bounds", type=float, nargs="+", default=[0.1, 10.0, 30.0, 100.0])
     parser.add_argument("--start-step", type=int, default=20)
     parser.add_argument("--episodes", type=int, default=5, help="fresh episodes per member")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="std of Gaussian noise added to every action (0: the mean action)")
     args = parser.parse_args(argv)
 
     peer_store = Population(args.peers)
@@ -73,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         for member in Population(path).members():
             own = [p for p in peers if Path(path).resolve() != Path(args.peers).resolve() or p.name != member.name]
             scorer = StateScorer([p.policy.states for p in own], peer_store.obs_dim)
-            traces, returns, _ = fresh_episodes(member.policy, task, args.episodes, 31_000 + member.index)
+            traces, returns, _ = fresh_episodes(noisy(member.policy, args.noise, member.index), task, args.episodes,
+                                                31_000 + member.index)
             distances = [scorer(t) for t in traces]
             nearest = np.concatenate(distances).min(axis=1)
             print(f"{name}/{member.name}: return {returns.mean():.0f}, length {np.mean([len(t) for t in traces]):.0f}, "
@@ -83,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
                                                                  metric="state"))
                 for r0, b in itertools.product(args.thresholds, args.bounds)
             })
-    print(f"\nmean fraction of the episode kept (tS = {args.start_step}), per store [per member]\n")
+    noise = f", actions with noise of std {args.noise:g}" if args.noise else ""
+    print(f"\nmean fraction of the episode kept (tS = {args.start_step}{noise}), per store [per member]\n")
     print("| r0 | b | " + " | ".join(groups) + " |")
     print("|---|---|" + "---|" * len(groups))
     for r0, b in itertools.product(args.thresholds, args.bounds):

@@ -51,3 +51,33 @@ def test_it_replays_a_store_against_itself_leaving_each_member_out():
     assert len(rows) == 2
     # independent seeds are walled in at the shared start without a budget (episodes end at tS + 1)
     assert rows[0].startswith("| 0.7 | 0.1 | 0.02 [")
+
+
+def test_noise_is_seeded_and_zero_noise_is_the_mean_action():
+    noisy = _load().noisy
+
+    def mean(obs):
+        return np.zeros((len(obs), 3))
+
+    assert noisy(mean, 0.0, 1) is mean
+    a, b = noisy(mean, 0.5, 7), noisy(mean, 0.5, 7)
+    obs = np.zeros((4, 11))
+    first = a(obs)
+    assert np.array_equal(first, b(obs)) and first.std() > 0.1 and not np.array_equal(first, a(obs))
+    with pytest.raises(ValueError, match="--noise"):
+        noisy(mean, -1.0, 0)
+
+
+@pytest.mark.slow
+def test_noisy_replays_fall_before_their_mean_actions_would():
+    """PPO members with noise of std 0.67 on their actions (what state-IPD learners kept in training)
+    fall long before the 1000 steps their mean actions hop for."""
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--peers", str(PPO), "--learners", str(PPO), "--episodes", "1",
+         "--thresholds", "0.8", "--bounds", "100", "--noise", "0.67"],
+        capture_output=True, text=True, cwd=ROOT, timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    lengths = [float(line.split("length ")[1].split(",")[0]) for line in done.stdout.splitlines() if "length " in line]
+    assert len(lengths) == 5 and max(lengths) < 1000
+    assert "actions with noise of std 0.67" in done.stdout

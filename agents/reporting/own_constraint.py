@@ -23,12 +23,12 @@ from ipd_zoo import ConstraintSpec
 
 from ..evaluation.rollouts import evaluate_under_constraint, evaluation_seed
 from ..methods import METHODS
-from ..runs.grid_results import GridResults, GridResultsError, PopulationRuns
+from ..runs.grid_results import GridResults, GridResultsError
 from ..runs.member_record import PeerRecordError, recorded_constraint, recorded_peers
 from ..runs.run_dir import RunDirectory
 from .intervals import bootstrap_interval
 
-__all__ = ["CONSTRAINT_EPISODES", "OwnConstraint", "own_constraint_checks", "own_constraint_table"]
+__all__ = ["CONSTRAINT_EPISODES", "OwnConstraint", "check_store", "own_constraint_checks", "own_constraint_table"]
 
 #: Episodes per member (each on a seed of the member's evaluation).
 CONSTRAINT_EPISODES = 5
@@ -43,23 +43,36 @@ class OwnConstraint:
     peers: int  #: peers it was judged against
 
 
-def _check_member(pop: PopulationRuns, member: Any, earlier: Sequence[Any], store: Any,
-                  episodes: int) -> OwnConstraint | None:
-    try:
-        peers = recorded_peers(member, store)
-    except PeerRecordError as exc:
-        raise GridResultsError(str(exc)) from None
-    if peers is None:  # frozen before the record: the earlier members of its store
-        peers = [m.policy for m in earlier]
-    if not peers:
-        return None
-    threshold = member.metadata.get("threshold", pop.summary.get("threshold"))
-    if threshold is None:
-        return None
-    spec = ConstraintSpec(threshold=float(threshold), **recorded_constraint(member))
-    seed = evaluation_seed(member.metadata.get("seed", member.index))
-    returns, cut = evaluate_under_constraint(member.policy, pop.task, peers, spec, episodes, seed=seed)
-    return OwnConstraint(float(cut.mean()), float(returns.mean()), len(peers))
+def check_store(store: Any, episodes: int = CONSTRAINT_EPISODES, *, threshold: float | None = None,
+                log=None) -> dict[int, OwnConstraint]:
+    """``{member index: check}`` for every member of ``store`` that has peers.
+
+    :param store: a population store (:class:`ipd_zoo.Population`) of a method with peers.
+    :param episodes: deterministic episodes per member, on the member's evaluation seeds.
+    :param threshold: ``r0`` for members that record none (``None``: such members are skipped).
+    :param log: called with a line per member (``None``: silent).
+    :raises GridResultsError: a member's peer record names a peer that cannot be found.
+    """
+    members = sorted(store.members(), key=lambda m: m.index)
+    out: dict[int, OwnConstraint] = {}
+    for k, member in enumerate(members):
+        try:
+            peers = recorded_peers(member, store)
+        except PeerRecordError as exc:
+            raise GridResultsError(str(exc)) from None
+        if peers is None:  # frozen before the record: the earlier members of its store
+            peers = [m.policy for m in members[:k]]
+        r0 = member.metadata.get("threshold", threshold)
+        if not peers or r0 is None:
+            continue
+        spec = ConstraintSpec(threshold=float(r0), **recorded_constraint(member))
+        seed = evaluation_seed(member.metadata.get("seed", member.index))
+        returns, cut = evaluate_under_constraint(member.policy, store.task, peers, spec, episodes, seed=seed)
+        out[member.index] = OwnConstraint(float(cut.mean()), float(returns.mean()), len(peers))
+        if log is not None:
+            log(f"{member.name} under its own constraint ({len(peers)} peers): {cut.mean():.0%} of {episodes} "
+                f"episodes ended, return {returns.mean():.0f}")
+    return out
 
 
 def own_constraint_checks(grid: GridResults, episodes: int = CONSTRAINT_EPISODES,
@@ -77,14 +90,9 @@ def own_constraint_checks(grid: GridResults, episodes: int = CONSTRAINT_EPISODES
     for pop in grid.all():
         if not METHODS[pop.method].has_peers or not RunDirectory(pop.path).store.exists():
             continue
-        store = pop.store()
-        members = pop.store_members(store)
-        for k, member in enumerate(members):
-            check = _check_member(pop, member, members[:k], store, episodes)
-            if check is not None:
-                out[pop.task, pop.method, member.index] = check
-                log(f"{pop.label} {member.name} under its own constraint ({check.peers} peers): "
-                    f"{check.cut_ratio:.0%} of {episodes} episodes ended, return {check.return_under:.0f}")
+        checks = check_store(pop.store(), episodes, threshold=pop.summary.get("threshold"),
+                             log=lambda line, pop=pop: log(f"{pop.label} {line}"))
+        out.update({(pop.task, pop.method, index): check for index, check in checks.items()})
     return out
 
 
