@@ -179,3 +179,40 @@ def test_the_report_strip_of_older_members_falls_back_and_says_so(grid, tmp_path
     assert seen == [0, 1]  # the earlier members of the store only: the seeded peers are not known
     assert f"{TASK}/ipd: member_000, member_001 record no trained_against (frozen by an older version): " \
            "measured against the earlier members of their store" in lines
+
+
+@pytest.mark.slow
+def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid, tmp_path):
+    """Archived by scripts/archive_grid.py and moved to a machine without the run's paths, a member's
+    seeded peers resolve from the archive beside it, by name and weights hash; outside an archive
+    the missing path is still a one-line error, and a store beside it with other weights is no match."""
+    from agents.runs.member_record import PeerRecordError, recorded_peers
+
+    archives = tmp_path / "archives"
+    for name in ("ipd-run", "ppo-run"):
+        done = subprocess.run([sys.executable, str(ROOT / "scripts" / "archive_grid.py"), str(grid),
+                               str(archives / name)], capture_output=True, text=True, timeout=600, cwd=ROOT)
+        assert done.returncode == 0, done.stderr[-2000:]
+    seeded = grid / TASK / "ppo" / "population"
+    hidden = tmp_path / "hidden"
+    shutil.move(str(seeded), hidden)  # the recorded path is gone, as on a fresh clone
+    try:
+        shutil.rmtree(archives / "ipd-run" / TASK / "ppo")  # only the other archive holds the seeded peers
+        store = Population(archives / "ipd-run" / TASK / "ipd" / "population")
+        first = sorted(store.members(), key=lambda m: m.index)[0]
+        peers = recorded_peers(first, store)
+        ppo = Population(archives / "ppo-run" / TASK / "ppo" / "population")
+        assert [_weights(p) for p in peers] == [_weights(m.policy) for m in sorted(ppo.members(), key=lambda m: m.index)]
+        loose = tmp_path / "loose"
+        shutil.copytree(archives / "ipd-run" / TASK / "ipd" / "population", loose)
+        with pytest.raises(PeerRecordError, match="cannot be read"):
+            recorded_peers(first, Population(loose))
+        shutil.rmtree(archives / "ppo-run")
+        other = Population(archives / "other" / "population", task=TASK, create=True)
+        for _ in range(2):
+            other.freeze(FrozenMLP((np.zeros((11, 3)),), (np.zeros(3),), ("tanh",)))
+        other.close()
+        with pytest.raises(PeerRecordError, match="no store of the archives"):
+            recorded_peers(first, store)
+    finally:
+        shutil.move(str(hidden), seeded)

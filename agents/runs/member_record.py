@@ -10,6 +10,12 @@ member's own store (by name and weights hash, so a run directory that was moved 
 resolves), then at the recorded path; a peer whose weights changed since is an error, never
 silently another policy.
 
+A store copied into the repository by ``scripts/archive_grid.py`` keeps the paths its run was
+given, which a fresh clone does not have. When the recorded path cannot be read and the member's
+own store lies inside such an archive (a folder with an ``ARCHIVE`` file), the peer is looked up,
+by name and weights hash, in every store of the folder that holds the archive (the archives
+beside it): the hash makes the match exact.
+
 Members frozen before the record existed have no entry: :func:`recorded_peers` returns
 ``None`` and the caller falls back to deriving the peers (and says so).
 """
@@ -91,10 +97,47 @@ def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Popula
         try:
             opened[entry["store"]] = Population(entry["store"])
         except (PopulationError, OSError) as exc:
-            raise PeerRecordError(f"{where}, which cannot be read: {exc}") from None
+            if _archive_root(own.path) is None:
+                raise PeerRecordError(f"{where}, which cannot be read: {exc}") from None
+            opened[entry["store"]] = None  # a path of the machine the archived run trained on
     source = opened[entry["store"]]
+    if source is None:
+        return _archived_peer(own, name, digest, where, opened)
     if name not in source:
         raise PeerRecordError(f"{where}, which that store no longer holds")
     if source.weights_sha256(name) != digest:
         raise PeerRecordError(f"{where}, whose weights have changed since (sha256 {digest[:12]}... recorded)")
     return source[name].policy
+
+
+#: The marker file ``scripts/archive_grid.py`` leaves in an archive's root folder.
+ARCHIVE_MARKER = "ARCHIVE"
+
+
+def _archive_root(path: Path | str) -> Path | None:
+    """The archive folder ``path`` lies in (the nearest one above it with an ``ARCHIVE`` file), or ``None``."""
+    here = Path(path).resolve()
+    for folder in (here, *here.parents):
+        if (folder / ARCHIVE_MARKER).is_file():
+            return folder
+    return None
+
+
+def _archived_peer(own: Population, name: str, digest: str, where: str,
+                   opened: dict[str, Population | None]) -> FrozenMLP:
+    """Peer ``name`` with weights ``digest`` from a store of the archives beside ``own``'s."""
+    root = _archive_root(own.path)
+    key = f"archives beside {root}"
+    if key not in opened:  # every store of the folder holding the archives, read once per lookup
+        stores = []
+        for manifest in sorted(root.parent.rglob("population/manifest.json")):
+            try:
+                stores.append(Population(manifest.parent))
+            except (PopulationError, OSError):
+                continue  # a broken store elsewhere is not this member's peer
+        opened[key] = stores  # type: ignore[assignment]
+    for store in opened[key]:  # type: ignore[union-attr]
+        if name in store and store.weights_sha256(name) == digest:
+            return store[name].policy
+    raise PeerRecordError(f"{where}: that path is not on this machine, and no store of the archives in "
+                          f"{root.parent} holds {name} with those weights (sha256 {digest[:12]}...)")
