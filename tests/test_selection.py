@@ -322,6 +322,8 @@ def test_select_under_constraint_is_a_setting_old_runs_read_as_off():
 
     assert PopulationConfig.from_saved({"env": "Hopper-v5"})["select_under_constraint"] is False
     assert small_population_config("unused", select="eval", select_under_constraint=True).validate()
+    with pytest.raises(ValueError, match="--select-under-constraint .* needs --select eval, got --select best"):
+        small_population_config("unused", select="best", select_under_constraint=True).validate()
 
 
 @pytest.mark.slow

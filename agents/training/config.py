@@ -279,6 +279,9 @@ class PopulationConfig:
             )
         if self.select_min_steps < 0:
             raise ValueError(f"--select-min-steps must be >= 0, got {self.select_min_steps}")
+        if self.select_under_constraint and self.select != "eval":
+            raise ValueError(f"--select-under-constraint plays --select eval's episodes under the constraint: "
+                             f"it needs --select eval, got --select {self.select}")
         if not (isinstance(self.select_from, (int, float)) and 0.0 <= self.select_from <= 1.0):
             raise ValueError(f"--select-from must be in [0, 1], got {self.select_from!r}")
         for name in ("retry_below", "peers_min_return"):
