@@ -27,6 +27,7 @@ from ..runs.grid_results import GridResults, GridResultsError
 from ..runs.member_record import PeerRecordError, recorded_constraint, recorded_peers
 from ..runs.run_dir import RunDirectory
 from .intervals import bootstrap_interval
+from .verdicts import format_interval
 
 __all__ = ["CONSTRAINT_EPISODES", "OwnConstraint", "check_store", "own_constraint_checks", "own_constraint_table"]
 
@@ -107,11 +108,8 @@ def own_constraint_table(records: Sequence[dict[str, Any]], *, seed: int = 0) ->
     if not groups:
         return []
 
-    def cell(values: list[float], spec: str) -> str:
-        if len(values) < 2:
-            return format(values[0], spec)
-        i = bootstrap_interval(values, seed=seed)
-        return f"{i.estimate:{spec}} [{i.low:{spec}}, {i.high:{spec}}]"
+    def cell(values: list[float], spec: str) -> str:  # one member: its figure, no interval
+        return format(values[0], spec) if len(values) < 2 else format_interval(bootstrap_interval(values, seed=seed), spec)
 
     lines = ["| Task | Method | members with peers | episodes ended by its constraint | return under it | "
              "return, plain evaluation | members never ended |", "|---|---|---|---|---|---|---|"]

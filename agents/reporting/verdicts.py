@@ -133,7 +133,8 @@ def comparisons_csv(found: Sequence[Comparison]) -> bytes:
     return out.getvalue().encode()
 
 
-def _interval(i: Interval, spec: str) -> str:
+def format_interval(i: Interval, spec: str) -> str:
+    """``estimate [low, high]``, each number formatted by ``spec``."""
     return f"{format(i.estimate, spec)} [{format(i.low, spec)}, {format(i.high, spec)}]"
 
 
@@ -156,11 +157,11 @@ def interval_table(found: Sequence[Comparison]) -> list[str]:
             if c is None:
                 cells.append("—")
             elif q.kind == "ratio" and c.against is not None:
-                cells.append(_interval(c.against, ".2f"))
+                cells.append(format_interval(c.against, ".2f"))
             elif q.kind == "ratio" and method == BASELINE:
-                cells.append(f"1 (raw {_interval(c.value, '.3g')})")
+                cells.append(f"1 (raw {format_interval(c.value, '.3g')})")
             else:
-                cells.append(_interval(c.value, _spec(q)))
+                cells.append(format_interval(c.value, _spec(q)))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -189,7 +190,7 @@ def verdict_paragraphs(found: Sequence[Comparison], noise: dict[str, str] | None
                     what = "difference" if c.quantity.kind == "difference" else "ratio"
                     word = (f"**{c.verdict}**" if c.verdict else
                             f"not judged (fewer than {MIN_VERDICT_MEMBERS} members a population)")
-                    said.append(f"{c.quantity.label}: {word} ({what} {_interval(c.against, _spec(c.quantity))}, "
+                    said.append(f"{c.quantity.label}: {word} ({what} {format_interval(c.against, _spec(c.quantity))}, "
                                 f"p = {c.p:.2f})")
                 parts.append(f"{method.upper()} against PPO — " + ("; ".join(said) if said else "nothing to compare")
                              + ".")
@@ -214,7 +215,7 @@ def descriptor_table(records: Sequence[dict[str, Any]], names: Sequence[str], *,
         for name in names:
             values = _values(records, task, method, name)
             count = max(count, len(values))
-            cells.append(_interval(bootstrap_interval(values, seed=seed), ".3g") if values else "—")
+            cells.append(format_interval(bootstrap_interval(values, seed=seed), ".3g") if values else "—")
         if count:
             lines.append("| " + " | ".join([task, method.upper(), str(count), *cells]) + " |")
     return lines if len(lines) > 2 else []
