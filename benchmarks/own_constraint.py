@@ -37,7 +37,7 @@ def row(path: str, episodes: int) -> str:
         check = checks.get(m.index)
         text = f"m{m.index} {plain:.0f}" if plain is not None else f"m{m.index}"
         cells.append(text + (f" / {check.return_under:.0f} ({check.cut_ratio:.0%})" if check else " (no peers)"))
-    judged = [c for c in checks.values()]
+    judged = list(checks.values())
     never = sum(1 for c in judged if c.cut_ratio == 0.0)
     return (f"| {path} | {spec.get('metric', '?')} | {r0:.3g} | {spec.get('bound', '?')} | "
             f"{members[0].metadata.get('selected', '?') if members else '?'} | {'; '.join(cells)} | "

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from ipd_zoo import ConstraintSpec
 
@@ -68,8 +68,17 @@ def recorded_peers(member: Member, store: Population) -> list[FrozenMLP] | None:
     if not isinstance(entries, list) or not all(_well_formed(e) for e in entries):
         raise PeerRecordError(f"{member.name} in {store.path}: {TRAINED_AGAINST} must be a list of "
                               f"{{{', '.join(_FIELDS)}}} entries, got {entries!r:.200}")
-    opened: dict[str, Population] = {}
-    return [_peer(member, entry, store, opened) for entry in entries]
+    opened: dict[str, Population | None] = {}  # None: a recorded path this machine does not have
+    archived: list[Population] | None = None  # the stores beside the archive, read on first need
+
+    def archive_stores() -> list[Population]:
+        nonlocal archived
+        if archived is None:
+            archived = _stores_beside(root)
+        return archived
+
+    root = _archive_root(store.path)
+    return [_peer(member, entry, store, opened, root, archive_stores) for entry in entries]
 
 
 def recorded_constraint(member: Member) -> dict[str, Any]:
@@ -88,7 +97,8 @@ def _well_formed(entry: Any) -> bool:
     return isinstance(entry, dict) and all(isinstance(entry.get(key), str) for key in _FIELDS)
 
 
-def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population]) -> FrozenMLP:
+def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population | None],
+          root: Path | None, archive_stores: Callable[[], list[Population]]) -> FrozenMLP:
     name, digest = entry["name"], entry["weights_sha256"]
     if name in own and own.weights_sha256(name) == digest:
         return own[name].policy
@@ -97,12 +107,12 @@ def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Popula
         try:
             opened[entry["store"]] = Population(entry["store"])
         except (PopulationError, OSError) as exc:
-            if _archive_root(own.path) is None:
+            if root is None:
                 raise PeerRecordError(f"{where}, which cannot be read: {exc}") from None
             opened[entry["store"]] = None  # a path of the machine the archived run trained on
     source = opened[entry["store"]]
     if source is None:
-        return _archived_peer(own, name, digest, where, opened)
+        return _archived_peer(name, digest, where, root, archive_stores())
     if name not in source:
         raise PeerRecordError(f"{where}, which that store no longer holds")
     if source.weights_sha256(name) != digest:
@@ -123,20 +133,20 @@ def _archive_root(path: Path | str) -> Path | None:
     return None
 
 
-def _archived_peer(own: Population, name: str, digest: str, where: str,
-                   opened: dict[str, Population | None]) -> FrozenMLP:
-    """Peer ``name`` with weights ``digest`` from a store of the archives beside ``own``'s."""
-    root = _archive_root(own.path)
-    key = f"archives beside {root}"
-    if key not in opened:  # every store of the folder holding the archives, read once per lookup
-        stores = []
-        for manifest in sorted(root.parent.rglob("population/manifest.json")):
-            try:
-                stores.append(Population(manifest.parent))
-            except (PopulationError, OSError):
-                continue  # a broken store elsewhere is not this member's peer
-        opened[key] = stores  # type: ignore[assignment]
-    for store in opened[key]:  # type: ignore[union-attr]
+def _stores_beside(root: Path) -> list[Population]:
+    """Every readable store of the folder that holds the archive ``root`` (a broken one is not a peer)."""
+    stores = []
+    for manifest in sorted(root.parent.rglob("population/manifest.json")):
+        try:
+            stores.append(Population(manifest.parent))
+        except (PopulationError, OSError):
+            continue
+    return stores
+
+
+def _archived_peer(name: str, digest: str, where: str, root: Path, stores: Sequence[Population]) -> FrozenMLP:
+    """Peer ``name`` with weights ``digest`` from ``stores``, those beside the archive ``root``."""
+    for store in stores:
         if name in store and store.weights_sha256(name) == digest:
             return store[name].policy
     raise PeerRecordError(f"{where}: that path is not on this machine, and no store of the archives in "
