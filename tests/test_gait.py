@@ -75,3 +75,32 @@ def test_gait_descriptors_of_a_policy_on_hopper():
     assert 0.5 < got["contact_foot_geom"] <= 1.0  # it stands on its foot until it topples
     with pytest.raises(ValueError, match="foot geoms are known for"):
         feet_of("Ant-v5")
+
+
+def test_gait_distance_standardises_each_descriptor_by_the_members_spread():
+    from agents.evaluation.gait_distance import gait_distance_matrix
+
+    members = [
+        {"torso_height": 1.2, "stride_frequency": 1.5, "contact_foot_geom": 0.3},
+        {"torso_height": 1.3, "stride_frequency": 1.5, "contact_foot_geom": None},
+        {"torso_height": 1.5, "stride_frequency": 2.0, "contact_foot_geom": 0.4},
+    ]
+    got = gait_distance_matrix(members)
+    assert got is not None
+    assert got.names == ("torso_height", "stride_frequency") and got.left_out == ("contact_foot_geom",)
+    h = np.array([1.2, 1.3, 1.5]) / np.std([1.2, 1.3, 1.5])
+    f = np.array([1.5, 1.5, 2.0]) / np.std([1.5, 1.5, 2.0])
+    expected = np.sqrt((h[:, None] - h[None]) ** 2 + (f[:, None] - f[None]) ** 2)
+    assert np.allclose(got.distances, expected, rtol=0, atol=1e-12)
+    assert np.array_equal(got.distances, got.distances.T) and np.all(np.diag(got.distances) == 0)
+    # Scale-free: metres or centimetres give the same distances.
+    scaled = [{k: (v * 100 if k == "torso_height" and v is not None else v) for k, v in m.items()} for m in members]
+    assert np.allclose(gait_distance_matrix(scaled).distances, got.distances, rtol=1e-12)
+
+
+def test_gait_distance_needs_every_member_measured():
+    from agents.evaluation.gait_distance import gait_distance_matrix
+
+    assert gait_distance_matrix([{"torso_height": 1.0}, None]) is None
+    assert gait_distance_matrix([{"torso_height": 1.0}]) is None
+    assert gait_distance_matrix([{"torso_height": 1.0}, {"torso_height": 1.0}]) is None  # nothing varies

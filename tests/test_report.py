@@ -193,6 +193,7 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
     assert [(r["method"], int(r["member"])) for r in members] == [(m, i) for m in ("ppo", "ipd") for i in (0, 1)]
     with np.load(report / f"distances_{TASK}.npz") as npz:
         labels, action, state = list(npz["labels"]), npz["action"], npz["state"]
+        gait, gait_names = npz["gait"], list(npz["gait_names"])
         floor, source = float(npz["noise_floor"]), str(npz["space_source"])
     assert labels == [f"{r['method']} m{r['member']}" for r in members]  # the order of members.csv
     twins = np.zeros((4, 4), dtype=bool)
@@ -216,6 +217,12 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
         here = members.index(row)
         other = next(i for i in rows if i != here)
         assert float(row["state_uniqueness_min"]) == float(row["state_uniqueness_mean"]) == state[here, other]
+        # Gait uniqueness: the descriptor distance to the other member, each descriptor over all members' spread.
+        assert gait_names and set(gait_names) <= set(mine["descriptors"])
+        x = np.array([[float(r[n]) for n in gait_names] for r in members])
+        z = x / x.std(axis=0)
+        assert np.allclose(gait, np.sqrt(((z[:, None] - z[None]) ** 2).sum(-1)), rtol=1e-12, atol=0)
+        assert float(row["gait_uniqueness_min"]) == float(row["gait_uniqueness_mean"]) == gait[here, other]
         metrics = _metrics(grid / TASK / row["method"])[int(row["member"])]
         n = np.array([float(r["episodes"] or 0) for r in metrics])
         done = np.flatnonzero(n > 0)

@@ -14,7 +14,9 @@ member of every method in one order (methods in grid order, members by index: th
 * the **noise floor** of the state distance: the PPO members (every member without PPO)
   evaluated again under other seeds, the MMD to their saved sample;
 * each member's **gait descriptors** (:mod:`agents.evaluation.gait`), from ``summary.json``
-  when training wrote them, else from the simulator.
+  when training wrote them, else from the simulator, and the **gait distance** between every two
+  members (:mod:`agents.evaluation.gait_distance`), with each member's gait uniqueness taken as
+  the state uniqueness is.
 
 Anything that cannot be measured (a store that was not kept, a task without a foot table) is
 ``None`` with a note saying why; nothing here fails a report for it.
@@ -33,6 +35,7 @@ from ipd_zoo.core.metrics import metric_names
 from ..evaluation.rollouts import evaluate_policy, evaluation_seed
 from ..runs.grid_results import BASELINE, GridResults, PopulationRuns
 from ..runs.run_dir import RunDirectory
+from ..evaluation.gait_distance import GaitDistances, gait_distance_matrix
 from ..evaluation.state_distance import StateSpace, mmd, nearest_and_mean, state_distance_matrix
 
 __all__ = [
@@ -100,6 +103,7 @@ class TaskBehaviour:
     space_source: str | None = None  #: ``"ppo"`` or ``"all members"``
     noise_floors: dict[int, float] = field(default_factory=dict)  #: member row -> MMD to its own re-evaluation
     descriptors: list[dict[str, float] | None] = field(default_factory=list)
+    gait: GaitDistances | None = None  #: descriptor distances (None: some member has no descriptors)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -116,6 +120,13 @@ class TaskBehaviour:
         if self.state is None:
             return None, None
         low, mean = nearest_and_mean(self.state, row, self.rows_of(self.methods[row]))
+        return (None, None) if not np.isfinite(low) else (low, mean)
+
+    def gait_uniqueness(self, row: int) -> tuple[float | None, float | None]:
+        """``(min, mean)`` gait distance of the member to the others of its own population."""
+        if self.gait is None:
+            return None, None
+        low, mean = nearest_and_mean(self.gait.distances, row, self.rows_of(self.methods[row]))
         return (None, None) if not np.isfinite(low) else (low, mean)
 
 
@@ -193,6 +204,12 @@ def task_behaviour(
     if missing:
         notes.append(f"{task}: no population store for {', '.join(missing)} (population/ was not kept): no pooled "
                      "action distances, gait descriptors or noise floor for them")
+    out.gait = gait_distance_matrix(out.descriptors)
+    if out.gait is None and any(out.descriptors):
+        notes.append(f"{task}: some members have no gait descriptors: no gait distances")
+    elif out.gait is not None and out.gait.left_out:
+        notes.append(f"{task}: gait distances leave out {', '.join(out.gait.left_out)} (missing for some member, "
+                     "or the same for all)")
     if policies and all(p is not None for p in policies) and all(s is not None for s in states):
         out.action = pooled_uniqueness(policies, states, metric=out.metric)
     if not states or any(s is None for s in states):

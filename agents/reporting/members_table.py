@@ -10,7 +10,8 @@ forms of every figure:
 * ``success_project`` (the project's rule) and ``success_official`` (the official scripts');
 * ``action_uniqueness_min`` / ``_mean`` (``summary.json``: ``D^rho`` to the other members of
   its population on its own states) and ``state_uniqueness_min`` / ``_mean`` (the MMD in the
-  task's PPO-standardised state space, to the same members);
+  task's PPO-standardised state space, to the same members), and ``gait_uniqueness_min`` / ``_mean``
+  (the standardised gait-descriptor distance, :mod:`agents.evaluation.gait_distance`, to the same members);
 * early-termination ratios: over all training episodes, the would-be ratio WSR and TNB measure
   (when ``metrics.csv`` logs it), and over the episodes behind the kept checkpoint's score;
 * the kept mean action under the member's own constraint, its peers watching
@@ -57,7 +58,7 @@ MEMBER_FIELDS = (
     "final_training_return", "eval_return",
     "success_project", "success_official", "last_iteration_return", "last_iteration_early_ratio",
     "action_uniqueness_min", "action_uniqueness_mean", "state_uniqueness_min", "state_uniqueness_mean",
-    "state_noise_floor",
+    "state_noise_floor", "gait_uniqueness_min", "gait_uniqueness_mean",
     "early_ratio_training", "early_ratio_would_be", "early_ratio_selection",
     "own_constraint_cut_ratio", "own_constraint_return",
     *METHOD_FIELDS,
@@ -113,6 +114,7 @@ def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour],
                 final = last_return = last_early = None
             project, official = successes[method]
             state_min, state_mean = b.state_uniqueness(row)
+            gait_min, gait_mean = b.gait_uniqueness(row)
             record = {
                 "task": b.task, "method": method, "member": index, "name": member["name"],
                 "seed": member.get("seed"),
@@ -124,6 +126,7 @@ def member_records(grid: GridResults, behaviours: Sequence[TaskBehaviour],
                 "action_uniqueness_mean": _number(member.get("uniqueness_mean")),
                 "state_uniqueness_min": state_min, "state_uniqueness_mean": state_mean,
                 "state_noise_floor": b.noise_floors.get(row),
+                "gait_uniqueness_min": gait_min, "gait_uniqueness_mean": gait_mean,
                 "early_ratio_training": _number(training_early_ratio(metrics)),
                 "early_ratio_would_be": _number(training_early_ratio_would_be(metrics)),
                 "early_ratio_selection": _number(member.get("early_ratio")),
@@ -162,8 +165,9 @@ def members_csv(records: Sequence[dict[str, Any]]) -> bytes:
 
 def distances_npz(behaviour: TaskBehaviour) -> bytes:
     """``distances_<task>.npz``: ``labels``, ``methods``, ``members`` (the order of ``members.csv``),
-    ``action`` (pooled ``D^rho``), ``state`` (MMD), ``noise_floor`` and the state space
-    (``space_mean``, ``space_scale``, ``bandwidth``); a matrix not measured is all NaN.
+    ``action`` (pooled ``D^rho``), ``state`` (MMD), ``gait`` (standardised descriptor distance, with
+    ``gait_names`` and ``gait_scale``), ``noise_floor`` and the state space (``space_mean``,
+    ``space_scale``, ``bandwidth``); a matrix not measured is all NaN.
     """
     n = len(behaviour.labels)
     empty = np.full((n, n), np.nan)
@@ -173,6 +177,9 @@ def distances_npz(behaviour: TaskBehaviour) -> bytes:
         "members": np.asarray(behaviour.indices, dtype=np.int64),
         "action": behaviour.action if behaviour.action is not None else empty,
         "state": behaviour.state if behaviour.state is not None else empty,
+        "gait": behaviour.gait.distances if behaviour.gait is not None else empty,
+        "gait_names": np.asarray(behaviour.gait.names if behaviour.gait is not None else (), dtype=str),
+        "gait_scale": behaviour.gait.scale if behaviour.gait is not None else np.zeros(0),
         "noise_floor": np.float64(np.nan if behaviour.noise_floor is None else behaviour.noise_floor),
         "metric": np.asarray(behaviour.metric),
         "space_source": np.asarray(behaviour.space_source or ""),

@@ -234,7 +234,9 @@ def _definitions() -> list[str]:
         "- **Relative uniqueness**: a population's mean member uniqueness over PPO's. *min (Definition 2)*: a "
         "member's distance to the nearest other member of its population; *mean*: to the others on average. "
         "*action*: D^ρ on the member's own evaluation states (summary.json); *state*: RBF-MMD between the "
-        "members' evaluation state distributions, in the state space standardised by the task's PPO population.",
+        "members' evaluation state distributions, in the state space standardised by the task's PPO population; "
+        "*gait*: the Euclidean distance between the members' gait descriptors (below), each descriptor divided by "
+        "its standard deviation over all the task's members.",
         f"- **Success, project's rule**: the member's {WINDOW}-iteration rolling training return reaches, at any "
         "point, the mean final rolling training return of the task's PPO members. **Success, official rule**: its "
         f"last iteration's training return beats the mean over PPO members of their final training return (last "

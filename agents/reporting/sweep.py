@@ -46,6 +46,7 @@ _COMPARED = (
     ("final_return", "final_training_return"),
     ("state_div", "state_uniqueness_min"),
     ("state_div_mean", "state_uniqueness_mean"),
+    ("gait_div", "gait_uniqueness_min"),
     ("action_div", "action_uniqueness_min"),
 )
 

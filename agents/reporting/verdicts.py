@@ -55,6 +55,8 @@ QUANTITIES = (
     Quantity("action_uniqueness_mean", "relative uniqueness, action, mean", "ratio"),
     Quantity("state_uniqueness_min", "relative uniqueness, state, min (Definition 2)", "ratio"),
     Quantity("state_uniqueness_mean", "relative uniqueness, state, mean", "ratio"),
+    Quantity("gait_uniqueness_min", "relative uniqueness, gait, min (Definition 2)", "ratio"),
+    Quantity("gait_uniqueness_mean", "relative uniqueness, gait, mean", "ratio"),
     Quantity("success_project", "success rate, project's rule", "rate"),
     Quantity("success_official", "success rate, official rule", "rate"),
 )
