@@ -206,7 +206,9 @@ def task_behaviour(
                      "action distances, gait descriptors or noise floor for them")
     out.gait = gait_distance_matrix(out.descriptors)
     if out.gait is None and any(out.descriptors):
-        notes.append(f"{task}: some members have no gait descriptors: no gait distances")
+        notes.append(f"{task}: no gait distances ("
+                     + ("some members have no gait descriptors" if not all(out.descriptors)
+                        else "fewer than two members, or no descriptor every member has varies") + ")")
     elif out.gait is not None and out.gait.left_out:
         notes.append(f"{task}: gait distances leave out {', '.join(out.gait.left_out)} (missing for some member, "
                      "or the same for all)")
