@@ -11,7 +11,11 @@ report does, so old and new reports can be read side by side:
 
 Each row: a report's population, each member's gait distance to the nearest other member of its
 own population (Definition 2's min form), their mean, and the ratio to the same report's PPO with a
-percentile-bootstrap 95 % interval (both populations resampled, seed 0) and the verdict.
+percentile-bootstrap 95 % interval (both populations resampled, seed 0) and the verdict, by the
+report's rules (a population of one member has no figure; no verdict below
+:data:`~agents.reporting.verdicts.MIN_VERDICT_MEMBERS` members). A task without gait descriptors
+(not a MuJoCo walker), or whose members' descriptors give no distance, is skipped with a line on
+standard error; the other tasks are still reported.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from agents.evaluation.gait import descriptor_names  # noqa: E402
 from agents.evaluation.gait_distance import gait_distance_matrix  # noqa: E402
 from agents.evaluation.state_distance import nearest_and_mean  # noqa: E402
 from agents.reporting.intervals import Interval, bootstrap_ratio_interval, verdict  # noqa: E402
+from agents.reporting.verdicts import MIN_VERDICT_MEMBERS  # noqa: E402
 
 BASELINE = "ppo"
 
@@ -47,7 +52,9 @@ class Row:
 
     @property
     def verdict(self) -> str:
-        return "" if self.ratio is None else str(verdict(self.ratio, 1.0))
+        if self.ratio is None or len(self.nearest) < MIN_VERDICT_MEMBERS:
+            return ""
+        return str(verdict(self.ratio, 1.0))
 
 
 def _number(text: str | None) -> float | None:
@@ -63,23 +70,29 @@ def report_rows(report: Path) -> list[Row]:
     rows: list[Row] = []
     for task in dict.fromkeys(m["task"] for m in members):
         mine = [m for m in members if m["task"] == task]
-        names = descriptor_names(task)
+        try:
+            names = descriptor_names(task)
+        except ValueError as exc:  # not a task with a foot table
+            print(f"{report}: {task} skipped: {exc}", file=sys.stderr)
+            continue
         missing = [n for n in names if n not in mine[0]]
         if missing:
             raise ValueError(f"{report / 'members.csv'} has no gait descriptors {', '.join(missing)} for {task}")
         gait = gait_distance_matrix([{n: _number(m[n]) for n in names} for m in mine])
         if gait is None:
-            raise ValueError(f"{report / 'members.csv'}: the {task} members' gait descriptors give no distance")
+            print(f"{report}: {task} skipped: its members' gait descriptors give no distance", file=sys.stderr)
+            continue
         methods = [m["method"] for m in mine]
         nearest: dict[str, list[float]] = {}
         for i, method in enumerate(methods):
             low, _ = nearest_and_mean(gait.distances, i, [j for j, other in enumerate(methods) if other == method])
-            nearest.setdefault(method, []).append(low)
+            if np.isfinite(low):  # a population of one member has no nearest member
+                nearest.setdefault(method, []).append(low)
         ppo = nearest.get(BASELINE)
         for method in sorted(nearest, key=lambda m: m != BASELINE):
             values = np.asarray(nearest[method])
             ratio = (bootstrap_ratio_interval(values, ppo, seed=0)
-                     if method != BASELINE and ppo is not None and np.isfinite(values).all() else None)
+                     if method != BASELINE and ppo is not None and sum(ppo) > 0 else None)
             rows.append(Row(report, task, method, values, ratio, gait.left_out))
     return rows
 

@@ -104,3 +104,13 @@ def test_gait_distance_needs_every_member_measured():
     assert gait_distance_matrix([{"torso_height": 1.0}, None]) is None
     assert gait_distance_matrix([{"torso_height": 1.0}]) is None
     assert gait_distance_matrix([{"torso_height": 1.0}, {"torso_height": 1.0}]) is None  # nothing varies
+
+
+def test_a_descriptor_that_varies_by_round_off_only_is_left_out():
+    from agents.evaluation.gait_distance import gait_distance_matrix
+
+    # 0.1 + 0.2 and 0.3 differ in the last bit: their std is ~1e-17, which must not count as a spread.
+    members = [{"torso_pitch": 0.1 + 0.2, "torso_height": 1.0}, {"torso_pitch": 0.3, "torso_height": 1.2},
+               {"torso_pitch": 0.3, "torso_height": 1.3}]
+    got = gait_distance_matrix(members)
+    assert got.names == ("torso_height",) and got.left_out == ("torso_pitch",)

@@ -24,12 +24,12 @@ def _write(report: Path, rows: list[tuple[str, tuple[float, ...]]]) -> None:
             writer.writerow(["Hopper-v5", method, k, *values])
 
 
-def test_nearest_gait_distances_and_the_ratio_to_ppo(tmp_path):
+def test_nearest_gait_distances_and_the_ratio_to_ppo(tmp_path, monkeypatch):
     rng = np.random.default_rng(0)
     x = rng.normal(size=(6, 5))
     methods = ["ppo"] * 3 + ["ipd"] * 3
     _write(tmp_path / "r", [(m, tuple(v)) for m, v in zip(methods, x)])
-    sys.path.insert(0, str(SCRIPT.parent))
+    monkeypatch.syspath_prepend(str(SCRIPT.parent))
     from gait_diversity import report_rows
 
     ppo, ipd = report_rows(tmp_path / "r")
@@ -49,3 +49,21 @@ def test_a_report_without_descriptors_is_refused_by_name(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "old")], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode != 0 and "no gait descriptors contact_foot_geom" in done.stderr
+
+
+def test_a_task_without_gait_descriptors_is_skipped_and_the_others_reported(tmp_path):
+    report = tmp_path / "mixed"
+    report.mkdir()
+    rows = [["CartPole-v1", "ppo", 0, *[""] * 5], ["CartPole-v1", "ppo", 1, *[""] * 5]]
+    rows += [["Hopper-v5", m, k, 0.3 + 0.01 * k, 1.2 + 0.02 * k, 0.01 * k, 2.0 + 0.1 * k, 1.5]
+             for k, m in enumerate(["ppo", "ppo", "ipd", "ipd"])]
+    with open(report / "members.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["task", "method", "member", *NAMES])
+        writer.writerows(rows)
+    done = subprocess.run([sys.executable, str(SCRIPT), str(report)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "CartPole-v1 skipped" in done.stderr
+    table = [line for line in done.stdout.splitlines() if "| Hopper-v5 |" in line]
+    # Two members a population: too few for a verdict, as in the report; stride (all 1.5) is left out.
+    assert len(table) == 2 and table[1].split(" | ")[2] == "ipd" and table[1].rstrip().endswith("|  |")

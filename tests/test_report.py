@@ -218,7 +218,9 @@ def test_members_csv_and_distance_matrices_agree_with_the_summaries(grid, report
         other = next(i for i in rows if i != here)
         assert float(row["state_uniqueness_min"]) == float(row["state_uniqueness_mean"]) == state[here, other]
         # Gait uniqueness: the descriptor distance to the other member, each descriptor over all members' spread.
-        assert gait_names and set(gait_names) <= set(mine["descriptors"])
+        usable = [n for n in mine["descriptors"]
+                  if all(r[n] != "" for r in members) and np.std([float(r[n]) for r in members]) > 1e-9]
+        assert gait_names and gait_names == usable  # every descriptor all members have and that varies
         x = np.array([[float(r[n]) for n in gait_names] for r in members])
         z = x / x.std(axis=0)
         assert np.allclose(gait, np.sqrt(((z[:, None] - z[None]) ** 2).sum(-1)), rtol=1e-12, atol=0)

@@ -10,8 +10,11 @@ The distance between members ``i`` and ``j`` is the Euclidean distance between t
 vectors, each descriptor divided by its standard deviation over the members given (every member
 of a task in the report). The spread of all the members, not PPO's alone, sets the scale: a
 descriptor that one population holds fixed (every PPO member's stride at the same frequency bin)
-would otherwise make any difference in it infinite. A descriptor missing (``None`` or NaN) for
-any member, or with no spread at all, is left out, and the result names what was used.
+would otherwise make any difference in it infinite. The price: the scale, and so a ratio to PPO's,
+depends on which populations are measured together (a member that falls stretches it for every
+member), so compare gait ratios within one report, or between reports of the same populations. A
+descriptor missing (``None`` or NaN) for any member, or with no spread beyond round-off, is left
+out, and the result names what was used.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from typing import Mapping, Sequence
 import numpy as np
 
 __all__ = ["GaitDistances", "gait_distance_matrix"]
+
+#: A descriptor whose std over the members is below this fraction of its size does not vary.
+_RELATIVE_SPREAD = 1e-9
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,11 @@ def _finite(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def _varies(values: np.ndarray) -> bool:
+    """Whether the values spread by more than round-off (a std of 1e-17 would make last digits count)."""
+    return bool(values.std() > _RELATIVE_SPREAD * max(float(np.abs(values).max()), 1.0))
+
+
 def gait_distance_matrix(descriptors: Sequence[Mapping[str, float | None] | None]) -> GaitDistances | None:
     """The standardised descriptor distance between every two members (see the module's text).
 
@@ -52,7 +63,7 @@ def gait_distance_matrix(descriptors: Sequence[Mapping[str, float | None] | None
     usable, left_out = [], []
     for name in names:
         values = [d.get(name) for d in measured]
-        if all(_finite(v) for v in values) and np.std(np.asarray(values, dtype=np.float64)) > 0:
+        if all(_finite(v) for v in values) and _varies(np.asarray(values, dtype=np.float64)):
             usable.append(name)
         else:
             left_out.append(name)

@@ -236,7 +236,8 @@ def _definitions() -> list[str]:
         "*action*: D^ρ on the member's own evaluation states (summary.json); *state*: RBF-MMD between the "
         "members' evaluation state distributions, in the state space standardised by the task's PPO population; "
         "*gait*: the Euclidean distance between the members' gait descriptors (below), each descriptor divided by "
-        "its standard deviation over all the task's members.",
+        "its standard deviation over all the task's members in this report (so a gait ratio depends on which "
+        "populations are reported together: compare it within one report).",
         f"- **Success, project's rule**: the member's {WINDOW}-iteration rolling training return reaches, at any "
         "point, the mean final rolling training return of the task's PPO members. **Success, official rule**: its "
         f"last iteration's training return beats the mean over PPO members of their final training return (last "
@@ -301,8 +302,8 @@ def write_report(
     md += ["The same table, in full precision: [table1.csv](table1.csv).", ""]
     md += ["## Both forms, with intervals", ""] + _definitions() + [""] + interval_table(found) + [""]
     md += ["Every member's figures: [members.csv](members.csv); every interval, comparison and verdict: "
-           "[comparisons.csv](comparisons.csv); the pooled action and state distance matrices, in the order of "
-           "members.csv: " + ", ".join(f"[distances_{b.task}.npz](distances_{b.task}.npz)" for b in behaviours)
+           "[comparisons.csv](comparisons.csv); the pooled action, state and gait distance matrices, in the "
+           "order of members.csv: " + ", ".join(f"[distances_{b.task}.npz](distances_{b.task}.npz)" for b in behaviours)
            + ".", ""]
     names = list(dict.fromkeys(k for r in records for k in r if k not in MEMBER_FIELDS))
     gaits = descriptor_table(records, names)

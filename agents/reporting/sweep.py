@@ -9,7 +9,8 @@ peers and a link to the task's PPO population), so each gets the full report
 ``comparisons.csv`` and ``table1.csv`` this module writes:
 
 * ``sweep.csv``: one row per cell, task and method with peers: r0, tS, the return in both forms
-  and the relative uniqueness by state and by action, each with its bootstrap 95 % interval,
+  and the relative uniqueness by state, by gait (each cell's report sets its own gait scale, so
+  compare ``gait_div`` between cells with care) and by action, each with its bootstrap 95 % interval,
   against PPO with its interval and verdict; the success rates and the training
   early-termination ratio (how hard the constraint bound);
 * ``sweep_<task>.png``: a point per cell, its evaluation return (and, on a second panel, its
