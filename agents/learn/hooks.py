@@ -33,6 +33,9 @@ class StepSignals:
     """the constraint's rule fired, enforced or only measured"""
     done: np.ndarray
     """the episode ended (terminated or truncated)"""
+    distance: np.ndarray | None = None
+    """this step's distance to the nearest peer, ``min_j d_t,j`` (what ``U_t`` averages); not finite
+    where unmeasured (``None``: the caller gave none, as :meth:`of` without it)"""
 
     @classmethod
     def from_step(cls, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
@@ -47,23 +50,30 @@ class StepSignals:
         """
         k = len(reward)
         none = np.zeros(k, dtype=bool)
+        peers = infos.get("peer_distance")
+        if peers is None or peers.ndim != 2 or peers.shape[1] == 0:
+            distance = np.full(k, np.nan)
+        else:
+            distance = peers.min(axis=1)
         return cls(
             reward=reward,
             uniqueness=infos.get("uniqueness", np.full(k, np.nan)),
             constraint_terminated=infos.get("constraint_terminated", none),
             would_be_terminated=infos.get("constraint_violated", none),
             done=terminated | truncated,
+            distance=distance,
         )
 
     @classmethod
-    def of(cls, reward: np.ndarray, uniqueness: np.ndarray) -> "StepSignals":
+    def of(cls, reward: np.ndarray, uniqueness: np.ndarray, distance: np.ndarray | None = None) -> "StepSignals":
         """Signals with only a reward and a uniqueness (no episode ends): for tests and notebooks.
 
         :param reward: ``(K,)`` task reward.
         :param uniqueness: ``(K,)`` running uniqueness.
+        :param distance: ``(K,)`` this step's nearest-peer distance (``None``: not given).
         """
         none = np.zeros(len(reward), dtype=bool)
-        return cls(reward, uniqueness, none, none, none)
+        return cls(reward, uniqueness, none, none, none, distance)
 
 
 class MethodHooks:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from .base import ROLES, Method, MethodContext, MethodHooks, ShapingSettings, StepSignals, novelty
+from .base import ROLES, Method, MethodContext, MethodHooks, ShapingSettings, StepSignals, novelty, novelty_input, NOVELTY_SIGNALS
 
 __all__ = [
     "METHODS",
@@ -28,6 +28,8 @@ __all__ = [
     "get_method",
     "method_metrics",
     "novelty",
+    "novelty_input",
+    "NOVELTY_SIGNALS",
 ]
 
 

@@ -37,6 +37,8 @@ __all__ = [
     "MethodHooks",
     "Method",
     "novelty",
+    "novelty_input",
+    "NOVELTY_SIGNALS",
     "OFFSET_R0",
     "parse_offset",
     "check_offset",
@@ -48,6 +50,11 @@ __all__ = [
 #: ``multiplier`` weighs the constraint's margin by a learned Lagrange multiplier.
 ROLES = ("baseline", "constraint", "shaping", "gradient", "multiplier")
 
+
+#: What a method's novelty term is made of (``--novelty-signal``): ``running``, the learner's running
+#: uniqueness ``U_t = min_j mean_{s<=t} d_s,j`` (the official WSR and TNB); ``step``, this step's
+#: nearest-peer distance ``min_j d_t,j``, which pays each step for where the learner is at that step.
+NOVELTY_SIGNALS = ("running", "step")
 
 #: A novelty offset set to the run's threshold (the paper's ``U - r0``), recorded as this string.
 OFFSET_R0 = "r0"
@@ -78,6 +85,12 @@ class ShapingSettings:
     """WSR's weight ``w`` of the novelty term"""
     novelty_offset: float = 0.0
     """subtracted from ``U`` in the novelty term (0: the official runs; r0: the paper's form)"""
+    novelty_signal: str = "running"
+    """what the novelty term is made of: one of :data:`NOVELTY_SIGNALS`"""
+
+    def __post_init__(self) -> None:
+        if self.novelty_signal not in NOVELTY_SIGNALS:
+            raise ValueError(f"novelty_signal must be one of {', '.join(NOVELTY_SIGNALS)}, got {self.novelty_signal!r}")
 
 
 @dataclass(frozen=True)
@@ -99,6 +112,25 @@ def novelty(uniqueness: np.ndarray, offset: float) -> np.ndarray:
     :param offset: subtracted from ``U``.
     """
     return np.where(np.isfinite(uniqueness), uniqueness - offset, 0.0)
+
+
+def novelty_input(step: StepSignals, signal: str) -> np.ndarray:
+    """The ``(K,)`` quantity a novelty term is made of: the running uniqueness ``U_t`` (``"running"``)
+    or this step's nearest-peer distance ``min_j d_t,j`` (``"step"``; ``nan`` where the env gave none).
+
+    Why both: the return of ``U_t`` is ``sum_t U_t = sum_s d_s (1/(s+1) + ... + 1/T)``, so a step's
+    distance is paid about ``log(T/s)`` times, most at the shared start (step 20 of 1000: 3.9, step
+    500: 0.7) where every gait looks alike; ``"step"`` pays every step's distance once, so being
+    elsewhere in the steady gait counts as much as at the start.
+
+    :param step: the step's signals.
+    :param signal: one of :data:`NOVELTY_SIGNALS`.
+    """
+    if signal == "running":
+        return step.uniqueness
+    if signal != "step":
+        raise ValueError(f"novelty signal must be one of {', '.join(NOVELTY_SIGNALS)}, got {signal!r}")
+    return step.distance if step.distance is not None else np.full(len(step.reward), np.nan)
 
 
 @dataclass(frozen=True)
@@ -149,9 +181,13 @@ class Method:
         """``(reward, uniqueness) -> streams`` with the run's numbers bound in (a stateless view
         of :meth:`MethodHooks.streams`, for tests and notebooks).
 
-        :param shaping: the weight and novelty offset.
+        :param shaping: the weight and novelty offset (its signal ``"running"``: this view has no
+            per-step distance, only the uniqueness it is given).
         :param threshold: r0.
         """
+        if shaping.novelty_signal != "running":
+            raise ValueError(f"reward_streams takes (reward, uniqueness): it cannot make novelty_signal="
+                             f"{shaping.novelty_signal!r}'s term; call make_hooks(...).streams with StepSignals")
         hooks = self.make_hooks(MethodContext(threshold=threshold, shaping=shaping,
                                               settings=self.settings() if self.settings else None))
 

@@ -9,8 +9,10 @@ method     role        peers    constraint   reward streams PPO learns from     
 ``tnb``    gradient    yes      measured     ``r`` and the novelty ``U - offset``    2       bisector
 =========  ==========  =======  ===========  ======================================  ======  ========
 
-``U`` is the learner's running uniqueness (:attr:`~agents.methods.base.StepSignals.uniqueness`);
-where it is not finite (no peers, or an env that does not measure it) the novelty term is 0.
+``U`` is the learner's running uniqueness (:attr:`~agents.methods.base.StepSignals.uniqueness`),
+or with ``--novelty-signal step`` this step's nearest-peer distance
+(:func:`~agents.methods.base.novelty_input`); where it is not finite (no peers, or an env that
+does not measure it) the novelty term is 0.
 ``offset`` is a setting of its own (:class:`~agents.methods.base.ShapingSettings`): 0 by
 default, as in the official WSR and TNB runs (``--thres 0.0``: the novelty reward is ``U``
 itself), or the threshold ``r0`` for the paper's ``U - r0`` form (``--novelty-offset r0``).
@@ -28,7 +30,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..learn.gradient_steps import bisector_gradient
-from .base import Method, MethodContext, MethodHooks, ShapingSettings, StepSignals, novelty
+from .base import Method, MethodContext, MethodHooks, ShapingSettings, StepSignals, novelty, novelty_input
 
 __all__ = ["METHODS", "StreamHooks"]
 
@@ -47,7 +49,7 @@ class StreamHooks(MethodHooks):
         self._streams, self._shaping = streams, shaping
 
     def streams(self, step: StepSignals) -> Sequence[np.ndarray]:
-        return self._streams(step.reward, step.uniqueness, self._shaping)
+        return self._streams(step.reward, novelty_input(step, self._shaping.novelty_signal), self._shaping)
 
 
 def _task_reward(reward: np.ndarray, uniqueness: np.ndarray, shaping: ShapingSettings) -> list[np.ndarray]:

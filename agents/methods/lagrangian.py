@@ -26,6 +26,9 @@ benchmarks/REPRODUCTION.md, run 10). With offset 0 the term is ``lambda U >= 0``
 distance like WSR's (whose official offset is 0 too), so staying alive is never penalised, while
 lambda still rises until the member clears r0 on average: an adaptive WSR weight.
 
+With ``--novelty-signal step`` ``U`` is each step's nearest-peer distance instead of the running
+uniqueness, in the term and in the violation (:func:`~agents.methods.base.novelty_input` says why).
+
 Episodes are never ended by the constraint (``enforce=False``, as WSR and TNB): it is only
 measured, and ``would_be_early_ratio`` says how often it would have ended them.
 
@@ -51,7 +54,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, check_offset, parse_offset
+from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, check_offset, novelty_input, parse_offset
 
 __all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
 
@@ -87,10 +90,14 @@ class LagrangianHooks(MethodHooks):
 
     :param threshold: r0.
     :param settings: lambda's start and step, and the reward's offset (``"r0"``: the threshold).
+    :param signal: what ``U`` is, in the reward's term and the violation alike (``--novelty-signal``):
+        ``"running"``, the running uniqueness; ``"step"``, each step's nearest-peer distance, so the
+        constraint is on the mean over steps of that distance.
     """
 
-    def __init__(self, threshold: float, settings: LagrangianSettings):
+    def __init__(self, threshold: float, settings: LagrangianSettings, signal: str = "running"):
         super().__init__()
+        self.signal = signal
         self.threshold = float(threshold)
         self.offset = self.threshold if settings.lagrange_offset == OFFSET_R0 else float(settings.lagrange_offset)
         self.lr = float(settings.lagrange_lr)
@@ -99,13 +106,14 @@ class LagrangianHooks(MethodHooks):
         self._margin_count = 0
 
     def streams(self, step: StepSignals) -> Sequence[np.ndarray]:
-        finite = np.isfinite(step.uniqueness)
+        u = novelty_input(step, self.signal)
+        finite = np.isfinite(u)
         if finite.any():
-            self._margin_sum += float((self.threshold - step.uniqueness[finite]).sum())
+            self._margin_sum += float((self.threshold - u[finite]).sum())
             self._margin_count += int(finite.sum())
         if self.multiplier == 0.0:
             return [step.reward]
-        term = np.where(finite, step.uniqueness - self.offset, 0.0)
+        term = np.where(finite, u - self.offset, 0.0)
         return [step.reward + self.multiplier * term]
 
     def end_iteration(self) -> dict[str, float]:
@@ -124,7 +132,7 @@ class LagrangianHooks(MethodHooks):
 
 
 def _hooks(context: MethodContext) -> MethodHooks:
-    return LagrangianHooks(context.threshold, context.settings or LagrangianSettings())
+    return LagrangianHooks(context.threshold, context.settings or LagrangianSettings(), context.shaping.novelty_signal)
 
 
 METHODS = (

@@ -20,7 +20,7 @@ from ipd_zoo.tasks import reraise_interrupt
 
 from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
-from ..methods.base import OFFSET_R0, check_offset, parse_offset
+from ..methods.base import NOVELTY_SIGNALS, OFFSET_R0, check_offset, parse_offset
 from ..learn.ppo_config import PPOConfig, check_ppo_settings
 from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
@@ -46,6 +46,9 @@ LEGACY_PPO_DEFAULTS: dict[str, Any] = {"actor_hidden": (64, 64), "critic_hidden"
 #: were before: a ``run_config.json`` without one of these keys was written when it did not exist,
 #: and trained with the value here.
 LEGACY_RUN_DEFAULTS: dict[str, Any] = {"hidden": (64, 64), "select": "best"}
+
+#: The methods' roles whose reward carries the novelty term (so ``--novelty-signal`` matters).
+_USES_NOVELTY = ("shaping", "gradient", "multiplier")
 
 
 def parse_threshold(text: str) -> float | str:
@@ -117,6 +120,13 @@ class PopulationConfig:
         "or 'r0' for the paper's U - r0 form",
         parse=parse_offset,
         show="0",
+    )
+    novelty_signal: str = _setting(
+        "running",
+        "what WSR's, TNB's and the Lagrangian's novelty U is: 'running', the running uniqueness U_t (the official "
+        "runs); 'step', this step's distance to the nearest peer, paying every step once (the running mean pays the "
+        "first steps' distance most)",
+        choices=NOVELTY_SIGNALS,
     )
     hidden: tuple[int, ...] = _setting((128, 128), "actor hidden sizes, e.g. 128,128 or the paper's 32,10 (the "
                                        "critic's are PPO's critic_hidden, also 128,128)",
@@ -245,7 +255,7 @@ class PopulationConfig:
         :param threshold: r0, resolved from ``self.threshold``.
         """
         offset = threshold if self.novelty_offset == OFFSET_R0 else self.novelty_offset
-        return ShapingSettings(weight=self.weight, novelty_offset=offset)
+        return ShapingSettings(weight=self.weight, novelty_offset=offset, novelty_signal=self.novelty_signal)
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as ``run_config.json`` records them (the method's settings resolved)."""
@@ -301,6 +311,10 @@ class PopulationConfig:
             if not self.peers_from:
                 raise ValueError("--threshold auto needs --peers-from (a plain-PPO population to measure)")
         check_offset(self.novelty_offset, "--novelty-offset")
+        if self.novelty_signal != "running" and METHODS[self.method].role not in _USES_NOVELTY:
+            raise ValueError(f"--novelty-signal {self.novelty_signal} changes the novelty term of "
+                             f"{', '.join(m.name for m in METHODS.values() if m.role in _USES_NOVELTY)}; "
+                             f"--method {self.method} has none")
 
     def _check_constraint(self) -> None:
         # r0 is checked here, by ConstraintSpec alone (the task's default and 'auto' are resolved later).
@@ -365,6 +379,7 @@ class PopulationConfig:
             if f.name not in data and f.name in CONSTRAINT_FIELDS + ("select_min_steps", "select_min_episodes",
                                                                       "select_every", "select_from", "select_episodes",
                                                                       "select_under_constraint", "threshold_seed", "retry_below", "attempts",
+                                                                      "novelty_signal",
                                                                       "peers_min_return"):
                 data[f.name] = field_default(f)
         return data
