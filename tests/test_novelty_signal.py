@@ -80,18 +80,27 @@ def test_the_run_config_carries_the_signal_and_old_runs_read_as_running(tmp_path
         small_population_config(tmp_path, method="wsr", novelty_signal="mean").validate()
 
 
-def test_a_real_step_gives_each_copy_its_nearest_peer_and_the_first_step_equals_u(peers_for):
-    """On the first step of an episode the running mean is that step's distance, so ``U_0 = min_j d_0,j``."""
+def test_a_real_step_gives_each_copy_this_steps_nearest_peer_not_the_running_mean(peers_for):
+    """Over steps and episode ends, ``distance`` is ``min_j d_t,j`` and ``U_t`` the minimum over the
+    peers of the running means of those same per-peer distances (reset where an episode ends)."""
     peers = peers_for("Hopper-v5", 3, seed=4)
     vec = SocialInfluenceVectorEnv(make_vector_task("Hopper-v5", 2), peers, constraint=ConstraintSpec(threshold=0.3))
-    obs, _ = vec.reset(seed=[1, 2])
+    vec.reset(seed=[1, 2])
     rng = np.random.default_rng(0)
-    for t in range(5):
+    sums, counts, ends, differs = np.zeros((2, 3)), np.zeros(2), 0, False
+    for _ in range(120):
         mu = rng.uniform(-1, 1, size=(2, 3)).astype(np.float32)
-        obs, reward, term, trunc, infos = vec.step(mu, mu)
+        _, reward, term, trunc, infos = vec.step(mu, mu)
         step = StepSignals.from_step(reward, term, trunc, infos)
-        np.testing.assert_array_equal(step.distance, infos["peer_distance"].min(axis=1))
-        assert np.isfinite(step.distance).all() and (step.distance >= 0).all()
-        if t == 0:
-            np.testing.assert_allclose(step.distance, step.uniqueness, rtol=1e-12)
+        per_peer = infos["peer_distance"]
+        assert per_peer.shape == (2, 3) and np.isfinite(per_peer).all()
+        np.testing.assert_array_equal(step.distance, per_peer.min(axis=1))
+        sums += per_peer
+        counts += 1
+        np.testing.assert_allclose(step.uniqueness, (sums / counts[:, None]).min(axis=1), rtol=1e-9)
+        differs |= bool(np.abs(step.distance - step.uniqueness).max() > 1e-6)
+        done = term | trunc
+        sums[done], counts[done] = 0.0, 0
+        ends += int(done.sum())
     vec.close()
+    assert ends >= 2 and differs  # random actions fall within 120 steps; the two signals part after step 0

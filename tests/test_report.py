@@ -521,6 +521,8 @@ def _as_lagrangian(grid: Path, root: Path) -> Path:
 @pytest.mark.slow  # shares the module's grid
 def test_the_multiplier_and_the_roles_are_in_the_report(grid, tmp_path):
     copy = _as_lagrangian(grid, tmp_path / "grid")
+    settings = copy / TASK / "lagrangian" / "run_config.json"
+    settings.write_text(json.dumps({**json.loads(settings.read_text()), "novelty_signal": "step"}))
     write_report(copy, tmp_path / "out", render=None, gait_episodes=0, log=lambda line: None)
     members = _members_csv(tmp_path / "out")
     assert [r["lagrange_multiplier"] for r in members if r["method"] == "lagrangian"] == ["0.25", "1.25"]
@@ -529,6 +531,8 @@ def test_the_multiplier_and_the_roles_are_in_the_report(grid, tmp_path):
     assert "LAGRANGIAN: `lagrange_multiplier` at the end of training: m0 0.25, m1 1.25 (mean 0.75)" in text
     # Named by role, not by a list of names: IPD enforces the constraint, the multiplier method only measures it.
     assert "threshold r0 = 0.6 (IPD's constraint; measured only by LAGRANGIAN)" in text
+    # which U the multiplier priced (IPD's episode ends use none)
+    assert "; U is each step's nearest-peer distance for LAGRANGIAN (--novelty-signal step)" in text
 
 
 def test_figures_colour_methods_by_role(monkeypatch):

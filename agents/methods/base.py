@@ -118,10 +118,14 @@ def novelty_input(step: StepSignals, signal: str) -> np.ndarray:
     """The ``(K,)`` quantity a novelty term is made of: the running uniqueness ``U_t`` (``"running"``)
     or this step's nearest-peer distance ``min_j d_t,j`` (``"step"``; ``nan`` where the env gave none).
 
-    Why both: the return of ``U_t`` is ``sum_t U_t = sum_s d_s (1/(s+1) + ... + 1/T)``, so a step's
-    distance is paid about ``log(T/s)`` times, most at the shared start (step 20 of 1000: 3.9, step
-    500: 0.7) where every gait looks alike; ``"step"`` pays every step's distance once, so being
-    elsewhere in the steady gait counts as much as at the start.
+    Why both: with one peer, a step's distance ``d_s`` enters every later ``U_t`` with weight
+    ``1/(t+1)``, so PPO's discounted return (gamma 0.99) credits it ``sum_{t>=s} 0.99^(t-s)/(t+1)``:
+    1.48 at step 20 of a 1000-step episode, 0.60 at step 100, 0.17 at step 500. The running form
+    thus pays a learner most for where it is in the first steps and little for a steady gait of
+    its own; ``"step"`` credits every step's distance with weight 1 (with several peers ``U_t``'s
+    minimum is over the peers' running means, so the weights are those of the nearest peer's).
+    The step form's mean over an episode, ``mean_t min_j d_t,j``, is at most the episode's final
+    ``U`` (``min_j mean_t d_t,j``): an r0 calibrated on ``U`` is a stricter bar under it.
 
     :param step: the step's signals.
     :param signal: one of :data:`NOVELTY_SIGNALS`.

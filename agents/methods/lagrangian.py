@@ -27,7 +27,8 @@ distance like WSR's (whose official offset is 0 too), so staying alive is never 
 lambda still rises until the member clears r0 on average: an adaptive WSR weight.
 
 With ``--novelty-signal step`` ``U`` is each step's nearest-peer distance instead of the running
-uniqueness, in the term and in the violation (:func:`~agents.methods.base.novelty_input` says why).
+uniqueness, in the term and in the violation (:func:`~agents.methods.base.novelty_input` says why);
+its mean over steps is at most the running form's, so the same r0 asks more.
 
 Episodes are never ended by the constraint (``enforce=False``, as WSR and TNB): it is only
 measured, and ``would_be_early_ratio`` says how often it would have ended them.

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from . import METHODS
 
-__all__ = ["ROLE_COLOURS", "BASELINE", "role", "method_colour", "enforces", "measures_only", "novelty_term", "method_names"]
+__all__ = ["ROLE_COLOURS", "BASELINE", "role", "method_colour", "enforces", "measures_only", "novelty_term",
+           "uses_novelty_signal", "method_names"]
 
 #: One colour per role (the baseline in grey); a method's own ``colour`` overrides it.
 ROLE_COLOURS = {"baseline": "#7f7f7f", "constraint": "#d62728", "shaping": "#1f77b4", "gradient": "#2ca02c",
@@ -20,6 +21,8 @@ BASELINE = next(m.name for m in METHODS.values() if m.role == "baseline")
 
 #: Roles whose reward or second objective holds the novelty term ``U - offset`` (``--novelty-offset``).
 _NOVELTY_ROLES = ("shaping", "gradient")
+#: Roles whose reward uses the uniqueness at all, so ``--novelty-signal`` says what it is made of.
+_SIGNAL_ROLES = _NOVELTY_ROLES + ("multiplier",)
 
 
 def role(method: str) -> str | None:
@@ -66,6 +69,14 @@ def novelty_term(method: str) -> bool:
     :param method: the method's name.
     """
     return role(method) in _NOVELTY_ROLES
+
+
+def uses_novelty_signal(method: str) -> bool:
+    """Whether the method's reward uses the uniqueness (so its ``novelty_signal`` matters).
+
+    :param method: the method's name.
+    """
+    return role(method) in _SIGNAL_ROLES
 
 
 def method_names(methods) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 from ..runs.grid_results import BASELINE, GridResults, PopulationRuns, finite
 from ..methods import METHODS
 from ..evaluation.measures import final_value, relative_uniqueness, success_rate, training_early_ratio, training_early_ratio_would_be
-from ..methods.roles import enforces, measures_only, method_names, novelty_term
+from ..methods.roles import enforces, measures_only, method_names, novelty_term, uses_novelty_signal
 
 __all__ = [
     "WINDOW",
@@ -26,6 +26,7 @@ __all__ = [
     "table_rows",
     "selection_rule",
     "novelty_offset",
+    "novelty_signal",
     "settings_lines",
     "method_state_lines",
     "table_notes",
@@ -58,6 +59,14 @@ def selection_rule(pop: PopulationRuns) -> str | None:
     if steps is None and episodes is None:  # runs from before the window scored one iteration's episodes
         return "best (one iteration's episodes)"
     return f"best (window ≥ {int(steps or 0):,} steps, ≥ {int(episodes or 1)} episodes)"
+
+
+def novelty_signal(pop: PopulationRuns) -> str:
+    """What the method's ``U`` is made of: ``running`` (a run without the setting) or ``step``.
+
+    :param pop: the population (its ``run_config.json``).
+    """
+    return str(pop.setting("novelty_signal") or "running")
 
 
 def novelty_offset(pop: PopulationRuns) -> str:
@@ -224,7 +233,10 @@ def settings_lines(grid: GridResults, rows: Sequence[TableRow]) -> list[str]:
         measuring = [m for m in grid.populations[task] if measures_only(m)]
         whose = f"{method_names(enforcing)}'s constraint" if enforcing else "the constraint"
         measured = f"; measured only by {method_names(measuring)}" if measuring else ""
-        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} ({whose}{measured}){offsets}{bar}")
+        per_step = [m for m, p in grid.populations[task].items() if uses_novelty_signal(m) and novelty_signal(p) == "step"]
+        signal = (f"; U is each step's nearest-peer distance for {method_names(per_step)} (--novelty-signal step)"
+                  if per_step else "")
+        lines.append(f"- **{task}**: {budget}; threshold r0 = {r0} ({whose}{measured}){offsets}{signal}{bar}")
         lines += [line for pop in grid.populations[task].values() for line in method_state_lines(pop)]
     rules = sorted({r.select for r in rows if r.select})
     explained = "; ".join(f"{k.split(' ')[0]}: {_SELECTION_RULES.get(k.split(' ')[0], k)}" for k in

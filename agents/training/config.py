@@ -21,6 +21,7 @@ from ipd_zoo.tasks import reraise_interrupt
 from ..learn.settings import field_default, parse_sizes
 from ..methods import METHODS, Method, MethodContext, ShapingSettings, get_method
 from ..methods.base import NOVELTY_SIGNALS, OFFSET_R0, check_offset, parse_offset
+from ..methods.roles import uses_novelty_signal
 from ..learn.ppo_config import PPOConfig, check_ppo_settings
 from ..runs.run_dir import RunDirectory
 from .thresholds import DEFAULT_THRESHOLDS, FALLBACK_THRESHOLD
@@ -47,8 +48,6 @@ LEGACY_PPO_DEFAULTS: dict[str, Any] = {"actor_hidden": (64, 64), "critic_hidden"
 #: and trained with the value here.
 LEGACY_RUN_DEFAULTS: dict[str, Any] = {"hidden": (64, 64), "select": "best"}
 
-#: The methods' roles whose reward carries the novelty term (so ``--novelty-signal`` matters).
-_USES_NOVELTY = ("shaping", "gradient", "multiplier")
 
 
 def parse_threshold(text: str) -> float | str:
@@ -311,9 +310,9 @@ class PopulationConfig:
             if not self.peers_from:
                 raise ValueError("--threshold auto needs --peers-from (a plain-PPO population to measure)")
         check_offset(self.novelty_offset, "--novelty-offset")
-        if self.novelty_signal != "running" and METHODS[self.method].role not in _USES_NOVELTY:
+        if self.novelty_signal != "running" and not uses_novelty_signal(self.method):
             raise ValueError(f"--novelty-signal {self.novelty_signal} changes the novelty term of "
-                             f"{', '.join(m.name for m in METHODS.values() if m.role in _USES_NOVELTY)}; "
+                             f"{', '.join(m for m in METHODS if uses_novelty_signal(m))}; "
                              f"--method {self.method} has none")
 
     def _check_constraint(self) -> None:
