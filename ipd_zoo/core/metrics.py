@@ -5,8 +5,9 @@ A metric is a :class:`Metric` record: a batched function ``fn(a, b)`` giving the
 between two arrays ``(..., A)`` along their last axis, and what it compares (its ``kind``).
 The built-ins ``l2``, ``l1``, ``tv`` and ``w2`` also carry the step pipeline's fast path; a
 metric added with :func:`register_metric` is computed by its ``fn`` everywhere. The built-in
-``state`` (kind ``"state"``) compares the learner's *states* with the states each peer visited
-(:mod:`ipd_zoo.envs.state_scorer`); its ``fn`` is the distance between two standardised states.
+``state`` and ``state-kernel`` (kind ``"state"``) compare the learner's *states* with the states
+each peer visited (:mod:`ipd_zoo.envs.state_scorer`: the nearest visited state, or the kernel
+similarity to them all); their ``fn`` is the distance between two standardised states.
 """
 
 from __future__ import annotations
@@ -118,6 +119,8 @@ _REGISTRY: dict[str, Metric] = {
     "w2": Metric("w2", _w2, "gaussian", _l2_fast),
     # nearest-state distance in the peer's standardised space: the pipeline's StateScorer computes it
     "state": Metric("state", _l2, "state"),
+    # one minus the kernel similarity to the peer's whole sample (the MMD's cross term, per step)
+    "state-kernel": Metric("state-kernel", _l2, "state"),
 }
 _BUILTIN = frozenset(_REGISTRY)
 

@@ -105,7 +105,7 @@ class StepPipeline:
         self.num_envs = int(num_envs)
         self.num_peers = len(peers)
         #: the "state" metric's distances: the peers' state samples stand in for their policies
-        self._scorer = state_scorer(peers, self.obs_dim) if by_state and peers else None
+        self._scorer = state_scorer(peers, self.obs_dim, spec.metric) if by_state and peers else None
         self.external = np.array([isinstance(p, ExternalPeer) for p in peers], dtype=bool)
         if self.gaussian and self.external.any():
             raise ValueError(
@@ -291,11 +291,12 @@ def uniqueness_to_peers(policy: Callable[[np.ndarray], Any], peers: Sequence[Any
     return float(pipeline.mean_distances(states, mu).min())
 
 
-def state_scorer(peers: Sequence[Any], obs_dim: int) -> Any:
+def state_scorer(peers: Sequence[Any], obs_dim: int, metric: str = "state") -> Any:
     """The :class:`~ipd_zoo.envs.state_scorer.StateScorer` of the peers' state samples.
 
     :param peers: every peer; each must carry a :class:`~ipd_zoo.peers.StateSample` (or be one).
     :param obs_dim: the task's observation size.
+    :param metric: the state metric (``state`` or ``state-kernel``), which picks the scorer's form.
     :raises ValueError: naming the first peer that carries none.
     """
     samples = []
@@ -304,13 +305,13 @@ def state_scorer(peers: Sequence[Any], obs_dim: int) -> Any:
         if sample is None:
             what = "an ExternalPeer" if isinstance(peer, ExternalPeer) else type(peer).__name__
             raise ValueError(
-                f"peer_{j} ({what}) carries no state sample: metric 'state' needs peers that carry the states "
+                f"peer_{j} ({what}) carries no state sample: metric {metric!r} needs peers that carry the states "
                 "they visited (members frozen with a sample, or an ipd_zoo.StateSample)"
             )
         samples.append(sample)
-    from .state_scorer import StateScorer  # imported only when the state metric is used
+    from .state_scorer import STATE_FORMS, StateScorer  # imported only when a state metric is used
 
-    return StateScorer(samples, obs_dim)
+    return StateScorer(samples, obs_dim, STATE_FORMS[metric])
 
 
 def pipeline_distances(metric: Metric) -> PipelineFn:

@@ -1,11 +1,23 @@
-"""The ``"state"`` metric's per-step distances: how far the learner's state is from the states
-each peer visited (docs/mechanics.md, "The state metric").
+"""The state metrics' per-step distances: how far the learner's state is from the states each
+peer visited (docs/mechanics.md, "The state metric").
 
-``d_j,t = min_{x in X_j} || z_j(s_t) - z_j(x) || / sqrt(D)``: the distance from the learner's
-observation ``s_t`` to the nearest state of peer ``j``'s sample ``X_j``, both standardised by
-that peer's own sample (``z_j(s) = (s - mean_j) / scale_j``), as a root mean square over the
-``D`` dimensions, so a distance of 1 is one of the peer's standard deviations per dimension,
-whatever the task's size. Zero on a state the peer visited; it needs no peer policy at all.
+Two forms, both in the space of peer ``j``'s own sample ``X_j`` (``z_j(s) = (s - mean_j) / scale_j``):
+
+* ``"state"`` (form ``nearest``): ``d_j,t = min_{x in X_j} || z_j(s_t) - z_j(x) || / sqrt(D)``, the
+  distance from the learner's observation ``s_t`` to the nearest state of the sample, as a root
+  mean square over the ``D`` dimensions, so a distance of 1 is one of the peer's standard
+  deviations per dimension, whatever the task's size. Zero on a state the peer visited.
+* ``"state-kernel"`` (form ``kernel``): ``d_j,t = 1 - mean_{x in X_j} exp(-|| z_j(s_t) - z_j(x) ||^2 / (2 h_j^2))``,
+  one minus the Gaussian-kernel similarity of the learner's state to the peer's whole sample, with
+  ``h_j`` the median pairwise distance of the peer's standardised states (the median heuristic),
+  the mean taken over at most :data:`KERNEL_STATES` of the sample's states, evenly spaced.
+  Its mean over the learner's visits is ``1 -`` the cross term of the RBF-MMD between the two
+  state distributions, the quantity the report's state diversity measures: where the nearest form
+  counts a state a little off every state of the peer's as far, this one asks the learner to leave
+  the region where the peer's states lie. In ``[0, 1]``; on the peer's own states it averages
+  ``1 - mean_{x, x'} k(x, x')`` (its floor, not 0).
+
+Neither needs a peer policy.
 
 The search is a linear scan, batched over every peer and episode: one float32 matrix product
 of the learner's states with all the peers' rows (each peer's standardisation folded into its
@@ -30,7 +42,10 @@ from threadpoolctl import ThreadpoolController
 
 from ..peers.states import StateSample
 
-__all__ = ["StateScorer", "standardisation"]
+__all__ = ["KERNEL_STATES", "STATE_FORMS", "StateScorer", "kernel_bandwidth", "standardisation"]
+
+#: The state metrics and the scorer's form for each.
+STATE_FORMS = {"state": "nearest", "state-kernel": "kernel"}
 
 #: A dimension's scale is at least this fraction of the sample's largest std, and at least
 #: ``_MIN_SCALE``: a dimension a peer never moved in would otherwise make every move infinitely far.
@@ -46,6 +61,32 @@ def standardisation(sample: StateSample) -> tuple[np.ndarray, np.ndarray]:
     mean = sample.obs.mean(axis=0)
     std = sample.obs.std(axis=0)
     return mean, np.maximum(std, max(_RELATIVE_FLOOR * float(std.max()), _MIN_SCALE))
+
+
+#: States of a peer's sample the kernel form averages over (evenly thinned; deterministic), as many
+#: as the report's state distance keeps per member.
+KERNEL_STATES = 1000
+
+
+def _evenly(rows: np.ndarray, most: int) -> np.ndarray:
+    """At most ``most`` of ``rows``, evenly spaced (the first and last kept)."""
+    if len(rows) <= most:
+        return rows
+    return rows[np.linspace(0, len(rows) - 1, most).astype(np.int64)]
+
+
+def kernel_bandwidth(standardised: np.ndarray) -> float:
+    """The median pairwise distance of a standardised sample (at most :data:`KERNEL_STATES` rows,
+    evenly thinned): the kernel form's ``h_j``.
+
+    :param standardised: ``(N >= 2, D)`` the peer's states in its own standardised space.
+    """
+    z = _evenly(np.asarray(standardised, dtype=np.float64), KERNEL_STATES)
+    sq = np.einsum("nd,nd->n", z, z)
+    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * (z @ z.T), 0.0)
+    h = float(np.sqrt(np.median(d2[np.triu_indices(len(z), k=1)])))
+    # a sample of one repeated state has no spread: any positive scale serves (every distance is then far)
+    return h if h > _MIN_SCALE else 1.0
 
 
 _blas: ThreadpoolController | None = None
@@ -93,9 +134,13 @@ class StateScorer:
 
     :param samples: one sample per peer, all of one observation size.
     :param obs_dim: the task's observation size, checked against every sample.
+    :param form: ``"nearest"`` (the ``state`` metric) or ``"kernel"`` (``state-kernel``); see the module.
     """
 
-    def __init__(self, samples: Sequence[StateSample], obs_dim: int):
+    def __init__(self, samples: Sequence[StateSample], obs_dim: int, form: str = "nearest"):
+        if form not in STATE_FORMS.values():
+            raise ValueError(f"unknown state-metric form {form!r}; expected one of {sorted(set(STATE_FORMS.values()))}")
+        self.form = form
         if not samples:
             raise ValueError("a StateScorer needs at least one peer's state sample")
         for j, sample in enumerate(samples):
@@ -107,6 +152,8 @@ class StateScorer:
         self._mean = np.stack([m for m, _ in stats])  # (M, D)
         self._inv_scale = 1.0 / np.stack([s for _, s in stats])  # (M, D)
         standardised = [(s.obs - m) * inv for s, m, inv in zip(samples, self._mean, self._inv_scale)]
+        if form == "kernel":  # a mean over a broad kernel: 1000 evenly spaced states give it to ~1e-3, 5x cheaper
+            standardised = [_evenly(z, KERNEL_STATES) for z in standardised]
         n = max(len(z) for z in standardised)
         self._sample_rows = n
         # Every peer's standardised states in one (M, N, D) block (for the exact distances), shorter
@@ -130,6 +177,11 @@ class StateScorer:
         self._peer_index = np.arange(self.num_peers)[None, :]  # (1, M)
         self._kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._norm = 1.0 / math.sqrt(self.obs_dim)
+        # the kernel form: -1 / (2 h_j^2) per peer, and each sample's true size (padding rows score 0)
+        self._counts = np.array([len(z) for z in standardised], dtype=np.float64)
+        self._neg_inv_2h2 = np.array(
+            [-0.5 / kernel_bandwidth(z) ** 2 for z in standardised] if form == "kernel" else [], dtype=np.float32
+        )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """``(K, M)`` distances of the states ``obs`` ``(K, obs_dim)`` to each peer's sample."""
@@ -160,14 +212,30 @@ class StateScorer:
         with _one_blas_thread():
             np.matmul(queries, self._rows, out=scores)
         scores = scores.reshape(k, self.num_peers, self._sample_rows)
+        diff = (obs[:, None, :] - self._mean[None]) * self._inv_scale[None]  # (K, M, D): z_j(s)
+        if self.form == "kernel":
+            return self._kernel(scores, diff)
         nearest = scores.argmin(axis=2)  # (K, M)
         # The nearest row is picked in float32 (rows whose squared distances differ by less than
         # about 1e-5 may swap); its distance is then computed exactly, in float64, from the two vectors.
-        diff = (obs[:, None, :] - self._mean[None]) * self._inv_scale[None]
         diff -= self._states[self._peer_index, nearest]
         out = np.sqrt(np.einsum("kmd,kmd->km", diff, diff))
         out *= self._norm
         return out
+
+    def _kernel(self, scores: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """``1 - mean_x k(z_j(s), z_j(x))`` from the scan's scores (``||x||^2 - 2 z.x`` per row).
+
+        Adding ``||z||^2`` makes each score the squared distance (float32: a few 1e-5 relative,
+        far below the kernel's scale, ``h_j^2`` of order ``D``); padding rows stay at 1e30 and
+        give a kernel of exactly 0.
+        """
+        sq = scores + np.einsum("kmd,kmd->km", z, z).astype(np.float32)[:, :, None]
+        np.maximum(sq, 0.0, out=sq)
+        sq *= self._neg_inv_2h2[None, :, None]
+        np.exp(sq, out=sq)
+        similarity = sq.sum(axis=2, dtype=np.float64) / self._counts[None, :]
+        return np.clip(1.0 - similarity, 0.0, 1.0)
 
     def standardise(self, obs: np.ndarray, peer: int) -> np.ndarray:
         """``obs`` ``(N, obs_dim)`` in peer ``peer``'s standardised space."""
