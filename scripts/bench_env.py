@@ -4,8 +4,9 @@ Measured side by side in one process, interleaved in rounds, so machine noise hi
 variant alike; the ratio to the plain task is the figure that matters. Peers are 32-64 tanh
 MLP actors with observation normalisation (the project's frozen format). Only ``step`` is
 timed (resets are excluded), with the same random action sequence for every variant.
-"9 state peers" are peers judged by ``metric="state"``: each carries a sample of 5000 states of
-the task (the most a member records), and no peer policy runs. The vector rows are per
+"9 state peers" are peers judged by ``metric="state"`` (and "9 kernel state peers" by
+``metric="state-kernel"``): each carries a sample of 5000 states of the task (the most a member
+records), and no peer policy runs. The vector rows are per
 env-step, as ratios to Gymnasium's ``SyncVectorEnv`` of 8 copies (each copy through its wrappers);
 the fast locomotion step and the social vector envs built on it are what the trainers use.
 
@@ -145,6 +146,8 @@ def main() -> None:
         for size in args.state_sizes:
             thinned = [thin(sample, size) for sample in samples]
             variants[f"ParallelEnv, 9 state peers of {size} states"] = ipd_zoo.parallel_env(task, thinned, constraint=state_spec)
+        kernel_spec = ConstraintSpec(threshold=0.1, metric="state-kernel")
+        variants["ParallelEnv, 9 kernel state peers"] = ipd_zoo.parallel_env(task, samples, constraint=kernel_spec)
         actions = rng.uniform(-1, 1, size=(args.steps, act_dim)).astype(np.float32)
         times: dict[str, list[float]] = {name: [] for name in variants}
         for r in range(args.rounds):
@@ -178,6 +181,12 @@ def main() -> None:
             f"SocialInfluenceVectorEnv, {k} copies, 9 state peers": (
                 ipd_zoo.SocialInfluenceVectorEnv(
                     ipd_zoo.make_vector_task(task, k, keep_task_info=False), samples, constraint=state_spec
+                ),
+                True,
+            ),
+            f"SocialInfluenceVectorEnv, {k} copies, 9 kernel state peers": (
+                ipd_zoo.SocialInfluenceVectorEnv(
+                    ipd_zoo.make_vector_task(task, k, keep_task_info=False), samples, constraint=kernel_spec
                 ),
                 True,
             ),

@@ -3,7 +3,8 @@
 Whole training loop, sampling and updates, in env-steps per second, measured side by side in
 one process and interleaved in rounds (the ratio per round is what is reported). SB3 runs
 with its defaults (``MlpPolicy``, 1 env, n_steps 2048, batch 64, 10 epochs) and torch's
-default thread count, as a user would run it. The state peers (``metric="state"``) each carry
+default thread count, as a user would run it. The state peers (``metric="state"``, and the kernel
+form ``metric="state-kernel"`` in ``sync_kernel``) each carry
 a sample of the task's states as large as a member records (:func:`bench_env.state_peers`).
 Needs ``pip install -e .[bench]``.
 
@@ -207,6 +208,7 @@ def main() -> None:
         "split_ipd": lambda r: ours(peers, r, "split"),
         "sync_state": lambda r: ours(samples, r, "sync", metric="state"),
         "split_state": lambda r: ours(samples, r, "split", metric="state"),
+        "sync_kernel": lambda r: ours(samples, r, "sync", metric="state-kernel"),
     }
     if args.variants:
         chosen = {"sb3", *args.variants.split(",")}
@@ -240,12 +242,13 @@ def main() -> None:
         "split_ipd": f"ipd-zoo IPD, {args.peers} peers, 2 processes",
         "sync_state": f"ipd-zoo state-IPD, {args.peers} state peers, one process",
         "split_state": f"ipd-zoo state-IPD, {args.peers} state peers, 2 processes",
+        "sync_kernel": f"ipd-zoo state-IPD, {args.peers} kernel state peers (`state-kernel`), one process",
     }
     for name, label in labels.items():
         if name in results:
             print(f"| {label} | {med[name]:.0f} | {ratio(name, 'sb3'):.2f} |")
     for mode in ("sync", "split"):
-        for kind, what in (("ipd", "action peers"), ("state", "state peers")):
+        for kind, what in (("ipd", "action peers"), ("state", "state peers"), ("kernel", "kernel state peers")):
             if mode in results and f"{mode}_{kind}" in results:
                 print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
                       f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")

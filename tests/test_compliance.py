@@ -134,22 +134,24 @@ def _visited_states(task: str, count: int = 200) -> StateSample:
     return StateSample(np.array(visited), np.array(steps))
 
 
+@pytest.mark.parametrize("metric", ["state", "state-kernel"])
 @pytest.mark.parametrize("threshold", [0.0, 10.0], ids=["never-fires", "fires-at-tS"])
 @pytest.mark.parametrize("num_peers", [1, 3])
-def test_pettingzoo_api_state_metric(num_peers, threshold, peers_for):
-    """Peers judged by the states they visited (``metric="state"``): no deterministic action is
-    needed, so the checkers' random actions are all the learner gives. The seed tests run too:
-    a state peer's info has no ``action`` (it runs no policy), so equal infos compare equal."""
+def test_pettingzoo_api_state_metric(num_peers, threshold, metric, peers_for):
+    """Peers judged by the states they visited (``metric="state"`` or ``"state-kernel"``): no
+    deterministic action is needed, so the checkers' random actions are all the learner gives. The
+    seed tests run too: a state peer's info has no ``action`` (it runs no policy), so equal infos
+    compare equal."""
     task = "Hopper-v5"
     sample = _visited_states(task)
     peers = [dataclasses.replace(p, states=sample) for p in peers_for(task, num_peers)]
-    spec = ConstraintSpec(threshold=threshold, start_step=5, metric="state")
+    spec = ConstraintSpec(threshold=threshold, start_step=5, metric=metric)
 
     def make_parallel():
         return parallel_env(task, peers, constraint=spec)
 
     assert _every_checker(make_parallel, lambda: env(task, peers, constraint=spec)) == []
-    if threshold > 0:  # r0 = 10 standard deviations: the cumulative margin ends it at t = tS = 5
+    if threshold > 0:  # r0 = 10 (standard deviations; the kernel form is at most 1): the cumulative margin ends it at t = tS = 5
         par = make_parallel()
         par.reset(seed=0)
         for t in range(6):

@@ -1,4 +1,5 @@
-"""Peers that carry their own states, and the constraint's ``metric="state"`` (issue 17 items 1, 2)."""
+"""Peers that carry their own states, and the constraint's ``metric="state"`` and
+``metric="state-kernel"`` (issue 17 items 1, 2)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from gymnasium import spaces
 
 import ipd_zoo
 from ipd_zoo import LEARNER, ConstraintSpec, FrozenMLP, Population, PopulationError, StateSample
-from ipd_zoo.envs.state_scorer import StateScorer, standardisation
+from ipd_zoo.envs.state_scorer import KERNEL_STATES, STATE_FORMS, StateScorer, kernel_bandwidth, standardisation
 from cli_helpers import PYTHON, assert_one_line_error
 
 OBS_DIM = 4
@@ -132,6 +133,60 @@ def test_the_batched_tree_gives_each_peers_own_nearest_distance():
         np.testing.assert_allclose(got[:, j], brute, rtol=1e-12)
 
 
+def test_the_kernel_form_is_one_minus_the_mean_gaussian_similarity_at_the_median_distance():
+    """By hand: each peer's standardised states, its median pairwise distance as the bandwidth, and
+    the mean kernel over at most KERNEL_STATES of its states, evenly spaced (here one peer is larger
+    than that, so the thinning is exercised too)."""
+    samples = [StateSample(np.random.default_rng(s).normal(size=(n, OBS_DIM)) * (1 + s) + 2.0 * s, np.arange(n))
+               for s, n in ((0, 60), (1, KERNEL_STATES + 301))]
+    scorer = StateScorer(samples, OBS_DIM, form="kernel")
+    obs = np.concatenate([samples[0].obs[:3], np.random.default_rng(7).normal(size=(6, OBS_DIM)) * 4])
+    got = scorer(obs)
+    for j, sample in enumerate(samples):
+        mean, scale = standardisation(sample)
+        zs = (sample.obs - mean) / scale
+        if len(zs) > KERNEL_STATES:
+            zs = zs[np.linspace(0, len(zs) - 1, KERNEL_STATES).astype(int)]
+        pairwise = np.sqrt(((zs[:, None] - zs[None]) ** 2).sum(-1))[np.triu_indices(len(zs), 1)]
+        h = np.median(pairwise)
+        assert kernel_bandwidth(zs) == pytest.approx(h, rel=1e-6)  # the Gram form rounds
+        z = (obs - mean) / scale
+        expected = 1.0 - np.exp(-((z[:, None] - zs[None]) ** 2).sum(-1) / (2 * h * h)).mean(axis=1)
+        np.testing.assert_allclose(got[:, j], expected, atol=1e-6)  # float32 squared distances
+    assert ((got > 0) & (got < 1)).all()
+    # the same number for a state alone as in any batch (views step 1 or K states at a time)
+    for i in range(len(obs)):
+        np.testing.assert_array_equal(scorer(obs[i : i + 1])[0], got[i])
+
+
+def test_the_kernel_form_separates_its_floor_from_far_states_and_ends_as_the_rule_says():
+    """On the peer's own states the kernel form sits at its floor (1 - the sample's mean
+    self-similarity, not 0); far away it is 1. An r0 between the two ends a replaying learner at
+    tS under the cumulative rule (its first margin, about -0.5, is past b = 0.1) and never ends a far one."""
+    states = np.random.default_rng(1).normal(size=(80, OBS_DIM))
+    peer = StateSample(states, np.arange(80))
+    floor = StateScorer([peer], OBS_DIM, form="kernel")(states)[:, 0]
+    assert 0.2 < floor.mean() < 0.6 and (floor < 0.9).all()
+    far = states + 50.0
+    np.testing.assert_allclose(StateScorer([peer], OBS_DIM, form="kernel")(far)[:, 0], 1.0)
+    for trajectory, ends in ((states, True), (far, False)):
+        spec = ConstraintSpec(threshold=0.9, start_step=20, metric="state-kernel")
+        par = ipd_zoo.parallel_env(lambda: ReplayTask(trajectory), [peer], constraint=spec)
+        par.reset(seed=0)
+        t = -1
+        while par.agents:
+            t += 1
+            _, _, _, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        assert infos[LEARNER]["constraint_terminated"] == ends
+        assert t == (20 if ends else 78)
+
+
+def test_an_unknown_state_form_is_refused():
+    assert STATE_FORMS == {"state": "nearest", "state-kernel": "kernel"}
+    with pytest.raises(ValueError, match="unknown state-metric form 'median'"):
+        StateScorer([_sample()], OBS_DIM, form="median")
+
+
 @pytest.mark.parametrize("rule, fires_at", [("cumulative", 21), ("average", 21), ("instant", 21)])
 def test_a_learner_replaying_a_peers_states_scores_zero_and_ends_as_the_rule_says(rule, fires_at):
     states = np.random.default_rng(1).normal(size=(80, OBS_DIM))
@@ -163,10 +218,11 @@ def test_states_far_from_the_sample_never_end_the_episode():
     assert steps == 79 and truncs[LEARNER]
 
 
-def test_every_view_computes_the_same_state_distances():
+@pytest.mark.parametrize("metric", ["state", "state-kernel"])
+def test_every_view_computes_the_same_state_distances(metric):
     states = np.random.default_rng(3).normal(size=(30, OBS_DIM))
     peers = [_sample(seed=0), _sample(seed=1, shift=1.0)]
-    spec = ConstraintSpec(threshold=0.0, metric="state")
+    spec = ConstraintSpec(threshold=0.0, metric=metric)
     par = ipd_zoo.parallel_env(lambda: ReplayTask(states), peers, constraint=spec)
     aec = ipd_zoo.env(lambda: ReplayTask(states), peers, constraint=spec)
     vec = ipd_zoo.SocialInfluenceVectorEnv(gym.vector.SyncVectorEnv([lambda: ReplayTask(states)] * 2, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP), peers,
@@ -180,7 +236,7 @@ def test_every_view_computes_the_same_state_distances():
             aec.step(None)
         aec.step(np.zeros(2, dtype=np.float32))
         _, _, _, _, vinfos = vec.step(np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2)))
-        expected = StateScorer(peers, OBS_DIM)(states[t : t + 1])[0]
+        expected = StateScorer(peers, OBS_DIM, STATE_FORMS[metric])(states[t : t + 1])[0]
         np.testing.assert_array_equal([infos[f"peer_{j}"]["distance"] for j in range(2)], expected)
         np.testing.assert_array_equal(aec.infos[LEARNER]["uniqueness"], infos[LEARNER]["uniqueness"])
         np.testing.assert_array_equal(vinfos["peer_distance"][0], expected)

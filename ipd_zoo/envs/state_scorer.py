@@ -210,7 +210,14 @@ class StateScorer:
         queries, scores = self._buffers(k)
         np.subtract(obs, self._centre, out=queries[:, :-1], casting="unsafe")
         with _one_blas_thread():
-            np.matmul(queries, self._rows, out=scores)
+            if self.form == "kernel":
+                # a row at a time: a batched product may round a row differently from the same row
+                # alone, and the kernel form uses these float32 scores as its distances (the nearest
+                # form only orders them), so every view and batch size gives the same number
+                for i in range(k):
+                    np.dot(queries[i], self._rows, out=scores[i])
+            else:
+                np.matmul(queries, self._rows, out=scores)
         scores = scores.reshape(k, self.num_peers, self._sample_rows)
         diff = (obs[:, None, :] - self._mean[None]) * self._inv_scale[None]  # (K, M, D): z_j(s)
         if self.form == "kernel":
