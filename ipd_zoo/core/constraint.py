@@ -93,7 +93,8 @@ class ConstraintSpec:
             "help": "distance between deterministic actions: l2 (official code), l1, w2 (Wasserstein-2 "
             "between the Gaussian policies: needs each peer's and the learner's action std), or a metric "
             "added with ipd_zoo.register_metric (Discrete tasks always use total variation); or state: the "
-            "learner's state against the states each peer visited (peers that carry a state sample)",
+            "learner's state against the nearest state each peer visited, or state-kernel: one minus its "
+            "kernel similarity to all of them (peers that carry a state sample)",
             # read from the metric registry whenever used, so an added metric is a choice
             "choices": MetricNames(CONSTRAINT_KINDS),
         },
