@@ -284,17 +284,18 @@ def dataclasses_replace(policy: FrozenMLP, states: StateSample) -> FrozenMLP:
     return dataclasses.replace(policy, states=states)
 
 
-def test_the_command_line_refuses_state_peers_without_samples(tmp_path):
+@pytest.mark.parametrize("metric", ["state", "state-kernel"])
+def test_the_command_line_refuses_state_peers_without_samples(tmp_path, metric):
     source = Population(tmp_path / "peers", task="Hopper-v5", create=True)
     source.freeze(_mlp(11, 3), name="old_member")
     source.close()
     out = tmp_path / "run"
     done = subprocess.run(
-        [PYTHON, "-m", "agents.apps.train", "--env", "Hopper-v5", "--method", "ipd", "--metric", "state",
+        [PYTHON, "-m", "agents.apps.train", "--env", "Hopper-v5", "--method", "ipd", "--metric", metric,
          "--members", "1", "--timesteps", "2048", "--peers-from", str(tmp_path / "peers"), "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )
-    assert_one_line_error(done, "--metric state", "'old_member'", "carries no state sample")
+    assert_one_line_error(done, f"--metric {metric}", "'old_member'", "carries no state sample")
     assert not out.exists() or not any(out.iterdir())  # nothing written: the directory is reusable
     assert len(Population(tmp_path / "peers")) == 1
 

@@ -155,7 +155,8 @@ class PopulationRun:
                 )
 
     def _check_state_samples(self) -> None:
-        """``--metric state`` needs every peer to carry its states: name the first that does not."""
+        """A state metric (``--metric state``, ``state-kernel``) needs every peer to carry its states:
+        name the first that does not."""
         if not self.method.has_peers or get_metric(self.cfg.metric).kind != "state":
             return
         checked = [(self.cfg.peers_from, m) for m in self._seed_members]
@@ -164,7 +165,7 @@ class PopulationRun:
         for path, member in checked:
             if member.promoted and member.policy.states is None:
                 raise ValueError(
-                    f"--metric state: peer {member.name!r} of {path} carries no state sample (frozen before "
+                    f"--metric {self.cfg.metric}: peer {member.name!r} of {path} carries no state sample (frozen before "
                     "members recorded the states they visited); use peers frozen by this version, or an action metric"
                 )
 
