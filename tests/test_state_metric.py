@@ -133,6 +133,20 @@ def test_the_batched_tree_gives_each_peers_own_nearest_distance():
         np.testing.assert_allclose(got[:, j], brute, rtol=1e-12)
 
 
+def _replay(trajectory: np.ndarray, peer: StateSample, spec: ConstraintSpec, each_step=None):
+    """Play a scripted learner along ``trajectory`` with ``peer`` watching until the episode
+    ends: the last step's index, terminations and infos (``each_step(infos)`` after every step)."""
+    par = ipd_zoo.parallel_env(lambda: ReplayTask(trajectory), [peer], constraint=spec)
+    par.reset(seed=0)
+    t = -1
+    while par.agents:
+        t += 1
+        _, _, terms, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        if each_step is not None:
+            each_step(infos)
+    return t, terms, infos
+
+
 def test_the_kernel_form_is_one_minus_the_mean_gaussian_similarity_at_the_median_distance():
     """By hand: each peer's standardised states, its median pairwise distance as the bandwidth, and
     the mean kernel over at most KERNEL_STATES of its states, evenly spaced (here one peer is larger
@@ -171,12 +185,7 @@ def test_the_kernel_form_separates_its_floor_from_far_states_and_ends_as_the_rul
     np.testing.assert_allclose(StateScorer([peer], OBS_DIM, form="kernel")(far)[:, 0], 1.0)
     for trajectory, ends in ((states, True), (far, False)):
         spec = ConstraintSpec(threshold=0.9, start_step=20, metric="state-kernel")
-        par = ipd_zoo.parallel_env(lambda: ReplayTask(trajectory), [peer], constraint=spec)
-        par.reset(seed=0)
-        t = -1
-        while par.agents:
-            t += 1
-            _, _, _, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+        t, _, infos = _replay(trajectory, peer, spec)
         assert infos[LEARNER]["constraint_terminated"] == ends
         assert t == (20 if ends else 78)
 
@@ -192,13 +201,11 @@ def test_a_learner_replaying_a_peers_states_scores_zero_and_ends_as_the_rule_say
     states = np.random.default_rng(1).normal(size=(80, OBS_DIM))
     peer = StateSample(states, np.arange(80))
     spec = ConstraintSpec(threshold=0.05, start_step=20, rule=rule, metric="state")
-    par = ipd_zoo.parallel_env(lambda: ReplayTask(states), [peer], constraint=spec)
-    par.reset(seed=0)
-    t = -1
-    while par.agents:
-        t += 1
-        _, _, terms, _, infos = par.step({LEARNER: np.zeros(2, dtype=np.float32)})
+
+    def scores_zero(infos):
         assert infos["peer_0"]["distance"] == 0.0 and infos[LEARNER]["uniqueness"] == 0.0
+
+    t, terms, infos = _replay(states, peer, spec, each_step=scores_zero)
     # cumulative: S_t = -(t - tS + 1) r0 <= -b first at t = 21; average/instant fire from t > tS = 20
     assert t == fires_at and infos[LEARNER]["constraint_terminated"] and terms[LEARNER]
 
