@@ -237,7 +237,8 @@ class StateScorer:
         far below the kernel's scale, ``h_j^2`` of order ``D``); padding rows stay at 1e30 and
         give a kernel of exactly 0.
         """
-        sq = scores + np.einsum("kmd,kmd->km", z, z).astype(np.float32)[:, :, None]
+        sq = scores  # the kept buffer, worked in place: a fresh (K, M, N) array each step costs page faults
+        sq += np.einsum("kmd,kmd->km", z, z).astype(np.float32)[:, :, None]
         np.maximum(sq, 0.0, out=sq)
         sq *= self._neg_inv_2h2[None, :, None]
         np.exp(sq, out=sq)
