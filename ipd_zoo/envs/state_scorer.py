@@ -152,7 +152,7 @@ class StateScorer:
         self._mean = np.stack([m for m, _ in stats])  # (M, D)
         self._inv_scale = 1.0 / np.stack([s for _, s in stats])  # (M, D)
         standardised = [(s.obs - m) * inv for s, m, inv in zip(samples, self._mean, self._inv_scale)]
-        if form == "kernel":  # a mean over a broad kernel: 1000 evenly spaced states give it to ~1e-3, 5x cheaper
+        if form == "kernel":  # a broad kernel's mean: 1000 evenly spaced states give it closely, at a fifth of the cost
             standardised = [_evenly(z, KERNEL_STATES) for z in standardised]
         n = max(len(z) for z in standardised)
         self._sample_rows = n
