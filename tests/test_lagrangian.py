@@ -69,8 +69,10 @@ def test_a_lagrangian_run_from_before_the_offset_reads_back_as_r0_so_resuming_it
 
     old = small_population_config(tmp_path, method="lagrangian", threshold=0.6, method_settings={"lagrange_offset": "r0"})
     saved = old.to_dict()
-    assert saved["method_settings"] == {"lagrange_init": 0.0, "lagrange_lr": 0.05, "lagrange_offset": "r0"}
-    del saved["method_settings"]["lagrange_offset"]
+    assert saved["method_settings"] == {"lagrange_init": 0.0, "lagrange_lr": 0.05, "lagrange_offset": "r0",
+                                        "lagrange_return_floor": 0.0, "lagrange_reference": ""}
+    for key in ("lagrange_offset", "lagrange_return_floor", "lagrange_reference"):  # none recorded then
+        del saved["method_settings"][key]
     run = RunDirectory(old.out)
     run.create(saved)
     new = small_population_config(tmp_path, method="lagrangian", threshold=0.6)
@@ -85,7 +87,7 @@ def test_a_lagrangian_run_from_before_the_offset_reads_back_as_r0_so_resuming_it
 def test_the_entry_is_whole_and_found_by_the_registry():
     method = get_method("lagrangian")
     assert (method.role, method.has_peers, method.enforce, method.num_values) == ("multiplier", True, False, 1)
-    assert method.metrics == ("lagrange_multiplier",) and method.settings is LagrangianSettings
+    assert method.metrics == ("lagrange_multiplier", "return_floor") and method.settings is LagrangianSettings
     assert list(METHODS)[:4] == ["ppo", "ipd", "wsr", "tnb"] and not method.paper
     hooks = method.make_hooks(MethodContext(threshold=0.6, settings=LagrangianSettings(lagrange_init=0.3)))
     assert hooks.multiplier == 0.3 and hooks.threshold == 0.6
@@ -110,7 +112,9 @@ def test_train_population_lagrangian_logs_and_records_lambda(tmp_path):
     member = json.loads((out / "population" / "members" / "member_001" / "member.json").read_text())
     assert member["metadata"]["method_state"]["lagrange_multiplier"] == pytest.approx(lambdas[-1], rel=1e-5)
     saved = json.loads((out / "run_config.json").read_text())
-    assert saved["method_settings"] == {"lagrange_init": 0.5, "lagrange_lr": 0.2, "lagrange_offset": "r0"}
+    assert saved["method_settings"] == {"lagrange_init": 0.5, "lagrange_lr": 0.2, "lagrange_offset": "r0",
+                                        "lagrange_return_floor": 0.0, "lagrange_reference": ""}
+    assert all(r["return_floor"] == "" for r in rows)  # no guard: the column stays empty
     checkpoint = torch.load(out / "checkpoints" / "member_001.pt", weights_only=False)
     assert checkpoint["ppo"]["method"]["lagrange_multiplier"] == pytest.approx(lambdas[-1], rel=1e-5)
     # A setting of the method is refused for another one, before anything is written.

@@ -94,6 +94,15 @@ class MethodHooks:
         """
         return [step.reward]
 
+    def record_iteration(self, episodes: Mapping[str, float], global_step: int) -> None:
+        """Called after each PPO iteration's update, before :meth:`end_iteration`, with what the
+        iteration's finished episodes did.
+
+        :param episodes: the iteration's episode statistics (``episode_return_mean``: the task
+            return, NaN where no episode finished; ``episodes``; ``early_ratio``; ...).
+        :param global_step: environment steps taken so far, this iteration's included.
+        """
+
     def end_iteration(self) -> dict[str, float]:
         """Called after each PPO iteration's update; returns the method's metrics columns."""
         return {}

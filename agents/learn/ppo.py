@@ -21,7 +21,8 @@ One iteration is :meth:`PPO.collect` (a batch of ``num_steps`` steps in each env
 :class:`~agents.learn.hooks.StepSignals` (reward, uniqueness, constraint events; PPO reads
 no method's info keys itself) and learns from the reward streams they return; their
 ``gradient_step`` turns a minibatch's loss into gradients (:mod:`agents.learn.gradient_steps`);
-``end_iteration`` runs after each update (its metrics join the iteration's), and their state
+``record_iteration`` then ``end_iteration`` run after each update (the first sees the iteration's
+episode statistics, the second's metrics join the iteration's), and their state
 travels in :meth:`PPO.state_dict`.
 
 PPO trains on any Gymnasium vector env with Box actions in ``SAME_STEP`` autoreset mode. On a
@@ -215,6 +216,8 @@ class PPO:
         rollout = self.collect()
         t_sample = time.perf_counter() - t_start
         stats = self.update(rollout, clip)
+        episodes = rollout.episode_metrics()
+        self.hooks.record_iteration(episodes, self.global_step)
         method_metrics = self.hooks.end_iteration()
         self.iteration += 1
         elapsed = time.perf_counter() - t_start
@@ -222,7 +225,7 @@ class PPO:
         return {
             "iteration": self.iteration,
             "global_step": self.global_step,
-            **rollout.episode_metrics(),
+            **episodes,
             "sps": steps / elapsed,
             "sample_time_s": t_sample,
             "update_time_s": elapsed - t_sample,

@@ -40,6 +40,25 @@ paper's tasks), so a member that stays 0.5 below r0 raises lambda by 0.025 an it
 reaches WSR's weight 0.5 in 20 iterations (40k steps of a 1M budget), fast enough to act within
 a run and slow enough not to swamp the task reward after one bad batch.
 
+**The return guard** (``--lagrange-return-floor f --lagrange-reference PPO_RUN``, off by default).
+Above r0 the multiplier buys distance with whatever return it costs: on Hopper with the state
+metric and seeded PPO peers it rose to 9-15 and four members of five ended in gaits that creep or
+fall (benchmarks/REPRODUCTION.md, run 16). The guard puts the return first. After each iteration
+the member's rolling training return ``R`` (the mean of its last 5 iterations' mean episode
+returns, the success rule's window) is compared with ``f x R_ref(t)``, where ``R_ref(t)`` is the
+reference PPO run's members' mean rolling training return at the same step ``t``
+(:class:`~agents.methods.return_guard.ReturnCurve`). Below that floor the multiplier shrinks by the
+shortfall,
+
+    ``lambda <- lambda x (1 - min(1, (f R_ref - R) / (f R_ref)))``,
+
+instead of following r0's violation, so the member is pulled back to the task while it falls
+behind PPO and pushed away from its peers while it keeps up. ``metrics.csv``'s ``return_floor``
+column logs ``f x R_ref(t)`` each iteration (empty with the guard off); a positive floor is the
+only one that can bind, so iterations where ``R_ref`` is 0 or less leave the ordinary rule in
+place. r0 then says how far to push, and ``f`` how much return that may cost (``f = 1``: none
+against PPO's average seed).
+
 Its state (lambda) is saved in checkpoints and restored on resume, logged per iteration as
 ``metrics.csv``'s ``lagrange_multiplier`` (after that iteration's update) and recorded in the
 member's metadata (``method_state``) when it is frozen. A run started before the offset existed
@@ -56,6 +75,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .base import OFFSET_R0, Method, MethodContext, MethodHooks, StepSignals, check_offset, novelty_input, parse_offset
+from .return_guard import ReturnCurve, RollingReturn
 
 __all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
 
@@ -74,9 +94,24 @@ class LagrangianSettings:
                 "and never pays a learner to end its episode; 'r0' is constrained RL's margin U - r0, which does "
                 "once lambda outweighs the task's per-step reward",
         "parse": parse_offset, "metavar": "X|r0"})
+    lagrange_return_floor: float = field(default=0.0, metadata={
+        "help": "Lagrangian IPD: the return guard's fraction f: while the member's rolling training return is "
+                "below f times the reference PPO run's at the same step, lambda shrinks by the shortfall "
+                "instead of rising (0: no guard; needs --lagrange-reference)", "metavar": "F"})
+    lagrange_reference: str = field(default="", metadata={
+        "help": "Lagrangian IPD: the return guard's reference, a plain-PPO run directory or its metrics.csv "
+                "(its members' mean rolling training return by step)", "metavar": "PATH"})
 
     def __post_init__(self) -> None:
         check_offset(self.lagrange_offset, "--lagrange-offset")
+        floor = self.lagrange_return_floor
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not math.isfinite(floor) or floor < 0:
+            raise ValueError(f"--lagrange-return-floor must be a finite number >= 0, got {floor!r}")
+        if not isinstance(self.lagrange_reference, str):
+            raise ValueError(f"--lagrange-reference must be a path, got {self.lagrange_reference!r}")
+        if floor > 0 and not self.lagrange_reference:
+            raise ValueError("--lagrange-return-floor needs --lagrange-reference: the plain-PPO run whose "
+                             "training curve the floor is a fraction of")
         for name, value, low in (("lagrange_init", self.lagrange_init, "0"), ("lagrange_lr", self.lagrange_lr, "0")):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {value!r}")
@@ -84,6 +119,15 @@ class LagrangianSettings:
             raise ValueError(f"--lagrange-init must be >= 0, got {self.lagrange_init}")
         if self.lagrange_lr <= 0:
             raise ValueError(f"--lagrange-lr must be > 0, got {self.lagrange_lr}")
+
+    def check_inputs(self) -> None:
+        """Read the return guard's reference (when the guard is on), so that a run refuses a missing or
+        unusable file before it trains anything.
+
+        :raises ValueError: naming the file and what is wrong with it.
+        """
+        if self.lagrange_return_floor > 0:
+            ReturnCurve.from_metrics(self.lagrange_reference)
 
 
 class LagrangianHooks(MethodHooks):
@@ -94,10 +138,19 @@ class LagrangianHooks(MethodHooks):
     :param signal: what ``U`` is, in the reward's term and the violation alike (``--novelty-signal``):
         ``"running"``, the running uniqueness; ``"step"``, each step's nearest-peer distance, so the
         constraint is on the mean over steps of that distance.
+    :param reference: the return guard's curve (read from ``settings.lagrange_reference`` when
+        ``None`` and the guard is on).
     """
 
-    def __init__(self, threshold: float, settings: LagrangianSettings, signal: str = "running"):
+    def __init__(self, threshold: float, settings: LagrangianSettings, signal: str = "running",
+                 reference: ReturnCurve | None = None):
         super().__init__()
+        self.floor_fraction = float(settings.lagrange_return_floor)
+        if self.floor_fraction > 0 and reference is None:
+            reference = ReturnCurve.from_metrics(settings.lagrange_reference)
+        self.reference = reference if self.floor_fraction > 0 else None
+        self.rolling = RollingReturn()
+        self._floor = math.nan  # f x R_ref at the last iteration's step
         self.signal = signal
         self.threshold = float(threshold)
         self.offset = self.threshold if settings.lagrange_offset == OFFSET_R0 else float(settings.lagrange_offset)
@@ -117,18 +170,34 @@ class LagrangianHooks(MethodHooks):
         term = np.where(finite, u - self.offset, 0.0)
         return [step.reward + self.multiplier * term]
 
+    def record_iteration(self, episodes: Mapping[str, float], global_step: int) -> None:
+        if self.reference is None:
+            return
+        self.rolling.add(float(episodes.get("episode_return_mean", math.nan)))
+        self._floor = self.floor_fraction * self.reference.at(global_step)
+
     def end_iteration(self) -> dict[str, float]:
-        if self._margin_count:
+        own = self.rolling.value
+        if self._floor > 0 and math.isfinite(own) and own < self._floor:
+            self.multiplier *= 1.0 - min(1.0, (self._floor - own) / self._floor)
+        elif self._margin_count:
             violation = self._margin_sum / self._margin_count
             self.multiplier = max(0.0, self.multiplier + self.lr * violation)
         self._margin_sum, self._margin_count = 0.0, 0
-        return {"lagrange_multiplier": self.multiplier}
+        metrics = {"lagrange_multiplier": self.multiplier}
+        if self.reference is not None:
+            metrics["return_floor"] = self._floor
+        return metrics
 
     def state_dict(self) -> dict[str, Any]:
-        return {"lagrange_multiplier": self.multiplier}
+        state: dict[str, Any] = {"lagrange_multiplier": self.multiplier}
+        if self.reference is not None:
+            state["recent_returns"] = list(self.rolling.recent)
+        return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.multiplier = float(state["lagrange_multiplier"])
+        self.rolling = RollingReturn(state.get("recent_returns", ()))
         self._margin_sum, self._margin_count = 0.0, 0
 
 
@@ -145,6 +214,6 @@ METHODS = (
         enforce=False,
         hooks=_hooks,
         settings=LagrangianSettings,
-        metrics=("lagrange_multiplier",),
+        metrics=("lagrange_multiplier", "return_floor"),
     ),
 )

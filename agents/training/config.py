@@ -302,7 +302,9 @@ class PopulationConfig:
         self._check_constraint()
         self._check_paths()
         self._check_ppo()
-        self.method_options()
+        options = self.method_options()
+        if callable(getattr(options, "check_inputs", None)):
+            options.check_inputs()  # files a setting names are read now, not when a later member starts
         return self
 
     def _check_threshold(self) -> None:
@@ -358,6 +360,9 @@ class PopulationConfig:
         settings = data.get("method_settings")
         if data.get("method") == "lagrangian" and isinstance(settings, dict) and "lagrange_offset" not in settings:
             data["method_settings"] = {**settings, "lagrange_offset": OFFSET_R0}  # trained with U - r0 before it
+        if data.get("method") == "lagrangian" and isinstance(data.get("method_settings"), dict):
+            # runs from before the return guard trained without it
+            data["method_settings"] = {"lagrange_return_floor": 0.0, "lagrange_reference": "", **data["method_settings"]}
         ppo = data.get("ppo")
         if isinstance(ppo, dict) and set(ppo) & set(RUN_PPO_FLAGS):
             # Older runs let --ppo set these; they trained with them, though the flags' fields say otherwise.
