@@ -29,6 +29,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..methods.return_guard import rolling_mean
+
 __all__ = [
     "WindowScore",
     "window_score",
@@ -133,22 +135,6 @@ def selection_scores(
     """
     scores = [window_score(rows, i, min_steps=min_steps, min_episodes=min_episodes) for i in range(len(rows))]
     return [s for s in scores if s is not None]
-
-
-def rolling_mean(values: Sequence[float], window: int = 5) -> np.ndarray:
-    """Trailing mean over the last ``window`` finite values (shorter at the start); NaN stays NaN
-    until the first finite value."""
-    if window < 1:
-        raise ValueError(f"window must be >= 1, got {window}")
-    out = np.full(len(values), math.nan)
-    recent: list[float] = []
-    for i, v in enumerate(values):
-        v = _number(v)
-        if math.isfinite(v):
-            recent = (recent + [v])[-window:]
-        if recent:
-            out[i] = float(np.mean(recent))
-    return out
 
 
 def _returns(rows: Sequence[Mapping[str, Any]]) -> list[float]:

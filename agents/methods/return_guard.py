@@ -21,18 +21,35 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from ..evaluation.measures import rolling_mean
-
-__all__ = ["ReturnCurve", "RollingReturn", "ROLLING_WINDOW"]
+__all__ = ["ReturnCurve", "RollingReturn", "ROLLING_WINDOW", "rolling_mean"]
 
 #: Iterations in a rolling training return: the success rule's window (:func:`agents.evaluation.measures.reached`).
 ROLLING_WINDOW = 5
 
 _COLUMNS = ("member", "global_step", "episode_return_mean")
+
+
+def rolling_mean(values: Sequence[Any], window: int = ROLLING_WINDOW) -> np.ndarray:
+    """Trailing mean over the last ``window`` finite values (shorter at the start); NaN stays NaN
+    until the first finite value. Values may be numbers or ``metrics.csv`` cells (``""``: none).
+
+    It is the success rule's curve (:mod:`agents.evaluation.measures` uses it) and the guard's.
+    """
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    out = np.full(len(values), math.nan)
+    recent: list[float] = []
+    for i, v in enumerate(values):
+        v = math.nan if v is None or v == "" else float(v)
+        if math.isfinite(v):
+            recent = (recent + [v])[-window:]
+        if recent:
+            out[i] = float(np.mean(recent))
+    return out
 
 
 @dataclass(frozen=True)
