@@ -529,6 +529,7 @@ def test_the_multiplier_and_the_roles_are_in_the_report(grid, tmp_path):
     assert {r["lagrange_multiplier"] for r in members if r["method"] != "lagrangian"} == {""}
     text = (tmp_path / "out" / "report.md").read_text()
     assert "LAGRANGIAN: `lagrange_multiplier` at the end of training: m0 0.25, m1 1.25 (mean 0.75)" in text
+    assert "`return_floor`" not in text  # the return guard's column, never logged here: no empty line
     # Named by role, not by a list of names: IPD enforces the constraint, the multiplier method only measures it.
     assert "threshold r0 = 0.6 (IPD's constraint; measured only by LAGRANGIAN)" in text
     # which U the multiplier priced (IPD's episode ends use none)

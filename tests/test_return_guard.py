@@ -5,6 +5,7 @@ and a whole run that logs the floor."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import subprocess
@@ -55,6 +56,11 @@ def test_a_reference_that_cannot_serve_is_refused_naming_the_file(tmp_path):
         ReturnCurve.from_metrics(other)
     with pytest.raises(ValueError, match="no member finished a training episode"):
         ReturnCurve.from_metrics(_write_metrics(tmp_path / "m.csv", [(0, 100, math.nan)]))
+    cut = _write_metrics(tmp_path / "cut.csv", [(0, 100, 5.0), (0, 200, 7.0)])
+    cut.write_text(cut.read_text() + "0,3,30")  # a line cut by a crash: skipped, not read as step 30
+    kept = ReturnCurve.from_metrics(cut)
+    np.testing.assert_allclose(kept.steps[0], [100, 200])
+    np.testing.assert_allclose(kept.returns[0], [5, 6])
     bad = _write_metrics(tmp_path / "bad.csv", [(0, 100, 5.0)])
     bad.write_text(bad.read_text().replace(",5.0,", ",five,"))
     with pytest.raises(ValueError, match="member 0 has a row that is not a number"):
@@ -69,6 +75,8 @@ def test_a_floor_needs_a_reference_and_a_valid_fraction():
             LagrangianSettings(lagrange_return_floor=bad, lagrange_reference="x")
     with pytest.raises(ValueError, match=r"return reference .*nowhere: cannot read it"):
         LagrangianHooks(0.5, LagrangianSettings(lagrange_return_floor=0.9, lagrange_reference="/nowhere"))
+    with pytest.raises(ValueError, match="--lagrange-reference is the return guard's: give --lagrange-return-floor"):
+        LagrangianSettings(lagrange_reference="runs/ppo")  # a reference that would do nothing
 
 
 def _guarded(reference_return: float, floor: float = 0.5, init: float = 2.0) -> LagrangianHooks:
@@ -135,8 +143,10 @@ def test_a_guarded_run_logs_its_floor_and_a_reference_far_above_it_holds_lambda_
     # every short episode returns far below 8e5, so lambda shrinks instead of rising towards r0 = 5
     lambdas = [float(r["lagrange_multiplier"]) for r in rows]
     assert all(0 <= x < 0.5 for x in lambdas) and lambdas[1] <= lambdas[0]
-    member = json.loads((out / "population" / "members" / "member_001" / "member.json").read_text())
-    assert len(member["metadata"]["method_state"]["recent_returns"]) == 2
+    state = json.loads((out / "population" / "members" / "member_001" / "member.json").read_text())["metadata"]["method_state"]
+    assert state["return_reference"] == str(reference) and state["return_floor_fraction"] == 0.8
+    assert state["return_reference_sha256"] == hashlib.sha256(reference.read_bytes()).hexdigest()
+    assert state["rolling_return"] < 8e5 and state["lagrange_multiplier"] == pytest.approx(lambdas[-1], rel=1e-5)
     saved = json.loads((out / "run_config.json").read_text())["method_settings"]
     assert saved["lagrange_return_floor"] == 0.8 and saved["lagrange_reference"] == str(reference)
     refused = subprocess.run([*args[:-2], "--out", str(tmp_path / "other")], capture_output=True, text=True, timeout=120)

@@ -8,8 +8,9 @@ A method changes PPO through one :class:`MethodHooks` object per member, built b
   value heads learn from (one per head);
 * :attr:`MethodHooks.gradient_step` turns a minibatch's loss into gradients
   (:mod:`agents.learn.gradient_steps`);
-* :meth:`MethodHooks.end_iteration` runs after each PPO iteration and returns the method's
-  ``metrics.csv`` columns (:attr:`Method.metrics`);
+* :meth:`MethodHooks.record_iteration` sees each PPO iteration's episode statistics (the task
+  return, ...) and the step count, then :meth:`MethodHooks.end_iteration` runs and returns the
+  method's ``metrics.csv`` columns (:attr:`Method.metrics`);
 * :meth:`MethodHooks.state_dict` / :meth:`MethodHooks.load_state_dict`: the method's own state,
   saved in checkpoints and restored on resume; :meth:`MethodHooks.metadata` is recorded in
   the member's metadata when it is frozen.

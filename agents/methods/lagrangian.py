@@ -41,7 +41,7 @@ reaches WSR's weight 0.5 in 20 iterations (40k steps of a 1M budget), fast enoug
 a run and slow enough not to swamp the task reward after one bad batch.
 
 **The return guard** (``--lagrange-return-floor f --lagrange-reference PPO_RUN``, off by default).
-Above r0 the multiplier buys distance with whatever return it costs: on Hopper with the state
+Short of r0 the multiplier buys distance with whatever return it costs: on Hopper with the state
 metric and seeded PPO peers it rose to 9-15 and four members of five ended in gaits that creep or
 fall (benchmarks/REPRODUCTION.md, run 16). The guard puts the return first. After each iteration
 the member's rolling training return ``R`` (the mean of its last 5 iterations' mean episode
@@ -59,9 +59,10 @@ only one that can bind, so iterations where ``R_ref`` is 0 or less leave the ord
 place. r0 then says how far to push, and ``f`` how much return that may cost (``f = 1``: none
 against PPO's average seed).
 
-Its state (lambda) is saved in checkpoints and restored on resume, logged per iteration as
-``metrics.csv``'s ``lagrange_multiplier`` (after that iteration's update) and recorded in the
-member's metadata (``method_state``) when it is frozen. A run started before the offset existed
+Its state (lambda, and under the guard the last 5 iteration returns) is saved in checkpoints and
+restored on resume, logged per iteration as ``metrics.csv``'s ``lagrange_multiplier`` (after that
+iteration's update) and recorded in the member's metadata (``method_state``) when it is frozen,
+with the guard's reference path, its SHA-256 and the member's last rolling return. A run started before the offset existed
 trained with ``U - r0``; its ``run_config.json`` is read so (``lagrange_offset: "r0"``), and
 resuming it needs ``--lagrange-offset r0``.
 """
@@ -112,6 +113,9 @@ class LagrangianSettings:
         if floor > 0 and not self.lagrange_reference:
             raise ValueError("--lagrange-return-floor needs --lagrange-reference: the plain-PPO run whose "
                              "training curve the floor is a fraction of")
+        if self.lagrange_reference and floor == 0:
+            raise ValueError("--lagrange-reference is the return guard's: give --lagrange-return-floor F > 0 "
+                             "with it, or leave it out")
         for name, value, low in (("lagrange_init", self.lagrange_init, "0"), ("lagrange_lr", self.lagrange_lr, "0")):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {value!r}")
@@ -194,6 +198,13 @@ class LagrangianHooks(MethodHooks):
         if self.reference is not None:
             state["recent_returns"] = list(self.rolling.recent)
         return state
+
+    def metadata(self) -> dict[str, Any]:
+        record: dict[str, Any] = {"lagrange_multiplier": self.multiplier}
+        if self.reference is not None:  # which curve the member kept up with, and where it ended
+            record.update(return_floor_fraction=self.floor_fraction, return_reference=self.reference.source,
+                          return_reference_sha256=self.reference.sha256, rolling_return=self.rolling.value)
+        return record
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.multiplier = float(state["lagrange_multiplier"])

@@ -18,6 +18,7 @@ of r0.
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +63,10 @@ class ReturnCurve:
 
     steps: tuple[np.ndarray, ...]
     returns: tuple[np.ndarray, ...]
+    source: str = ""
+    """the file it was read from (``""``: made in memory)"""
+    sha256: str = ""
+    """that file's SHA-256, recorded with each member trained against it"""
 
     @classmethod
     def from_metrics(cls, path: str | Path) -> "ReturnCurve":
@@ -73,6 +78,7 @@ class ReturnCurve:
         if path.is_dir():
             path = path / "metrics.csv"
         try:
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()
             with open(path, newline="") as fh:
                 reader = csv.DictReader(fh)
                 missing = [c for c in _COLUMNS if c not in (reader.fieldnames or ())]
@@ -83,6 +89,8 @@ class ReturnCurve:
             raise ValueError(f"return reference {path}: cannot read it ({exc.strerror or exc})") from None
         members: dict[str, list[dict[str, str]]] = {}
         for row in rows:
+            if None in row or None in row.values():  # a line cut by a crash (as MetricsLog reads it)
+                continue
             members.setdefault(row["member"], []).append(row)
         steps, returns = [], []
         for member in sorted(members, key=_member_order):
@@ -90,7 +98,7 @@ class ReturnCurve:
             try:
                 at = np.array([float(r["global_step"]) for r in member_rows])
                 curve = rolling_mean([r["episode_return_mean"] for r in member_rows], ROLLING_WINDOW)
-            except ValueError:
+            except (TypeError, ValueError):
                 raise ValueError(f"return reference {path}: member {member} has a row that is not a number") from None
             keep = np.isfinite(curve) & np.isfinite(at)
             if keep.any():
@@ -99,7 +107,7 @@ class ReturnCurve:
                 returns.append(curve[keep][order])
         if not steps:
             raise ValueError(f"return reference {path}: no member finished a training episode")
-        return cls(tuple(steps), tuple(returns))
+        return cls(tuple(steps), tuple(returns), source=str(path), sha256=digest)
 
     def at(self, step: float) -> float:
         """The members' mean rolling training return at ``step``.

@@ -201,6 +201,8 @@ def method_state_lines(pop: PopulationRuns) -> list[str]:
     for column in entry.metrics if entry is not None else ():
         values = [(m["index"], final_value(pop.member_rows(m["index"]), column)) for m in pop.members]
         known = [v for _, v in values if v is not None]
+        if not known:  # a column this population never logged (the return guard's floor, off)
+            continue
         cells = ", ".join(f"m{i} {_fmt(v)}" for i, v in values)
         mean = f" (mean {np.mean(known):.3g})" if known else ""
         lines.append(f"  - {pop.method.upper()}: `{column}` at the end of training: {cells}{mean}")
