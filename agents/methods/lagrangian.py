@@ -62,9 +62,9 @@ against PPO's average seed).
 Its state (lambda, and under the guard the last 5 iteration returns) is saved in checkpoints and
 restored on resume, logged per iteration as ``metrics.csv``'s ``lagrange_multiplier`` (after that
 iteration's update) and recorded in the member's metadata (``method_state``) when it is frozen,
-with the guard's reference path, its SHA-256 and the member's last rolling return. A run started before the offset existed
-trained with ``U - r0``; its ``run_config.json`` is read so (``lagrange_offset: "r0"``), and
-resuming it needs ``--lagrange-offset r0``.
+with the guard's reference path, its SHA-256 and the member's last rolling return. A run started
+before the offset existed trained with ``U - r0``; its ``run_config.json`` is read so
+(``lagrange_offset: "r0"``), and resuming it needs ``--lagrange-offset r0``.
 """
 
 from __future__ import annotations
