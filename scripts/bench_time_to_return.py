@@ -7,7 +7,9 @@ Three learners, each as its user would run it, every iteration a rollout of 2048
   or with the fields ``--ours-ppo JSON`` sets (e.g. ``{"actor_hidden": [64, 64], "critic_hidden":
   [64, 64]}``, SB3's sizes and the defaults before 2026-12-23; recorded as ``ours_ppo`` in its runs,
   and the networks it trained as ``ours_hidden``: a record without that key is from before, when the
-  defaults were 64-64); its learning rate anneals over
+  defaults were 64-64). A batch that divides 2048 (e.g. ``{"num_steps": 128, "num_minibatches":
+  16}``) updates 2048 / batch times per benchmark iteration; its episodes are pooled and recorded
+  once per 2048 steps, so the rolling mean spans the same steps as the others'. Its learning rate anneals over
   ``total_timesteps = --max-steps``; with ``--ours-cores 2`` it steps the physics on two threads
   and runs the critic's half of each update on a second process (the trainer's ``--cores``; the
   same numbers, recorded as ``ours_cores``);
@@ -186,8 +188,9 @@ class BenchSettings:
                                          "torch's default)", parse_optional_threads, "default")
     ours_cores: int = _setting(1, "CPU cores of ours (its --cores): 2 steps the physics on two threads and runs the "
                                "critic's half of each update on a second process, with the same numbers", positive_int)
-    ours_ppo: dict[str, Any] = _setting(dict, "PPOConfig fields of ours over its defaults, as JSON (the batch must "
-                                        f"stay {ITERATION_STEPS} steps)", parse_ppo_fields, "{}")
+    ours_ppo: dict[str, Any] = _setting(dict, "PPOConfig fields of ours over its defaults, as JSON (the batch, "
+                                        f"num_envs * num_steps, must divide {ITERATION_STEPS} steps: a smaller one is "
+                                        "recorded once per 2048 steps)", parse_ppo_fields, "{}")
     out: Path = _setting(ROOT / "benchmarks" / "data" / "time_to_return.json", "results JSON (resumable)", Path,
                          "benchmarks/data/time_to_return.json")
     report: Path | None = _setting(None, "also write the markdown table here", Path, "print only")
@@ -199,6 +202,8 @@ class BenchSettings:
             raise ValueError(f"no target for {missing[0]}: add it to --targets, e.g. {missing[0]}=1000")
         if self.max_steps < ITERATION_STEPS:
             raise ValueError(f"--max-steps {self.max_steps} is less than one iteration ({ITERATION_STEPS} steps)")
+        if "ours" in self.learners:
+            ours_batches_per_iteration(self.ours_ppo)
         import gymnasium as gym  # the parent only: a learner's process imports what it needs itself
 
         for task in self.tasks:
@@ -339,6 +344,23 @@ def _iterations(max_steps: int) -> int:
     return max_steps // ITERATION_STEPS
 
 
+def ours_batches_per_iteration(ours_ppo: Mapping[str, Any]) -> int:
+    """How many of ours' PPO iterations make one of the benchmark's (``ValueError`` when its batch does
+    not divide ``ITERATION_STEPS``). A smaller batch updates more often on the same samples; pooling its
+    episodes per 2048 steps keeps the rolling mean over the same steps as SB3's and CleanRL's."""
+    from agents.learn.ppo_config import PPOConfig  # light: loads no torch
+
+    known = {k: tuple(v) if k.endswith("_hidden") else v for k, v in ours_ppo.items()}
+    try:
+        cfg = PPOConfig(**known).validate()
+    except ValueError as exc:
+        raise ValueError(f"--ours-ppo: {exc}") from None
+    if cfg.batch_size > ITERATION_STEPS or ITERATION_STEPS % cfg.batch_size:
+        raise ValueError(f"--ours-ppo: the batch (num_envs * num_steps = {cfg.batch_size}) must divide the "
+                         f"benchmark's iteration of {ITERATION_STEPS} steps")
+    return ITERATION_STEPS // cfg.batch_size
+
+
 def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
     import torch
 
@@ -350,20 +372,23 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
         fields_set["torch_threads"] = spec["torch_threads"]
     fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})  # JSON gives lists
     cfg = PPOConfig(**fields_set).validate()
-    if cfg.batch_size != ITERATION_STEPS:
-        raise RuntimeError(f"PPOConfig's batch is {cfg.batch_size} steps, the benchmark's iteration {ITERATION_STEPS}")
+    pooled = ours_batches_per_iteration(spec.get("ours_ppo") or {})
     cores = int(spec.get("ours_cores", 1))
     envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False, physics_threads=cores)
     ppo = None
     try:
         ppo = PPO(envs, cfg, total_timesteps=spec["max_steps"], seed=spec["seed"], critic_process=cores >= 2)
         tracker.start_loop()
-        for _ in range(ppo.num_iterations):
+        returns: list[float] = []
+        for i in range(1, ppo.num_iterations + 1):
             # The returns of the iteration's episodes are given as their mean and count.
             m = ppo.train_iteration()
-            n = int(m["episodes"])
-            if tracker.record(ppo.global_step, [float(m["episode_return_mean"])] * n):
+            returns += [float(m["episode_return_mean"])] * int(m["episodes"])
+            if i % pooled:
+                continue  # the benchmark's iteration is not over yet
+            if tracker.record(ppo.global_step, returns):
                 break
+            returns = []
         in_two = ppo.updates_in_two
     finally:
         if ppo is not None:

@@ -156,3 +156,32 @@ def test_a_record_from_before_the_network_sizes_were_recorded_reads_as_64_64(tmp
     bench._check_resumable([{**old, "ours_ppo": wide}], bench.BenchSettings(
         tasks=("Hopper-v5",), targets={"Hopper-v5": 2000.0}, learners=("ours",), seeds=(0,), out=tmp_path / "ttr.json",
         ours_ppo=wide))
+
+
+def test_a_batch_that_does_not_divide_the_iteration_is_refused_before_anything_runs(tmp_path):
+    done = subprocess.run([sys.executable, str(SCRIPT), "--learners", "ours", "--tasks", "Hopper-v5",
+                           "--targets", "Hopper-v5=1", "--out", str(tmp_path / "x.json"),
+                           "--ours-ppo", '{"num_steps": 384, "num_minibatches": 8}'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "the batch (num_envs * num_steps = 3072) must divide the benchmark's iteration of 2048" in done.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.slow
+def test_a_smaller_batch_is_recorded_once_per_2048_steps_with_its_episodes_pooled(tmp_path):
+    out = tmp_path / "ttr.json"
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--tasks", "Hopper-v5", "--targets", "Hopper-v5=inf", "--seeds", "0",
+         "--learners", "ours", "--max-steps", "4096", "--window", "1", "--torch-threads", "1", "--out", str(out),
+         "--ours-ppo", '{"num_envs": 2, "num_steps": 256, "num_minibatches": 8, "actor_hidden": [16, 16], '
+                       '"critic_hidden": [16, 16]}'],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = _runs(out)["ours"]
+    # Eight updates of 512 steps, recorded as two iterations of 2048.
+    assert run["curve"]["steps"] == [2048, 4096] and run["iterations"] == 2 and run["total_steps"] == 4096
+    # Random-policy Hopper episodes last about 20-40 steps: 2048 steps end some 50-100 of them, where
+    # one 512-step update alone would end about a quarter as many.
+    assert all(n >= 45 for n in run["curve"]["episodes"]), run["curve"]
