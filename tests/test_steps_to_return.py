@@ -45,3 +45,22 @@ def test_the_rolling_mean_skips_iterations_without_episodes_and_needs_a_full_win
 def test_a_folder_without_metrics_is_named(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path)], capture_output=True, text=True)
     assert done.returncode != 0 and f"{tmp_path}: no metrics.csv" in done.stderr
+
+
+def test_rows_of_a_smaller_batch_pool_into_iterations_weighted_by_their_episodes(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    # Batches of 1024 steps pooled per 2048: (1000 x 1 + 4000 x 3) / 4 = 3250 at step 2048, then
+    # 1000 (an empty half and a half of two episodes) at 4096.
+    rows = [(1024, 1000, 1), (2048, 4000, 3), (3072, "nan", 0), (4096, 1000, 2)]
+    with (run / "metrics.csv").open("w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(["member", "iteration", "global_step", "episode_return_mean", "episodes"])
+        out.writerows([0, i, step, value, n] for i, (step, value, n) in enumerate(rows, start=1))
+    module = _load()
+    metrics = run / "metrics.csv"
+    assert module.steps_to(metrics, target=3000, window=1, iteration_steps=2048) == {0: 2048}
+    assert module.steps_to(metrics, target=2125, window=2, iteration_steps=2048) == {0: 4096}
+    assert module.steps_to(metrics, target=2126, window=2, iteration_steps=2048) == {0: None}
+    # Row by row, the empty third row leaves 4000 alone in its window: 2600 is reached at 3072.
+    assert module.steps_to(metrics, target=2600, window=2) == {0: 3072}
