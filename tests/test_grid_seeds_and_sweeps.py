@@ -249,6 +249,11 @@ def test_a_grid_passes_the_novelty_signal_and_each_methods_settings_to_the_popul
     spelt = resolve_grid(["Hopper-v5"], ["ipd", "lagrangian"], 2, timesteps=4096, preset="default",
                          novelty_signal="running", method_settings={"lagrangian": {"lagrange_init": 0.0}})
     assert spelt.to_dict() == plain.to_dict()
+    # A value is kept as its settings class made it: JSON's 2e5 steps is the whole number 200000.
+    guarded = {"lagrange_return_floor": 0.9, "lagrange_reference": "/runs/hopper-ppo", "lagrange_guard_start": 2e5}
+    started = resolve_grid(["Hopper-v5"], ["lagrangian"], 2, timesteps=4096, preset="default",
+                           method_settings={"lagrangian": guarded}).method_settings["lagrangian"]
+    assert started["lagrange_guard_start"] == 200000 and type(started["lagrange_guard_start"]) is int
     write_grid_file(tmp_path, grid)
     check_grid_file(tmp_path, grid)
     with pytest.raises(GridError, match=r"holds another grid \(novelty_signal: 'step' -> '\(unset\)'\)"):

@@ -134,7 +134,10 @@ def test_before_its_start_step_the_guard_does_not_bind_and_from_it_on_it_does():
     out = _iteration(hooks, 100.0, step=600)  # from the start on: rolling 100, shortfall 0.5
     assert out["lagrange_multiplier"] == pytest.approx(2.08 * 0.5)
     assert hooks.metadata()["return_guard_start"] == 600
-    for bad in (-1, 2.5, True, "100"):
+    # JSON writes 200000 as 2e5 too: a whole float is the whole number it is.
+    two_e5 = LagrangianSettings(lagrange_return_floor=0.9, lagrange_reference="x", lagrange_guard_start=2e5)
+    assert two_e5.lagrange_guard_start == 200000 and type(two_e5.lagrange_guard_start) is int
+    for bad in (-1, 2.5, -2e5, math.inf, math.nan, True, "100"):
         with pytest.raises(ValueError, match="--lagrange-guard-start must be a whole number of steps >= 0"):
             LagrangianSettings(lagrange_return_floor=0.9, lagrange_reference="x", lagrange_guard_start=bad)
     with pytest.raises(ValueError, match="--lagrange-guard-start is the return guard's"):

@@ -128,6 +128,9 @@ class LagrangianSettings:
             raise ValueError("--lagrange-reference is the return guard's: give --lagrange-return-floor F > 0 "
                              "with it, or leave it out")
         start = self.lagrange_guard_start
+        if isinstance(start, float) and start.is_integer():  # JSON's 2e5 is a whole number too
+            start = int(start)
+            object.__setattr__(self, "lagrange_guard_start", start)
         if isinstance(start, bool) or not isinstance(start, int) or start < 0:
             raise ValueError(f"--lagrange-guard-start must be a whole number of steps >= 0, got {start!r}")
         if start and floor == 0:

@@ -72,13 +72,13 @@ def check_method_settings(given: Any, methods: Sequence[str], tasks: Sequence[st
                             f"(its settings: {', '.join(sorted(known))})")
         try:
             defaults = settings()
-            settings(**values)
+            built = settings(**values)  # its checks may also normalise a value (JSON's 2e5 is 200000)
         except ValueError as exc:
             raise GridError(f"--method-settings: {name}: {exc}") from None
         for key, value in values.items():
             if known[key].metadata.get("metavar") == "PATH" and value:
                 _check_path(name, key, value, tasks)
-        differ = {k: v for k, v in values.items() if v != getattr(defaults, k)}
+        differ = {k: getattr(built, k) for k in values if getattr(built, k) != getattr(defaults, k)}
         if differ:
             out[name] = json.loads(json.dumps(differ))
     return out
