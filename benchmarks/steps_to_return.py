@@ -28,13 +28,24 @@ def _return(row: dict[str, str]) -> float | None:
 def pooled(rows: list[dict[str, str]], iteration_steps: int) -> list[dict[str, str]]:
     """One member's rows pooled into iterations of ``iteration_steps`` env steps, as
     ``bench_time_to_return.py`` pools a batch smaller than its 2048: each pooled row ends at the last
-    step of its block and carries the mean return of all its episodes (weighted by ``episodes``)."""
-    blocks: dict[int, list[dict[str, str]]] = {}
-    for row in rows:
-        step = int(row["global_step"])
-        blocks.setdefault(-(-step // iteration_steps), []).append(row)
+    step of its block and carries the mean return of all its episodes (weighted by ``episodes``). A
+    last block that is not whole is dropped, as the benchmark never records it.
+
+    :raises ValueError: when the rows' batch (their first step) does not divide ``iteration_steps``.
+    """
+    if not rows:
+        return []
+    batch = int(rows[0]["global_step"])
+    if batch < 1 or iteration_steps % batch:
+        raise ValueError(f"a batch of {batch} steps (the first row's step) does not divide --iteration-steps "
+                         f"{iteration_steps}")
+    per_block = iteration_steps // batch
     out = []
-    for block in blocks.values():
+    for start in range(0, len(rows) - per_block + 1, per_block):
+        block = rows[start:start + per_block]
+        if per_block == 1:  # a row is an iteration already: keep its figure as written
+            out.append(block[0])
+            continue
         weighted = [(_return(r), int(float(r["episodes"]))) for r in block]
         total = sum(n for value, n in weighted if value is not None)
         mean = sum(value * n for value, n in weighted if value is not None) / total if total else math.nan
@@ -90,7 +101,10 @@ def main() -> None:
         path = run / "metrics.csv"
         if not path.is_file():
             raise SystemExit(f"{run}: no metrics.csv")
-        reached = steps_to(path, args.target, args.window, args.iteration_steps)
+        try:
+            reached = steps_to(path, args.target, args.window, args.iteration_steps)
+        except ValueError as exc:
+            raise SystemExit(f"{run}: {exc}") from None
         hits = sorted(s for s in reached.values() if s is not None)
         cells = ", ".join(f"m{m}: {'-' if s is None else f'{s:,}'}" for m, s in reached.items())
         print(f"{run}: {cells}  ({len(hits)} of {len(reached)} reached {args.target:g})")

@@ -1,6 +1,7 @@
 """Time to return: wall-clock seconds until PPO's training return first reaches a target.
 
-Three learners, each as its user would run it, every iteration a rollout of 2048 env steps:
+Three learners, each as its user would run it, every iteration 2048 env steps (one rollout; ours:
+one rollout of its batch, or several of a smaller batch):
 
 * ``ours``: :class:`agents.PPO` with :class:`agents.PPOConfig` defaults (8 envs x 256 steps,
   128-128 networks, 1 torch thread) on ``ipd_zoo.make_vector_task(task, 8, keep_task_info=False)``,
@@ -22,12 +23,12 @@ Three learners, each as its user would run it, every iteration a rollout of 2048
   over ``total_timesteps = --max-steps``, as CleanRL's ``--total-timesteps``.
 
 **The training return** of an iteration is the mean raw task return (stochastic policy, no
-normalisation) of the episodes that ended during that iteration's rollout; an iteration where
+normalisation) of the episodes that ended during that iteration's 2048 steps; an iteration where
 none ended has none. **The rolling mean** at iteration i (from i = ``--window``, 5) is the mean of
 the returns of the last 5 iterations that have one (none if none of the 5 has). The run stops at
 the first iteration whose rolling mean reaches the task's target (``reached``), or at
 ``--max-steps`` or ``--max-seconds`` (not reached: its best rolling mean is recorded). An
-iteration is time-stamped when its update is done (ours: ``train_iteration`` returned; SB3:
+iteration is time-stamped when its update is done (ours: its last ``train_iteration`` returned; SB3:
 its next rollout starts or ``learn`` returned; CleanRL: after its update).
 
 **Times**, both recorded for every iteration and at the target:
@@ -79,7 +80,7 @@ from agents.learn.settings import field_default  # noqa: E402
 
 PROG = "bench_time_to_return"
 LEARNERS = ("ours", "sb3", "cleanrl")
-#: Env steps per iteration, the same for all three learners (ours: 8 envs x 256 steps).
+#: Env steps per iteration, the same for all three learners (ours' default batch: 8 envs x 256 steps).
 ITERATION_STEPS = 2048
 #: What makes two records of one (learner, task, seed) the same run.
 RUN_SETTINGS = ("target", "max_steps", "max_seconds", "window", "torch_threads")
@@ -345,20 +346,39 @@ def _iterations(max_steps: int) -> int:
 
 
 def ours_batches_per_iteration(ours_ppo: Mapping[str, Any]) -> int:
-    """How many of ours' PPO iterations make one of the benchmark's (``ValueError`` when its batch does
-    not divide ``ITERATION_STEPS``). A smaller batch updates more often on the same samples; pooling its
-    episodes per 2048 steps keeps the rolling mean over the same steps as SB3's and CleanRL's."""
+    """How many of ours' PPO iterations make one of the benchmark's (``ValueError`` naming the problem
+    when the fields are not PPOConfig's or its batch does not divide ``ITERATION_STEPS``). A smaller
+    batch updates more often on the same samples; pooling its episodes per 2048 steps keeps the rolling
+    mean over the same steps as SB3's and CleanRL's."""
     from agents.learn.ppo_config import PPOConfig  # light: loads no torch
 
     known = {k: tuple(v) if k.endswith("_hidden") else v for k, v in ours_ppo.items()}
     try:
         cfg = PPOConfig(**known).validate()
-    except ValueError as exc:
+    except (TypeError, ValueError) as exc:
         raise ValueError(f"--ours-ppo: {exc}") from None
-    if cfg.batch_size > ITERATION_STEPS or ITERATION_STEPS % cfg.batch_size:
+    if ITERATION_STEPS % cfg.batch_size:
         raise ValueError(f"--ours-ppo: the batch (num_envs * num_steps = {cfg.batch_size}) must divide the "
                          f"benchmark's iteration of {ITERATION_STEPS} steps")
     return ITERATION_STEPS // cfg.batch_size
+
+
+def train_pooled(ppo: Any, tracker: ReturnTracker, pooled: int, iterations: int) -> None:
+    """Train ``iterations`` benchmark iterations of ``pooled`` PPO updates each, recording each one's
+    episodes together; stop when the tracker says so. (A last part-iteration, where the anneal horizon
+    holds a few updates more, is not trained: it would never be recorded.)
+
+    :param ppo: has ``train_iteration()`` (metrics with ``episode_return_mean`` and ``episodes``) and
+        ``global_step``.
+    """
+    for _ in range(iterations):
+        returns: list[float] = []
+        for _ in range(pooled):
+            # The returns of an update's episodes are given as their mean and count.
+            m = ppo.train_iteration()
+            returns += [float(m["episode_return_mean"])] * int(m["episodes"])
+        if tracker.record(ppo.global_step, returns):
+            return
 
 
 def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]:
@@ -372,23 +392,14 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
         fields_set["torch_threads"] = spec["torch_threads"]
     fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})  # JSON gives lists
     cfg = PPOConfig(**fields_set).validate()
-    pooled = ours_batches_per_iteration(spec.get("ours_ppo") or {})
+    pooled = ours_batches_per_iteration(spec.get("ours_ppo") or {})  # the parent checked it divides
     cores = int(spec.get("ours_cores", 1))
     envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False, physics_threads=cores)
     ppo = None
     try:
         ppo = PPO(envs, cfg, total_timesteps=spec["max_steps"], seed=spec["seed"], critic_process=cores >= 2)
         tracker.start_loop()
-        returns: list[float] = []
-        for i in range(1, ppo.num_iterations + 1):
-            # The returns of the iteration's episodes are given as their mean and count.
-            m = ppo.train_iteration()
-            returns += [float(m["episode_return_mean"])] * int(m["episodes"])
-            if i % pooled:
-                continue  # the benchmark's iteration is not over yet
-            if tracker.record(ppo.global_step, returns):
-                break
-            returns = []
+        train_pooled(ppo, tracker, pooled, ppo.num_iterations // pooled)
         in_two = ppo.updates_in_two
     finally:
         if ppo is not None:

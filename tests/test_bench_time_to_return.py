@@ -28,6 +28,20 @@ def _bench(out: Path, target: str, *extra: str, timeout: int = 600) -> subproces
     )
 
 
+def _load():
+    """The script as a module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_time_to_return", SCRIPT)
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench  # its dataclasses look their module up while it loads
+    try:
+        spec.loader.exec_module(bench)
+    finally:
+        del sys.modules[spec.name]
+    return bench
+
+
 def _runs(out: Path) -> dict[str, dict]:
     data = json.loads(out.read_text())
     assert data["iteration_steps"] == 2048
@@ -132,15 +146,7 @@ def test_ours_with_other_ppo_fields_is_recorded_and_not_mixed_with_the_defaults(
 def test_a_record_from_before_the_network_sizes_were_recorded_reads_as_64_64(tmp_path):
     """The defaults became 128-128 on 2026-12-23: a record without ``ours_hidden`` trained 64-64
     (unless its ``ours_ppo`` said otherwise), so today's defaults must not resume into its file."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_time_to_return", SCRIPT)
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench  # its dataclasses look their module up while it loads
-    try:
-        spec.loader.exec_module(bench)
-    finally:
-        del sys.modules[spec.name]
+    bench = _load()
     settings = bench.BenchSettings(tasks=("Hopper-v5",), targets={"Hopper-v5": 2000.0}, learners=("ours",),
                                    seeds=(0,), out=tmp_path / "ttr.json")
     assert settings.run_settings("Hopper-v5", "ours")["ours_hidden"] == {"actor_hidden": [128, 128],
@@ -158,14 +164,50 @@ def test_a_record_from_before_the_network_sizes_were_recorded_reads_as_64_64(tmp
         ours_ppo=wide))
 
 
-def test_a_batch_that_does_not_divide_the_iteration_is_refused_before_anything_runs(tmp_path):
+@pytest.mark.parametrize("num_steps, batch", [(384, 3072), (96, 768)])
+def test_a_batch_that_does_not_divide_the_iteration_is_refused_before_anything_runs(tmp_path, num_steps, batch):
     done = subprocess.run([sys.executable, str(SCRIPT), "--learners", "ours", "--tasks", "Hopper-v5",
                            "--targets", "Hopper-v5=1", "--out", str(tmp_path / "x.json"),
-                           "--ours-ppo", '{"num_steps": 384, "num_minibatches": 8}'],
+                           "--ours-ppo", f'{{"num_steps": {num_steps}, "num_minibatches": 8}}'],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2, done.stderr
-    assert "the batch (num_envs * num_steps = 3072) must divide the benchmark's iteration of 2048" in done.stderr
+    assert f"the batch (num_envs * num_steps = {batch}) must divide the benchmark's iteration of 2048" in done.stderr
     assert not (tmp_path / "x.json").exists()
+
+
+def test_updates_of_a_smaller_batch_are_recorded_together_once_per_2048_steps():
+    bench = _load()
+    assert bench.ours_batches_per_iteration({"num_steps": 64, "num_minibatches": 8}) == 4
+    with pytest.raises(ValueError, match="--ours-ppo: .*widht"):
+        bench.ours_batches_per_iteration({"widht": 3})
+
+    class FakePPO:  # each update: 512 steps, and the episodes it ended as (mean, count)
+        def __init__(self, updates):
+            self.updates, self.global_step, self.trained = list(updates), 0, 0
+
+        def train_iteration(self):
+            mean, count = self.updates[self.trained]
+            self.trained += 1
+            self.global_step += 512
+            return {"episode_return_mean": mean if count else math.nan, "episodes": count}
+
+    updates = [(10.0, 1), (20.0, 3), (0.0, 0), (50.0, 1),   # (10 + 60 + 50) / 5 = 24
+               (100.0, 2), (0.0, 0), (0.0, 0), (0.0, 0),    # 100, from its own episodes only
+               (7.0, 1)]                                    # beyond the last whole iteration
+
+    def run(target):
+        tracker = bench.ReturnTracker(target=target, window=1, max_seconds=None, spawned_at=0.0, label="fake")
+        tracker.start_loop()
+        ppo = FakePPO(updates)
+        bench.train_pooled(ppo, tracker, pooled=4, iterations=2)
+        return tracker, ppo
+
+    tracker, ppo = run(math.inf)
+    assert tracker.curve["steps"] == [2048, 4096] and ppo.trained == 8  # the ninth update is never trained
+    assert tracker.curve["return"] == [24.0, 100.0] and tracker.curve["episodes"] == [5, 2]
+    tracker, ppo = run(20.0)  # reached at the first iteration: nothing more is trained
+    assert tracker.curve["steps"] == [2048] and ppo.trained == 4
+    assert tracker.reached_at["steps"] == 2048 and tracker.stopped == "target"
 
 
 @pytest.mark.slow
@@ -182,6 +224,6 @@ def test_a_smaller_batch_is_recorded_once_per_2048_steps_with_its_episodes_poole
     run = _runs(out)["ours"]
     # Eight updates of 512 steps, recorded as two iterations of 2048.
     assert run["curve"]["steps"] == [2048, 4096] and run["iterations"] == 2 and run["total_steps"] == 4096
-    # Random-policy Hopper episodes last about 20-40 steps: 2048 steps end some 50-100 of them, where
-    # one 512-step update alone would end about a quarter as many.
-    assert all(n >= 45 for n in run["curve"]["episodes"]), run["curve"]
+    # Random-policy Hopper episodes last about 20-30 steps: the first 2048 steps end some 70-100 of them,
+    # where one 512-step update alone would end about a quarter as many. (Later ones run longer.)
+    assert run["curve"]["episodes"][0] >= 60, run["curve"]

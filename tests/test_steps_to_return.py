@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "steps_to_return.py"
 
 
@@ -64,3 +66,10 @@ def test_rows_of_a_smaller_batch_pool_into_iterations_weighted_by_their_episodes
     assert module.steps_to(metrics, target=2126, window=2, iteration_steps=2048) == {0: None}
     # Row by row, the empty third row leaves 4000 alone in its window: 2600 is reached at 3072.
     assert module.steps_to(metrics, target=2600, window=2) == {0: 3072}
+    # A last block that is not whole is dropped, as the benchmark never records it; a batch that
+    # does not divide the iteration is refused, naming both.
+    assert module.steps_to(metrics, target=2125, window=2, iteration_steps=3072) == {0: None}
+    with pytest.raises(ValueError, match="a batch of 1024 steps .* does not divide --iteration-steps 1536"):
+        module.steps_to(metrics, target=0, iteration_steps=1536)
+    # Pooled per the batch itself, each row is its own iteration, its figure unchanged.
+    assert module.steps_to(metrics, target=2600, window=2, iteration_steps=1024) == {0: 3072}
