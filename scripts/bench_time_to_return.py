@@ -392,7 +392,7 @@ def _run_ours(spec: Mapping[str, Any], tracker: ReturnTracker) -> dict[str, Any]
         fields_set["torch_threads"] = spec["torch_threads"]
     fields_set.update({k: tuple(v) for k, v in fields_set.items() if k.endswith("_hidden")})  # JSON gives lists
     cfg = PPOConfig(**fields_set).validate()
-    pooled = ours_batches_per_iteration(spec.get("ours_ppo") or {})  # the parent checked it divides
+    pooled = ITERATION_STEPS // cfg.batch_size  # the parent checked that it divides
     cores = int(spec.get("ours_cores", 1))
     envs = make_vector_task(spec["task"], cfg.num_envs, keep_task_info=False, physics_threads=cores)
     ppo = None
