@@ -96,8 +96,10 @@ def _kept_returns(name: str, out: Path) -> dict[int, float]:
 def compare(name: str, other: str, out: Path, bar: float) -> None:
     """The two settings seed by seed: the mean difference with its bootstrap interval and the
     sign-flip p. Paired only where the two train alike for a seed (e.g. two ``--select`` rules of
-    one setting, whose training is the same row for row); otherwise read it as two samples."""
-    from agents.reporting.intervals import bootstrap_interval, sign_flip_test, verdict
+    one setting, whose training is the same row for row); otherwise read it as two samples, as the
+    last line does (each setting resampled on its own, and a permutation p)."""
+    from agents.reporting.intervals import (bootstrap_difference_interval, bootstrap_interval, permutation_test,
+                                            sign_flip_test, verdict)
 
     a, b = _kept_returns(name, out), _kept_returns(other, out)
     seeds = sorted(set(a) & set(b))
@@ -112,6 +114,10 @@ def compare(name: str, other: str, out: Path, bar: float) -> None:
     print(f"  >= {bar:g}: {sum(a[s] >= bar for s in seeds)} against {sum(b[s] >= bar for s in seeds)} of {len(seeds)}")
     print(f"  mean difference {interval.estimate:+.0f} [{interval.low:+.0f}, {interval.high:+.0f}] (bootstrap 95 %), "
           f"sign-flip p = {sign_flip_test(diffs):.3f}: {verdict(interval, 0.0)}")
+    mine, theirs = [a[s] for s in seeds], [b[s] for s in seeds]
+    apart = bootstrap_difference_interval(mine, theirs)
+    print(f"  as two samples: {apart.estimate:+.0f} [{apart.low:+.0f}, {apart.high:+.0f}] (bootstrap 95 %), "
+          f"permutation p = {permutation_test(mine, theirs):.3f}: {verdict(apart, 0.0)}")
 
 
 def main() -> None:
