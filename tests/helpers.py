@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -87,3 +90,15 @@ LOCOMOTION_CASES = [
                    "healthy_angle_range": (-0.15, 0.15)}, 0.5),
     ("Walker2d-v5", {"healthy_z_range": (0.95, 1.8), "healthy_angle_range": (-0.5, 0.5)}, 0.5),
 ]
+
+
+def load_script(path: Path) -> ModuleType:
+    """A script (``benchmarks/*.py``, ``scripts/*.py``) imported as a module, named after its file."""
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # a dataclass looks its module up while the module loads
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[spec.name]
+    return module

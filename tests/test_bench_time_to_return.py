@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from helpers import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "bench_time_to_return.py"
 LEARNERS = ("ours", "sb3", "cleanrl")
@@ -30,16 +32,7 @@ def _bench(out: Path, target: str, *extra: str, timeout: int = 600) -> subproces
 
 def _load():
     """The script as a module."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_time_to_return", SCRIPT)
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench  # its dataclasses look their module up while it loads
-    try:
-        spec.loader.exec_module(bench)
-    finally:
-        del sys.modules[spec.name]
-    return bench
+    return load_script(SCRIPT)
 
 
 def _runs(out: Path) -> dict[str, dict]:

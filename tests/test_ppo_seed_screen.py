@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
+
+from helpers import load_script
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "ppo_seed_screen.py"
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("ppo_seed_screen", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def _population(out: Path, name: str, seed: int, returns: list[float]) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import load_script
 from ipd_zoo import ConstraintSpec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -18,10 +18,7 @@ PPO = ROOT / "benchmarks" / "data" / "repro" / "hopper-5x1m-ppo" / "Hopper-v5" /
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("state_budget", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def test_the_budget_is_spent_at_the_rate_the_margin_says():

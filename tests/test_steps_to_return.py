@@ -3,21 +3,19 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from helpers import load_script
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "steps_to_return.py"
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("steps_to_return", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def _write(run: Path, returns: dict[int, list[float | None]]) -> None:
