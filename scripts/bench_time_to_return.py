@@ -44,7 +44,12 @@ hit every learner alike. The JSON (``--out``) is rewritten atomically after each
 already in it are skipped, so a killed benchmark resumes where it stopped (the run in flight is
 redone). At the end a markdown table is printed (and written to ``--report``): per task and
 learner the runs that reached the target, median times and steps, and the speed-up of ours over
-each other learner as the median of per-seed ratios. ``--torch-threads N`` runs every learner with
+each other learner as the median of per-seed ratios and, below the table, as the ratio of mean
+times with a bootstrap interval over the seeds (each learner's resampled on its own), said to be
+above, below or indistinguishable from the 5x goal over SB3 by that interval: a median of three
+seeds is one draw, not a measurement. ``--report-only`` trains nothing and tables what the files hold;
+``--include FILE`` adds another file's runs to the table, e.g. SB3's seeds run in a second process
+beside ours' (each on its own core). ``--torch-threads N`` runs every learner with
 N torch threads instead of its own default (on a loaded machine torch's default of one thread per
 core can slow the baselines several times; say which was used).
 
@@ -253,6 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
         shown = f.metadata["show"] if f.metadata["show"] is not None else field_default(f)
         parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=field_default(f),
                             type=argparse_type(f.metadata["parse"]), help=f"{f.metadata['help']} (default: {shown})")
+    # Not settings of a run: what this invocation does with the runs.
+    parser.add_argument("--report-only", action="store_true",
+                        help="train nothing: print (and write to --report) the table of the runs in --out and --include")
+    parser.add_argument("--include", type=Path, action="append", default=[], metavar="FILE",
+                        help="also put the runs of another results file of this benchmark in the table (e.g. SB3's "
+                             "seeds, run in another process beside ours'); checked against the settings asked; "
+                             "repeatable")
     return parser
 
 
@@ -540,8 +552,9 @@ def write_runs(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> None:
-    """Refuse to mix runs of other settings into the same file."""
+def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings, where: Path | None = None) -> None:
+    """Refuse to mix runs of other settings into the same file (``where``: the file they came
+    from, by default ``--out``)."""
     for r in runs:
         if r["task"] in settings.tasks:
             asked = settings.run_settings(r["task"], r["learner"])
@@ -551,8 +564,35 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings)
                 have["ours_hidden"] = ours_hidden(r.get("ours_ppo"), legacy=True)
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
                 diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in keys if want[k] != have[k])
+                if where is not None:
+                    raise ValueError(f"{where} (--include) has {r['learner']} {r['task']} seed {r['seed']} with {diff}: "
+                                     "another setting's runs, which this table must not mix in")
                 raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "
                                  "use another --out, or remove that file to start over")
+
+
+def included_runs(paths: Sequence[Path], settings: BenchSettings) -> list[dict[str, Any]]:
+    """The runs of other results files (``--include``), for the table only: e.g. SB3's seeds run in
+    another process beside ours'. Each must exist, hold runs of ``settings`` and share no (learner,
+    task, seed) with ``--out`` or another included file."""
+    def chosen(r: Mapping[str, Any]) -> bool:
+        return r["task"] in settings.tasks and r["learner"] in settings.learners and r["seed"] in settings.seeds
+
+    seen = {_key(r): settings.out for r in load_runs(settings.out) if chosen(r)}
+    runs: list[dict[str, Any]] = []
+    for path in paths:
+        if not path.exists():
+            raise ValueError(f"--include {path}: no such file")
+        these = [r for r in load_runs(path) if chosen(r)]
+        _check_resumable(these, settings, where=path)
+        for r in these:
+            if _key(r) in seen:
+                learner, task, seed = _key(r)
+                raise ValueError(f"{learner} {task} seed {seed} is in both {seen[_key(r)]} and {path}: "
+                                 "keep one of the two runs")
+            seen[_key(r)] = path
+        runs += these
+    return runs
 
 
 def run_one(settings: BenchSettings, learner: str, task: str, seed: int) -> dict[str, Any]:
@@ -625,6 +665,58 @@ def _speed_up_cell(values: list[tuple[float, str]]) -> str:
     return f"({shown})"
 
 
+def _run_time(record: Mapping[str, Any], time_key: str) -> float:
+    """A run's time to the target, or its whole run's where it did not reach it (a lower bound)."""
+    return record[time_key] if record["reached"] else record["total_" + time_key]
+
+
+def speed_up_interval(ours: Mapping[int, Mapping], other: Mapping[int, Mapping], time_key: str,
+                      level: float = 0.95) -> tuple[Any, str] | None:
+    """The other learner's mean time over its seeds / ours' mean time, with a bootstrap interval
+    that resamples each learner's seeds on its own (the two learners share seed numbers, not random
+    streams, so their runs are matched, not paired); ``None`` with fewer than 2 runs on a side.
+
+    The second item says what the figure is: ``"="``; ``">="`` where some of the other's runs did not
+    reach the target (their whole runs are lower bounds of their times, so the ratio is one too);
+    ``"<="`` where some of ours did not; ``"?"`` where both sides have such runs.
+    """
+    from agents.reporting.intervals import bootstrap_ratio_interval  # numpy only
+
+    if len(ours) < 2 or len(other) < 2:
+        return None
+    interval = bootstrap_ratio_interval([_run_time(r, time_key) for r in other.values()],
+                                        [_run_time(r, time_key) for r in ours.values()], level=level)
+    ours_short = not all(r["reached"] for r in ours.values())
+    other_short = not all(r["reached"] for r in other.values())
+    kind = "?" if ours_short and other_short else "<=" if ours_short else ">=" if other_short else "="
+    return interval, kind
+
+
+def speed_up_verdict(interval: Any, kind: str, goal: float) -> str:
+    """``above``, ``below`` or ``indistinguishable from`` ``goal`` by the interval; a bound decides
+    only in its own direction (``undecided``)."""
+    from agents.reporting.intervals import verdict
+
+    said = verdict(interval, goal)
+    if kind == "=" or (kind == ">=" and said == "above") or (kind == "<=" and said == "below"):
+        return "indistinguishable from" if said == "indistinguishable" else said
+    return "undecided (a bound) against"
+
+
+def _interval_line(task: str, learner: str, ours: Mapping[int, Mapping], other: Mapping[int, Mapping]) -> str | None:
+    found = speed_up_interval(ours, other, "t_process")
+    if found is None:
+        return None
+    interval, kind = found
+    sign = {"=": "", ">=": "≥", "<=": "≤", "?": "?"}[kind]
+    line = (f"{task}: ours' speed-up over {learner} as mean times, {len(other)} of its runs against {len(ours)} of ours "
+            f"(t_process): {sign}{interval.estimate:.2f}x [{interval.low:.2f}, {interval.high:.2f}] (bootstrap 95 %, "
+            "each learner's seeds resampled on its own)")
+    if learner == "sb3":
+        line += f": {speed_up_verdict(interval, kind, SPEED_UP_GOAL)} the {SPEED_UP_GOAL:g}x goal"
+    return line
+
+
 def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
     """The markdown table of the runs of ``settings``' tasks, learners and seeds."""
     chosen = [r for r in runs if r["task"] in settings.tasks and r["learner"] in settings.learners
@@ -676,6 +768,11 @@ def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
                 verdicts.append(f"{task}: ours {med:.2f}x SB3's speed (t_process, median per seed"
                                 f"{'' if exact else ', with bounds'}): goal {SPEED_UP_GOAL:g}x "
                                 f"{'met' if med >= SPEED_UP_GOAL else 'not met'}")
+        for learner in settings.learners:
+            if learner != "ours" and "ours" in by_learner:
+                line = _interval_line(task, learner, by_learner["ours"], by_learner[learner])
+                if line is not None:
+                    verdicts.append(line)
     if verdicts:
         lines += [""] + verdicts
     return "\n".join(lines)
@@ -690,14 +787,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv[:1] == [CHILD]:
         return _child(argv[1])
     parser = build_parser()
-    args = parser.parse_args(argv)
+    options = vars(parser.parse_args(argv))
+    report_only, include = options.pop("report_only"), options.pop("include")
     try:
-        settings = BenchSettings(**vars(args)).validate()
+        settings = BenchSettings(**options).validate()
         _check_resumable(load_runs(settings.out), settings)
+        extra = included_runs(include, settings)
+        if report_only and not settings.out.exists():
+            raise ValueError(f"--report-only: {settings.out} does not exist, so there is nothing to report")
     except ValueError as exc:
         parser.error(str(exc))
     try:
-        runs = run_all(settings)
+        runs = load_runs(settings.out) if report_only else run_all(settings)
     except RuntimeError as exc:
         print(f"{PROG}: error: {exc}; the runs before it are in {settings.out}, rerun to go on", file=sys.stderr)
         return 1
@@ -705,7 +806,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n{PROG}: interrupted; the finished runs are in {settings.out}, rerun the same command to go on",
               file=sys.stderr)
         return 130
-    table = report(runs, settings)
+    table = report([*runs, *extra], settings)
     print()
     print(table)
     if settings.report is not None:

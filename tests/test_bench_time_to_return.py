@@ -220,3 +220,100 @@ def test_a_smaller_batch_is_recorded_once_per_2048_steps_with_its_episodes_poole
     # Random-policy Hopper episodes last about 20-30 steps: the first 2048 steps end some 70-100 of them,
     # where one 512-step update alone would end about a quarter as many. (Later ones run longer.)
     assert run["curve"]["episodes"][0] >= 60, run["curve"]
+
+
+def _finished(bench, settings, learner: str, seed: int, t: float | None, total: float | None = None) -> dict:
+    """A results record of ``settings`` as a run writes it: reached in ``t`` s, or not (``t`` None)
+    after ``total`` s."""
+    reached = t is not None
+    return {"learner": learner, "task": "Hopper-v5", "seed": seed, **settings.run_settings("Hopper-v5", learner),
+            "reached": reached, "stopped": "target" if reached else "max_seconds",
+            "steps": 100_000 if reached else None, "t_process": t, "t_loop": None if t is None else t - 1.0,
+            "total_t_process": t if reached else total, "total_t_loop": (t if reached else total) - 1.0,
+            "total_steps": 100_000, "best_rolling": 2000.0 if reached else 1500.0, "iterations": 49, "setup_s": 1.0,
+            "torch_threads_used": 1, "torch": "2.13.0", "curve": {},
+            "machine": {"node": "test", "cpus": 2, "platform": "test"}, "date": "2026-12-24T00:00:00"}
+
+
+def _settings(bench, tmp_path, seeds=(0, 1, 2, 3), learners=("ours", "sb3")):
+    return bench.BenchSettings(tasks=("Hopper-v5",), targets={"Hopper-v5": 2000.0}, learners=learners, seeds=seeds,
+                               out=tmp_path / "ours.json")
+
+
+def test_the_speed_up_over_the_seeds_is_a_ratio_of_mean_times_with_its_interval(tmp_path):
+    from agents.reporting.intervals import bootstrap_ratio_interval
+
+    bench = _load()
+    settings = _settings(bench, tmp_path)
+    ours_t, sb3_t = [40.0, 50.0, 60.0, 90.0], [300.0, 200.0, 250.0, 400.0]
+    ours = {s: _finished(bench, settings, "ours", s, t) for s, t in enumerate(ours_t)}
+    sb3 = {s: _finished(bench, settings, "sb3", s, t) for s, t in enumerate(sb3_t)}
+    interval, kind = bench.speed_up_interval(ours, sb3, "t_process")
+    want = bootstrap_ratio_interval(sb3_t, ours_t)
+    assert kind == "=" and (interval.estimate, interval.low, interval.high) == (want.estimate, want.low, want.high)
+    assert interval.estimate == pytest.approx(1150 / 240)
+    table = bench.report([*ours.values(), *sb3.values()], settings)
+    line = next(x for x in table.splitlines() if "as mean times" in x)
+    assert f"{want.estimate:.2f}x [{want.low:.2f}, {want.high:.2f}]" in line and "4 of its runs against 4 of ours" in line
+    assert line.endswith(f"{bench.speed_up_verdict(interval, '=', 5.0)} the 5x goal")
+    # Fewer than two runs on a side: no interval.
+    assert bench.speed_up_interval({0: ours[0]}, sb3, "t_process") is None
+
+
+@pytest.mark.parametrize(
+    "low, high, kind, said",
+    [(5.5, 9.0, "=", "above"), (3.0, 4.9, "=", "below"), (4.0, 6.0, "=", "indistinguishable from"),
+     (5.5, 9.0, ">=", "above"), (4.0, 6.0, ">=", "undecided (a bound) against"),
+     (3.0, 4.9, ">=", "undecided (a bound) against"),  # SB3's true times may be longer: not below
+     (3.0, 4.9, "<=", "below"), (5.5, 9.0, "<=", "undecided (a bound) against"),
+     (5.5, 9.0, "?", "undecided (a bound) against")],
+)
+def test_a_bound_decides_only_in_its_own_direction(low, high, kind, said):
+    from agents.reporting.intervals import Interval
+
+    assert _load().speed_up_verdict(Interval((low + high) / 2, low, high), kind, 5.0) == said
+
+
+def test_runs_that_did_not_reach_the_target_make_the_speed_up_a_bound(tmp_path):
+    bench = _load()
+    settings = _settings(bench, tmp_path, seeds=(0, 1))
+    ours = {0: _finished(bench, settings, "ours", 0, 50.0), 1: _finished(bench, settings, "ours", 1, 60.0)}
+    sb3 = {0: _finished(bench, settings, "sb3", 0, 300.0), 1: _finished(bench, settings, "sb3", 1, None, total=900.0)}
+    interval, kind = bench.speed_up_interval(ours, sb3, "t_process")
+    assert kind == ">=" and interval.estimate == pytest.approx(1200 / 110)  # SB3's unfinished run at its 900 s
+    ours[1] = _finished(bench, settings, "ours", 1, None, total=900.0)
+    assert bench.speed_up_interval(ours, sb3, "t_process")[1] == "?"
+    assert bench.speed_up_interval(ours, {0: sb3[0], 1: _finished(bench, settings, "sb3", 1, 250.0)},
+                                   "t_process")[1] == "<="
+
+
+def test_report_only_tables_the_runs_of_out_and_include_without_training(tmp_path):
+    bench = _load()
+    settings = _settings(bench, tmp_path, seeds=(0, 1))
+    bench.write_runs(tmp_path / "ours.json", [_finished(bench, settings, "ours", s, 50.0 + s) for s in (0, 1)])
+    bench.write_runs(tmp_path / "sb3.json", [_finished(bench, settings, "sb3", s, 300.0 + s) for s in (0, 1)])
+    before = (tmp_path / "ours.json").read_bytes()
+    base = [sys.executable, str(SCRIPT), "--tasks", "Hopper-v5", "--targets", "Hopper-v5=2000", "--learners", "ours,sb3",
+            "--seeds", "0,1", "--out", str(tmp_path / "ours.json"), "--report-only"]
+    done = subprocess.run([*base, "--include", str(tmp_path / "sb3.json"), "--report", str(tmp_path / "t.md")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "| Hopper-v5 | 2000 | sb3 | 2/2 |" in done.stdout and "| Hopper-v5 | 2000 | ours | 2/2 |" in done.stdout
+    assert "ours' speed-up over sb3 as mean times, 2 of its runs against 2 of ours" in done.stdout
+    assert "run ours" not in done.stdout and (tmp_path / "ours.json").read_bytes() == before  # nothing trained or written
+    assert (tmp_path / "t.md").read_text().strip() in done.stdout
+
+    # A run in two files, another setting's runs, a missing file or --out: refused, naming the problem.
+    bench.write_runs(tmp_path / "twice.json", [_finished(bench, settings, "ours", 1, 70.0)])
+    other = bench.BenchSettings(tasks=("Hopper-v5",), targets={"Hopper-v5": 1000.0}, learners=("sb3",), seeds=(0,),
+                                out=tmp_path / "x.json")
+    bench.write_runs(tmp_path / "other.json", [_finished(bench, other, "sb3", 0, 100.0)])
+    for extra, message in [(["--include", str(tmp_path / "twice.json")], "ours Hopper-v5 seed 1 is in both"),
+                           (["--include", str(tmp_path / "other.json")], "other.json (--include) has sb3 Hopper-v5 seed 0 "
+                                                                         "with target 1000.0 (asked: 2000.0)"),
+                           (["--include", str(tmp_path / "none.json")], "none.json: no such file")]:
+        refused = subprocess.run([*base, *extra], capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+    missing = subprocess.run([*base[:-2], str(tmp_path / "absent.json"), "--report-only"],
+                             capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and "absent.json does not exist, so there is nothing to report" in missing.stderr
