@@ -44,12 +44,13 @@ hit every learner alike. The JSON (``--out``) is rewritten atomically after each
 already in it are skipped, so a killed benchmark resumes where it stopped (the run in flight is
 redone). At the end a markdown table is printed (and written to ``--report``): per task and
 learner the runs that reached the target, median times and steps, and the speed-up of ours over
-each other learner as the median of per-seed ratios and, below the table, as the ratio of mean
-times with a bootstrap interval over the seeds (each learner's resampled on its own), said to be
-above, below or indistinguishable from the 5x goal over SB3 by that interval: a median of three
-seeds is one draw, not a measurement. ``--report-only`` trains nothing and tables what the files hold;
-``--include FILE`` adds another file's runs to the table, e.g. SB3's seeds run in a second process
-beside ours' (each on its own core). ``--torch-threads N`` runs every learner with
+each other learner as the median of per-seed ratios with the seeds at 5x or more and, below the
+table, as the ratio of mean times with a bootstrap interval over the seeds (each learner's seeds
+resampled on its own). Only that interval decides the 5x goal over SB3: above, below,
+indistinguishable from it, or undecided where runs that did not reach the target make the ratio a
+bound pointing the other way (at least 3 runs a side). ``--report-only`` trains nothing and tables
+the runs in ``--out`` and in each ``--include FILE``: another results file of this benchmark, e.g.
+SB3's seeds run in a second process beside ours' (each on its own core). ``--torch-threads N`` runs every learner with
 N torch threads instead of its own default (on a loaded machine torch's default of one thread per
 core can slow the baselines several times; say which was used).
 
@@ -75,13 +76,16 @@ import tempfile
 import time
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the child processes import agents/ and ipd_zoo/ from this checkout
 
 from agents.apps.arguments import argparse_type, json_object, positive_int  # noqa: E402  (light: loads no torch)
 from agents.learn.settings import field_default  # noqa: E402
+
+if TYPE_CHECKING:
+    from agents.reporting.intervals import Interval
 
 PROG = "bench_time_to_return"
 LEARNERS = ("ours", "sb3", "cleanrl")
@@ -552,9 +556,10 @@ def write_runs(path: Path, runs: Sequence[Mapping[str, Any]]) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings, where: Path | None = None) -> None:
-    """Refuse to mix runs of other settings into the same file (``where``: the file they came
-    from, by default ``--out``)."""
+def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings, where: Path | None = None,
+                     report_only: bool = False) -> None:
+    """Refuse to mix runs of other settings into the same file or table (``where``: the file they
+    came from, by default ``--out``; ``report_only``: nothing is trained, so the remedy is the flags)."""
     for r in runs:
         if r["task"] in settings.tasks:
             asked = settings.run_settings(r["task"], r["learner"])
@@ -564,26 +569,35 @@ def _check_resumable(runs: Sequence[Mapping[str, Any]], settings: BenchSettings,
                 have["ours_hidden"] = ours_hidden(r.get("ours_ppo"), legacy=True)
             if want != have and r["learner"] in settings.learners and r["seed"] in settings.seeds:
                 diff = ", ".join(f"{k} {have[k]} (asked: {want[k]})" for k in keys if want[k] != have[k])
-                if where is not None:
-                    raise ValueError(f"{where} (--include) has {r['learner']} {r['task']} seed {r['seed']} with {diff}: "
-                                     "another setting's runs, which this table must not mix in")
+                if where is not None or report_only:
+                    raise ValueError(f"{where or settings.out}{' (--include)' if where else ''} has {r['learner']} "
+                                     f"{r['task']} seed {r['seed']} with {diff}: pass the settings its runs were made "
+                                     "with, or leave the file out of this table")
                 raise ValueError(f"{settings.out} already has {r['learner']} {r['task']} seed {r['seed']} with {diff}; "
                                  "use another --out, or remove that file to start over")
 
 
-def included_runs(paths: Sequence[Path], settings: BenchSettings) -> list[dict[str, Any]]:
-    """The runs of other results files (``--include``), for the table only: e.g. SB3's seeds run in
-    another process beside ours'. Each must exist, hold runs of ``settings`` and share no (learner,
-    task, seed) with ``--out`` or another included file."""
-    def chosen(r: Mapping[str, Any]) -> bool:
-        return r["task"] in settings.tasks and r["learner"] in settings.learners and r["seed"] in settings.seeds
+def _chosen(record: Mapping[str, Any], settings: BenchSettings) -> bool:
+    """Whether ``record`` is of one of the tasks, learners and seeds asked."""
+    return (record["task"] in settings.tasks and record["learner"] in settings.learners
+            and record["seed"] in settings.seeds)
 
-    seen = {_key(r): settings.out for r in load_runs(settings.out) if chosen(r)}
+
+def included_runs(paths: Sequence[Path], settings: BenchSettings) -> list[dict[str, Any]]:
+    """The chosen runs of other results files (``--include``, with ``--report-only``), for the table
+    only: e.g. SB3's seeds run in another process beside ours'. Each file must exist, be neither
+    ``--out`` nor given twice, hold runs of ``settings`` and share no chosen (learner, task, seed)
+    with ``--out`` or another included file."""
+    seen = {_key(r): settings.out for r in load_runs(settings.out) if _chosen(r, settings)}
+    files = {settings.out.resolve(): "--out"}
     runs: list[dict[str, Any]] = []
     for path in paths:
         if not path.exists():
             raise ValueError(f"--include {path}: no such file")
-        these = [r for r in load_runs(path) if chosen(r)]
+        if path.resolve() in files:
+            raise ValueError(f"--include {path} is {files[path.resolve()]} already: give each file once")
+        files[path.resolve()] = "an earlier --include"
+        these = [r for r in load_runs(path) if _chosen(r, settings)]
         _check_resumable(these, settings, where=path)
         for r in these:
             if _key(r) in seen:
@@ -648,7 +662,7 @@ def _speed_ups(ours: Mapping[int, Mapping], other: Mapping[int, Mapping], time_k
     out = []
     for seed in sorted(set(ours) & set(other)):
         a, b = ours[seed], other[seed]
-        ta, tb = a[time_key] if a["reached"] else a["total_" + time_key], b[time_key] if b["reached"] else b["total_" + time_key]
+        ta, tb = _run_time(a, time_key), _run_time(b, time_key)
         if not ta or tb is None:
             continue
         kind = "=" if a["reached"] and b["reached"] else ">=" if a["reached"] else "<=" if b["reached"] else "?"
@@ -665,16 +679,22 @@ def _speed_up_cell(values: list[tuple[float, str]]) -> str:
     return f"({shown})"
 
 
-def _run_time(record: Mapping[str, Any], time_key: str) -> float:
+def _run_time(record: Mapping[str, Any], time_key: str) -> float | None:
     """A run's time to the target, or its whole run's where it did not reach it (a lower bound)."""
     return record[time_key] if record["reached"] else record["total_" + time_key]
 
 
+#: Runs a side needs before the interval of the speed-up decides anything: a percentile bootstrap of
+#: two runs has three distinct means, and an interval far too narrow.
+MIN_RUNS_TO_DECIDE = 3
+
+
 def speed_up_interval(ours: Mapping[int, Mapping], other: Mapping[int, Mapping], time_key: str,
-                      level: float = 0.95) -> tuple[Any, str] | None:
-    """The other learner's mean time over its seeds / ours' mean time, with a bootstrap interval
-    that resamples each learner's seeds on its own (the two learners share seed numbers, not random
-    streams, so their runs are matched, not paired); ``None`` with fewer than 2 runs on a side.
+                      level: float = 0.95) -> tuple[Interval, str] | None:
+    """The other learner's mean time over its runs / ours' mean time, with a bootstrap interval
+    that resamples each side on its own: the two learners share seed numbers, not random streams,
+    so their runs are not pairs. Runs without a positive, finite time are left out; ``None`` with
+    fewer than 2 runs left on a side.
 
     The second item says what the figure is: ``"="``; ``">="`` where some of the other's runs did not
     reach the target (their whole runs are lower bounds of their times, so the ratio is one too);
@@ -682,17 +702,21 @@ def speed_up_interval(ours: Mapping[int, Mapping], other: Mapping[int, Mapping],
     """
     from agents.reporting.intervals import bootstrap_ratio_interval  # numpy only
 
-    if len(ours) < 2 or len(other) < 2:
+    def usable(runs: Mapping[int, Mapping]) -> list[Mapping]:
+        return [r for r in runs.values() if (t := _run_time(r, time_key)) is not None and 0 < t < math.inf]
+
+    ours_runs, other_runs = usable(ours), usable(other)
+    if len(ours_runs) < 2 or len(other_runs) < 2:
         return None
-    interval = bootstrap_ratio_interval([_run_time(r, time_key) for r in other.values()],
-                                        [_run_time(r, time_key) for r in ours.values()], level=level)
-    ours_short = not all(r["reached"] for r in ours.values())
-    other_short = not all(r["reached"] for r in other.values())
+    interval = bootstrap_ratio_interval([_run_time(r, time_key) for r in other_runs],
+                                        [_run_time(r, time_key) for r in ours_runs], level=level)
+    ours_short = not all(r["reached"] for r in ours_runs)
+    other_short = not all(r["reached"] for r in other_runs)
     kind = "?" if ours_short and other_short else "<=" if ours_short else ">=" if other_short else "="
     return interval, kind
 
 
-def speed_up_verdict(interval: Any, kind: str, goal: float) -> str:
+def speed_up_verdict(interval: Interval, kind: str, goal: float) -> str:
     """``above``, ``below`` or ``indistinguishable from`` ``goal`` by the interval; a bound decides
     only in its own direction (``undecided``)."""
     from agents.reporting.intervals import verdict
@@ -709,11 +733,14 @@ def _interval_line(task: str, learner: str, ours: Mapping[int, Mapping], other: 
         return None
     interval, kind = found
     sign = {"=": "", ">=": "≥", "<=": "≤", "?": "?"}[kind]
-    line = (f"{task}: ours' speed-up over {learner} as mean times, {len(other)} of its runs against {len(ours)} of ours "
-            f"(t_process): {sign}{interval.estimate:.2f}x [{interval.low:.2f}, {interval.high:.2f}] (bootstrap 95 %, "
-            "each learner's seeds resampled on its own)")
+    line = (f"{task}: ours' speed-up over {learner} as mean times, {interval.n} of its runs against "
+            f"{len(ours)} of ours (t_process): {sign}{interval.estimate:.2f}x [{interval.low:.2f}, "
+            f"{interval.high:.2f}] (bootstrap {interval.level * 100:g} %, each learner's seeds resampled on its own)")
     if learner == "sb3":
-        line += f": {speed_up_verdict(interval, kind, SPEED_UP_GOAL)} the {SPEED_UP_GOAL:g}x goal"
+        if min(interval.n, len(ours)) < MIN_RUNS_TO_DECIDE:
+            line += f": too few runs to decide the {SPEED_UP_GOAL:g}x goal (at least {MIN_RUNS_TO_DECIDE} a side)"
+        else:
+            line += f": {speed_up_verdict(interval, kind, SPEED_UP_GOAL)} the {SPEED_UP_GOAL:g}x goal"
     return line
 
 
@@ -765,9 +792,10 @@ def report(runs: Sequence[Mapping[str, Any]], settings: BenchSettings) -> str:
             if values:
                 med = statistics.median(v for v, _ in values)
                 exact = all(k == "=" for _, k in values)
+                at_goal = sum(v >= SPEED_UP_GOAL and k in ("=", ">=") for v, k in values)
                 verdicts.append(f"{task}: ours {med:.2f}x SB3's speed (t_process, median per seed"
-                                f"{'' if exact else ', with bounds'}): goal {SPEED_UP_GOAL:g}x "
-                                f"{'met' if med >= SPEED_UP_GOAL else 'not met'}")
+                                f"{'' if exact else ', with bounds'}); at least {SPEED_UP_GOAL:g}x on {at_goal} of "
+                                f"{len(values)} seeds")
         for learner in settings.learners:
             if learner != "ours" and "ours" in by_learner:
                 line = _interval_line(task, learner, by_learner["ours"], by_learner[learner])
@@ -790,11 +818,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     options = vars(parser.parse_args(argv))
     report_only, include = options.pop("report_only"), options.pop("include")
     try:
+        if include and not report_only:
+            raise ValueError("--include tables runs made elsewhere and trains nothing: use it with --report-only")
         settings = BenchSettings(**options).validate()
-        _check_resumable(load_runs(settings.out), settings)
+        _check_resumable(load_runs(settings.out), settings, report_only=report_only)
         extra = included_runs(include, settings)
-        if report_only and not settings.out.exists():
-            raise ValueError(f"--report-only: {settings.out} does not exist, so there is nothing to report")
+        if report_only and not [r for r in [*load_runs(settings.out), *extra] if _chosen(r, settings)]:
+            files = ", ".join(str(p) for p in [settings.out, *include])
+            raise ValueError(f"--report-only: {files} hold no runs of the tasks, learners and seeds asked")
     except ValueError as exc:
         parser.error(str(exc))
     try:

@@ -254,10 +254,18 @@ def test_the_speed_up_over_the_seeds_is_a_ratio_of_mean_times_with_its_interval(
     assert interval.estimate == pytest.approx(1150 / 240)
     table = bench.report([*ours.values(), *sb3.values()], settings)
     line = next(x for x in table.splitlines() if "as mean times" in x)
-    assert f"{want.estimate:.2f}x [{want.low:.2f}, {want.high:.2f}]" in line and "4 of its runs against 4 of ours" in line
-    assert line.endswith(f"{bench.speed_up_verdict(interval, '=', 5.0)} the 5x goal")
-    # Fewer than two runs on a side: no interval.
+    assert f": {want.estimate:.2f}x [{want.low:.2f}, {want.high:.2f}] (bootstrap 95 %" in line
+    assert "4 of its runs against 4 of ours" in line
+    assert want.low < 5.0 < want.high and line.endswith(": indistinguishable from the 5x goal")
+    # The median line gives the figure and the count of seeds at 5x, and decides nothing.
+    median = next(x for x in table.splitlines() if "median per seed" in x)
+    assert "at least 5x on 1 of 4 seeds" in median and "met" not in median  # 7.5, 4, 4.17, 4.44
+    # Fewer than two usable runs on a side (a run without a time is left out): no interval.
     assert bench.speed_up_interval({0: ours[0]}, sb3, "t_process") is None
+    assert bench.speed_up_interval({0: ours[0], 1: {**ours[1], "t_process": 0.0}}, sb3, "t_process") is None
+    # Two a side: the figure, but no verdict on the goal.
+    two = bench.report([ours[0], ours[1], sb3[0], sb3[1]], _settings(bench, tmp_path, seeds=(0, 1)))
+    assert "too few runs to decide the 5x goal (at least 3 a side)" in two
 
 
 @pytest.mark.parametrize(
@@ -266,7 +274,8 @@ def test_the_speed_up_over_the_seeds_is_a_ratio_of_mean_times_with_its_interval(
      (5.5, 9.0, ">=", "above"), (4.0, 6.0, ">=", "undecided (a bound) against"),
      (3.0, 4.9, ">=", "undecided (a bound) against"),  # SB3's true times may be longer: not below
      (3.0, 4.9, "<=", "below"), (5.5, 9.0, "<=", "undecided (a bound) against"),
-     (5.5, 9.0, "?", "undecided (a bound) against")],
+     (4.0, 6.0, "<=", "undecided (a bound) against"),
+     (5.5, 9.0, "?", "undecided (a bound) against"), (3.0, 4.9, "?", "undecided (a bound) against")],
 )
 def test_a_bound_decides_only_in_its_own_direction(low, high, kind, said):
     from agents.reporting.intervals import Interval
@@ -285,6 +294,14 @@ def test_runs_that_did_not_reach_the_target_make_the_speed_up_a_bound(tmp_path):
     assert bench.speed_up_interval(ours, sb3, "t_process")[1] == "?"
     assert bench.speed_up_interval(ours, {0: sb3[0], 1: _finished(bench, settings, "sb3", 1, 250.0)},
                                    "t_process")[1] == "<="
+    # In the report: SB3 short on one of three seeds, so the ratio is a lower bound, and one above the
+    # goal's interval does not decide it below.
+    three = _settings(bench, tmp_path, seeds=(0, 1, 2))
+    runs = [_finished(bench, three, "ours", s, 100.0 + s) for s in range(3)]
+    runs += [_finished(bench, three, "sb3", 0, 300.0), _finished(bench, three, "sb3", 1, 350.0),
+             _finished(bench, three, "sb3", 2, None, total=400.0)]
+    line = next(x for x in bench.report(runs, three).splitlines() if "as mean times" in x)
+    assert ": ≥3.47x [" in line and line.endswith(": undecided (a bound) against the 5x goal")
 
 
 def test_report_only_tables_the_runs_of_out_and_include_without_training(tmp_path):
@@ -300,7 +317,8 @@ def test_report_only_tables_the_runs_of_out_and_include_without_training(tmp_pat
     assert done.returncode == 0, done.stderr
     assert "| Hopper-v5 | 2000 | sb3 | 2/2 |" in done.stdout and "| Hopper-v5 | 2000 | ours | 2/2 |" in done.stdout
     assert "ours' speed-up over sb3 as mean times, 2 of its runs against 2 of ours" in done.stdout
-    assert "run ours" not in done.stdout and (tmp_path / "ours.json").read_bytes() == before  # nothing trained or written
+    assert "run sb3" not in done.stdout and "skip" not in done.stdout  # nothing trained, nothing looked for
+    assert (tmp_path / "ours.json").read_bytes() == before
     assert (tmp_path / "t.md").read_text().strip() in done.stdout
 
     # A run in two files, another setting's runs, a missing file or --out: refused, naming the problem.
@@ -308,12 +326,28 @@ def test_report_only_tables_the_runs_of_out_and_include_without_training(tmp_pat
     other = bench.BenchSettings(tasks=("Hopper-v5",), targets={"Hopper-v5": 1000.0}, learners=("sb3",), seeds=(0,),
                                 out=tmp_path / "x.json")
     bench.write_runs(tmp_path / "other.json", [_finished(bench, other, "sb3", 0, 100.0)])
+    bench.write_runs(tmp_path / "sb3-again.json", [_finished(bench, settings, "sb3", 0, 310.0)])
+    sb3, again = str(tmp_path / "sb3.json"), str(tmp_path / "sb3-again.json")
     for extra, message in [(["--include", str(tmp_path / "twice.json")], "ours Hopper-v5 seed 1 is in both"),
+                           (["--include", sb3, "--include", again], "sb3 Hopper-v5 seed 0 is in both"),
+                           (["--include", sb3, "--include", sb3], "is an earlier --include already"),
+                           (["--include", str(tmp_path / "ours.json")], "is --out already"),
                            (["--include", str(tmp_path / "other.json")], "other.json (--include) has sb3 Hopper-v5 seed 0 "
-                                                                         "with target 1000.0 (asked: 2000.0)"),
-                           (["--include", str(tmp_path / "none.json")], "none.json: no such file")]:
+                                                                         "with target 1000.0 (asked: 2000.0): pass the "
+                                                                         "settings its runs were made with"),
+                           (["--include", str(tmp_path / "none.json")], "none.json: no such file"),
+                           (["--targets", "Hopper-v5=1000"], "ours.json has ours Hopper-v5 seed 0 with target 2000.0 "
+                                                            "(asked: 1000.0): pass the settings"),
+                           (["--seeds", "7"], "hold no runs of the tasks, learners and seeds asked")]:
         refused = subprocess.run([*base, *extra], capture_output=True, text=True, timeout=120)
-        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+        assert refused.returncode == 2 and message in refused.stderr, (extra, refused.stderr)
+    # --include without --report-only would train what the file already holds: refused.
+    training = subprocess.run([*base[:-1], "--include", sb3], capture_output=True, text=True, timeout=120)
+    assert training.returncode == 2 and "use it with --report-only" in training.stderr
+    # The included files alone are a table; no file at all is refused.
+    alone = subprocess.run([*base[:-2], str(tmp_path / "absent.json"), "--report-only", "--include", sb3,
+                            "--learners", "sb3"], capture_output=True, text=True, timeout=120)
+    assert alone.returncode == 0 and "| Hopper-v5 | 2000 | sb3 | 2/2 |" in alone.stdout, alone.stderr
     missing = subprocess.run([*base[:-2], str(tmp_path / "absent.json"), "--report-only"],
                              capture_output=True, text=True, timeout=120)
-    assert missing.returncode == 2 and "absent.json does not exist, so there is nothing to report" in missing.stderr
+    assert missing.returncode == 2 and "hold no runs of the tasks" in missing.stderr
