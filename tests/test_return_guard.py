@@ -203,3 +203,25 @@ def test_a_guarded_run_logs_its_floor_and_a_reference_far_above_it_holds_lambda_
                              capture_output=True, text=True, timeout=120)
     assert_one_line_error(missing, "no-such-run: cannot read it (No such file")  # before anything trains
     assert not (tmp_path / "other").exists()
+
+
+def test_the_guard_start_on_the_command_line_takes_a_whole_float_as_json_does(tmp_path, capsys):
+    from agents.apps.train import build_parser, config_from_args
+
+    parser = build_parser()
+    base = ["--method", "lagrangian", "--out", str(tmp_path / "run"), "--lagrange-return-floor", "0.9",
+            "--lagrange-reference", str(tmp_path / "ppo")]
+    for typed, steps in (("2e5", 200000), ("200000", 200000), ("0", 0), ("1.5e3", 1500)):
+        config = config_from_args(vars(parser.parse_args([*base, "--lagrange-guard-start", typed])))
+        assert config.method_settings["lagrange_guard_start"] == steps
+        assert type(config.method_settings["lagrange_guard_start"]) is int
+    for typed, message in (("2.5", "expected a whole number of steps like 200000 or 2e5, got '2.5'"),
+                           ("inf", "a whole number of steps like 200000 or 2e5, got 'inf'"),
+                           ("nan", "a whole number of steps like 200000 or 2e5, got 'nan'"),
+                           ("lots", "a whole number of steps like 200000 or 2e5, got 'lots'"),
+                           ("-2e5", "expected a number of steps >= 0, got '-2e5'"),
+                           ("-1", "expected a number of steps >= 0, got '-1'")):
+        with pytest.raises(SystemExit):
+            parser.parse_args([*base, f"--lagrange-guard-start={typed}"])  # "-2e5" alone reads as a flag
+        err = capsys.readouterr().err
+        assert "--lagrange-guard-start" in err and message in err, err

@@ -87,6 +87,24 @@ from .return_guard import ReturnCurve, RollingReturn
 __all__ = ["METHODS", "LagrangianSettings", "LagrangianHooks"]
 
 
+def parse_steps(text: str) -> int:
+    """A whole number of steps >= 0 from the command line, written as an integer or, as JSON and
+    papers write step counts, a whole float (``200000``, ``2e5``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        try:
+            number = float(text)
+        except ValueError:
+            number = math.nan
+        if not math.isfinite(number) or not number.is_integer():
+            raise ValueError(f"expected a whole number of steps like 200000 or 2e5, got {text!r}") from None
+        value = int(number)
+    if value < 0:
+        raise ValueError(f"expected a number of steps >= 0, got {text!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class LagrangianSettings:
     """The multiplier's start and step, the reward's offset and the return guard (``train_population
@@ -112,7 +130,7 @@ class LagrangianSettings:
     lagrange_guard_start: int = field(default=0, metadata={
         "help": "Lagrangian IPD: the step from which the return guard may bind (0: from the first iteration); "
                 "before it lambda follows r0's violation alone, so early returns, which are mostly seed luck, "
-                "do not erase it", "metavar": "STEPS"})
+                "do not erase it (a whole number: 200000 or 2e5)", "parse": parse_steps, "metavar": "STEPS"})
 
     def __post_init__(self) -> None:
         check_offset(self.lagrange_offset, "--lagrange-offset")
