@@ -1,7 +1,8 @@
 """Training throughput: ipd-zoo's PPO (plain, IPD with 9 action peers, IPD with 9 state peers) against Stable-Baselines3.
 
 Whole training loop, sampling and updates, in env-steps per second, measured side by side in
-one process and interleaved in rounds (the ratio per round is what is reported). SB3 runs
+one process and interleaved in rounds (the ratio per round is what is reported), and the update's
+share of each of ours' loops (where a faster step would have to come from). SB3 runs
 with its defaults (``MlpPolicy``, 1 env, n_steps 2048, batch 64, 10 epochs) and torch's
 default thread count, as a user would run it. The state peers (``metric="state"``, and the kernel
 form ``metric="state-kernel"`` in ``sync_kernel``) each carry
@@ -79,7 +80,9 @@ def random_peers(env_id: str, obs_dim: int, act_dim: int, count: int, hidden=(64
 
 
 def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str, metric: str = "l2",
-             fast_step: bool = True, hidden: tuple[int, ...] = (64, 64), cores: int = 1) -> float:
+             fast_step: bool = True, hidden: tuple[int, ...] = (64, 64), cores: int = 1) -> tuple[float, float]:
+    """Env-steps per second of the whole loop, and the update's share of the loop's time (the rest
+    is sampling: the policy's forward passes, the envs, the peers)."""
     cfg = PPOConfig(actor_hidden=hidden, critic_hidden=hidden)
     envs = SocialInfluenceVectorEnv(
         make_vector_task(env_id, cfg.num_envs, vectorization=vectorization, keep_task_info=False, fast_step=fast_step,
@@ -89,13 +92,13 @@ def run_ours(env_id: str, steps: int, peers: list, seed: int, vectorization: str
         constraint=ConstraintSpec(threshold=0.0, metric=metric),
     )
     ppo = PPO(envs, cfg, total_timesteps=steps, seed=seed, critic_process=cores >= 2)
-    t = time.perf_counter()
+    t, updating = time.perf_counter(), 0.0
     for _ in range(ppo.num_iterations):
-        ppo.train_iteration()
+        updating += ppo.train_iteration()["update_time_s"]
     elapsed = time.perf_counter() - t
     ppo.close()
     envs.close()
-    return ppo.global_step / elapsed
+    return ppo.global_step / elapsed, updating / elapsed
 
 
 def run_sb3(env_id: str, steps: int, seed: int, threads: int) -> float:
@@ -217,9 +220,15 @@ def main() -> None:
             parser.error(f"unknown variants {sorted(unknown)}; known: {', '.join(variants)}")
         variants = {k: v for k, v in variants.items() if k in chosen}
     results: dict[str, list[float]] = {k: [] for k in variants}
+    update_share: dict[str, list[float]] = {k: [] for k in variants if k != "sb3"}
     for r in range(args.rounds):
         for name, run in variants.items():
-            results[name].append(run(r))
+            out = run(r)
+            if name == "sb3":
+                results[name].append(out)
+            else:
+                results[name].append(out[0])
+                update_share[name].append(out[1])
         print(f"round {r}: " + ", ".join(f"{k} {v[-1]:.0f} sps" for k, v in results.items()), flush=True)
 
     def ratio(a: str, b: str) -> float:  # median over rounds of the per-round ratio
@@ -252,6 +261,8 @@ def main() -> None:
             if mode in results and f"{mode}_{kind}" in results:
                 print(f"cost of {args.peers} {what} over plain PPO ({mode}, median of per-round ratios): "
                       f"{100 * (1 - ratio(f'{mode}_{kind}', mode)):.1f}%")
+    print("update's share of ours' loop time (median over rounds; the rest is sampling): "
+          + ", ".join(f"{k} {100 * statistics.median(v):.0f}%" for k, v in update_share.items()))
     if "sync" in results and "sync_2cores" in results:
         print(f"2 cores over 1 (median of per-round ratios): {ratio('sync_2cores', 'sync'):.2f}x")
     if "sync" in results and "sync_gym" in results:

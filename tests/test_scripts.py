@@ -91,6 +91,10 @@ def test_bench_train_runs_side_by_side():
     done = _script("bench_train.py", "--steps", "2048", "--rounds", "1", timeout=600)
     assert "speed-up over SB3" in done.stdout and "cost of 9 action peers" in done.stdout
     assert "cost of 9 state peers over plain PPO (sync" in done.stdout
+    shares = done.stdout.split("update's share of ours' loop time (median over rounds; the rest is sampling): ")[1]
+    shares = dict(part.split() for part in shares.splitlines()[0].split(", "))
+    assert {"sync", "sync_ipd", "split"} <= set(shares) and "sb3" not in shares
+    assert all(0 < float(v.rstrip("%")) < 100 for v in shares.values()), shares
 
 
 @pytest.mark.slow
