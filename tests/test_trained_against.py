@@ -184,7 +184,8 @@ def test_the_report_strip_of_older_members_falls_back_and_says_so(grid, tmp_path
 @pytest.mark.slow
 def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid, tmp_path):
     """Archived by scripts/archive_grid.py and moved to a machine without the run's paths, a member's
-    seeded peers resolve from the archive beside it, by name and weights hash; outside an archive
+    seeded peers resolve from the archive beside it, or from one a folder further out, by name and
+    weights hash; outside an archive
     the missing path is still a one-line error, and a store beside it with other weights is no match."""
     from agents.runs.member_record import PeerRecordError, recorded_peers
 
@@ -207,7 +208,11 @@ def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid,
         shutil.copytree(archives / "ipd-run" / TASK / "ipd" / "population", loose)
         with pytest.raises(PeerRecordError, match="cannot be read"):
             recorded_peers(first, Population(loose))
-        shutil.rmtree(archives / "ppo-run")
+        # A peer archive one folder further out (another collection's grid beside this archive's
+        # folder) is found too, once the archives beside it have been searched.
+        shutil.move(str(archives / "ppo-run"), tmp_path / "ppo-elsewhere")
+        assert [_weights(p) for p in recorded_peers(first, store)] == [_weights(p) for p in peers]
+        shutil.rmtree(tmp_path / "ppo-elsewhere")
         other = Population(archives / "other" / "population", task=TASK, create=True)
         for _ in range(2):
             other.freeze(FrozenMLP((np.zeros((11, 3)),), (np.zeros(3),), ("tanh",)))

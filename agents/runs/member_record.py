@@ -14,7 +14,9 @@ A store copied into the repository by ``scripts/archive_grid.py`` keeps the path
 given, which a fresh clone does not have. When the recorded path cannot be read and the member's
 own store lies inside such an archive (a folder with an ``ARCHIVE`` file), the peer is looked up,
 by name and weights hash, in every store of the folder that holds the archive (the archives
-beside it): the hash makes the match exact.
+beside it) and, failing that, of the folder above (the collection that folder belongs to, e.g.
+``benchmarks/data/repro``, where the peer population may be another grid's archive): the hash
+makes the match exact.
 
 Members frozen before the record existed have no entry: :func:`recorded_peers` returns
 ``None`` and the caller falls back to deriving the peers (and says so).
@@ -69,13 +71,17 @@ def recorded_peers(member: Member, store: Population) -> list[FrozenMLP] | None:
         raise PeerRecordError(f"{member.name} in {store.path}: {TRAINED_AGAINST} must be a list of "
                               f"{{{', '.join(_FIELDS)}}} entries, got {entries!r:.200}")
     opened: dict[str, Population | None] = {}  # None: a recorded path this machine does not have
-    archived: list[Population] | None = None  # the stores beside the archive, read on first need
+    tiers: dict[int, list[Population]] = {}  # the stores of each folder searched, read on first need
 
-    def archive_stores() -> list[Population]:
-        nonlocal archived
-        if archived is None:
-            archived = _stores_beside(root)
-        return archived
+    def archive_stores(tier: int) -> list[Population] | None:
+        """The stores of the ``tier``-th folder searched (:func:`_search_folders`), or ``None`` past the last."""
+        folders = _search_folders(root)
+        if tier >= len(folders):
+            return None
+        if tier not in tiers:
+            nearer = {s.path.resolve() for t in range(tier) for s in archive_stores(t) or []}
+            tiers[tier] = [s for s in _stores_under(folders[tier]) if s.path.resolve() not in nearer]
+        return tiers[tier]
 
     root = _archive_root(store.path)
     return [_peer(member, entry, store, opened, root, archive_stores) for entry in entries]
@@ -98,7 +104,7 @@ def _well_formed(entry: Any) -> bool:
 
 
 def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population | None],
-          root: Path | None, archive_stores: Callable[[], list[Population]]) -> FrozenMLP:
+          root: Path | None, archive_stores: Callable[[int], list[Population] | None]) -> FrozenMLP:
     name, digest = entry["name"], entry["weights_sha256"]
     if name in own and own.weights_sha256(name) == digest:
         return own[name].policy
@@ -112,7 +118,7 @@ def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Popula
             opened[entry["store"]] = None  # a path of the machine the archived run trained on
     source = opened[entry["store"]]
     if source is None:
-        return _archived_peer(name, digest, where, root, archive_stores())
+        return _archived_peer(name, digest, where, root, archive_stores)
     if name not in source:
         raise PeerRecordError(f"{where}, which that store no longer holds")
     if source.weights_sha256(name) != digest:
@@ -133,10 +139,16 @@ def _archive_root(path: Path | str) -> Path | None:
     return None
 
 
-def _stores_beside(root: Path) -> list[Population]:
-    """Every readable store of the folder that holds the archive ``root`` (a broken one is not a peer)."""
+def _search_folders(root: Path) -> tuple[Path, ...]:
+    """Where the peers of the archive ``root`` are looked for, nearest first: the folder that holds it
+    (the archives beside it), then the folder above that (their collection)."""
+    return root.parent, root.parent.parent
+
+
+def _stores_under(folder: Path) -> list[Population]:
+    """Every readable store under ``folder`` (a broken one is not a peer)."""
     stores = []
-    for manifest in sorted(root.parent.rglob("population/manifest.json")):
+    for manifest in sorted(folder.rglob("population/manifest.json")):
         try:
             stores.append(Population(manifest.parent))
         except (PopulationError, OSError):
@@ -144,10 +156,16 @@ def _stores_beside(root: Path) -> list[Population]:
     return stores
 
 
-def _archived_peer(name: str, digest: str, where: str, root: Path, stores: Sequence[Population]) -> FrozenMLP:
-    """Peer ``name`` with weights ``digest`` from ``stores``, those beside the archive ``root``."""
-    for store in stores:
-        if name in store and store.weights_sha256(name) == digest:
-            return store[name].policy
+def _archived_peer(name: str, digest: str, where: str, root: Path,
+                   stores: Callable[[int], list[Population] | None]) -> FrozenMLP:
+    """Peer ``name`` with weights ``digest`` from the stores near the archive ``root``, the nearest
+    folder's first (``stores(tier)``; the next folder's are read only if the nearer ones lack it)."""
+    tier = 0
+    while (found := stores(tier)) is not None:
+        for store in found:
+            if name in store and store.weights_sha256(name) == digest:
+                return store[name].policy
+        tier += 1
     raise PeerRecordError(f"{where}: that path is not on this machine, and no store of the archives in "
-                          f"{root.parent} holds {name} with those weights (sha256 {digest[:12]}...)")
+                          f"{root.parent} or beside it in {root.parent.parent} holds {name} with those "
+                          f"weights (sha256 {digest[:12]}...)")
