@@ -182,14 +182,16 @@ def test_the_report_strip_of_older_members_falls_back_and_says_so(grid, tmp_path
 
 
 @pytest.mark.slow
-def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid, tmp_path):
+def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid, tmp_path, monkeypatch):
     """Archived by scripts/archive_grid.py and moved to a machine without the run's paths, a member's
-    seeded peers resolve from the archive beside it, or from one a folder further out, by name and
-    weights hash; outside an archive
-    the missing path is still a one-line error, and a store beside it with other weights is no match."""
+    seeded peers resolve from the archive beside it, or else from one a folder further out, by name
+    and weights hash, nearest first; outside an archive the missing path is still a one-line error,
+    and a store beside it with other weights is no match."""
+    from agents.runs import member_record
     from agents.runs.member_record import PeerRecordError, recorded_peers
 
-    archives = tmp_path / "archives"
+    collection = tmp_path / "collection"  # hidden and loose copies stay outside it
+    archives = collection / "archives"
     for name in ("ipd-run", "ppo-run"):
         done = subprocess.run([sys.executable, str(ROOT / "scripts" / "archive_grid.py"), str(grid),
                                str(archives / name)], capture_output=True, text=True, timeout=600, cwd=ROOT)
@@ -197,6 +199,9 @@ def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid,
     seeded = grid / TASK / "ppo" / "population"
     hidden = tmp_path / "hidden"
     shutil.move(str(seeded), hidden)  # the recorded path is gone, as on a fresh clone
+    searched: list[Path] = []
+    index_under = member_record._index_under
+    monkeypatch.setattr(member_record, "_index_under", lambda folder: searched.append(folder) or index_under(folder))
     try:
         shutil.rmtree(archives / "ipd-run" / TASK / "ppo")  # only the other archive holds the seeded peers
         store = Population(archives / "ipd-run" / TASK / "ipd" / "population")
@@ -204,20 +209,41 @@ def test_an_archived_grid_finds_its_seeded_peers_in_the_archives_beside_it(grid,
         peers = recorded_peers(first, store)
         ppo = Population(archives / "ppo-run" / TASK / "ppo" / "population")
         assert [_weights(p) for p in peers] == [_weights(m.policy) for m in sorted(ppo.members(), key=lambda m: m.index)]
+        assert searched == [archives]  # found beside it: the folder above is never read
         loose = tmp_path / "loose"
         shutil.copytree(archives / "ipd-run" / TASK / "ipd" / "population", loose)
         with pytest.raises(PeerRecordError, match="cannot be read"):
             recorded_peers(first, Population(loose))
-        # A peer archive one folder further out (another collection's grid beside this archive's
-        # folder) is found too, once the archives beside it have been searched.
-        shutil.move(str(archives / "ppo-run"), tmp_path / "ppo-elsewhere")
+        # A peer archive one folder further out (another grid of the collection) is found too, once
+        # the archives beside it have been searched.
+        shutil.move(str(archives / "ppo-run"), collection / "ppo-elsewhere")
+        searched.clear()
         assert [_weights(p) for p in recorded_peers(first, store)] == [_weights(p) for p in peers]
-        shutil.rmtree(tmp_path / "ppo-elsewhere")
+        assert searched == [archives, collection]
+        # Two copies of a peer with the same weights but another architecture: ambiguous, refused.
+        shutil.copytree(collection / "ppo-elsewhere", collection / "ppo-altered")
+        altered = collection / "ppo-altered" / TASK / "ppo" / "population" / "members" / "member_000" / "member.json"
+        record = json.loads(altered.read_text())
+        record["architecture"]["activations"] = ["relu"] * len(record["architecture"]["activations"])
+        altered.write_text(json.dumps(record))
+        with pytest.raises(PeerRecordError, match="member_000 with those weights in different forms"):
+            recorded_peers(first, store)
+        shutil.rmtree(collection / "ppo-altered")
+        shutil.rmtree(collection / "ppo-elsewhere")
         other = Population(archives / "other" / "population", task=TASK, create=True)
         for _ in range(2):
             other.freeze(FrozenMLP((np.zeros((11, 3)),), (np.zeros(3),), ("tanh",)))
         other.close()
-        with pytest.raises(PeerRecordError, match="no store of the archives"):
+        with pytest.raises(PeerRecordError, match=f"no store under {archives} or {collection} holds member_000"):
             recorded_peers(first, store)
     finally:
         shutil.move(str(hidden), seeded)
+
+
+def test_the_search_for_an_archives_peers_never_climbs_to_the_filesystem_root_or_the_home_folder():
+    from agents.runs.member_record import _search_folders
+
+    assert _search_folders(Path("/data/repro/budget/cell")) == (Path("/data/repro/budget"), Path("/data/repro"))
+    assert _search_folders(Path("/data/cell")) == (Path("/data"),)  # the folder above is /
+    assert _search_folders(Path("/cell")) == (Path("/"),)
+    assert _search_folders(Path.home() / "archives" / "cell") == (Path.home() / "archives",)

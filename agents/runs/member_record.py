@@ -13,10 +13,12 @@ silently another policy.
 A store copied into the repository by ``scripts/archive_grid.py`` keeps the paths its run was
 given, which a fresh clone does not have. When the recorded path cannot be read and the member's
 own store lies inside such an archive (a folder with an ``ARCHIVE`` file), the peer is looked up,
-by name and weights hash, in every store of the folder that holds the archive (the archives
-beside it) and, failing that, of the folder above (the collection that folder belongs to, e.g.
-``benchmarks/data/repro``, where the peer population may be another grid's archive): the hash
-makes the match exact.
+by name and weights hash, among the stores under the folder that holds the archive (the archives
+beside it) and, failing that, under the folder above it (for a cell of a collection such as
+``benchmarks/data/repro/hopper-state-budget/``, the other archives of ``benchmarks/data/repro``; never
+a filesystem root or the home folder). Candidates are found from the members' ``member.json`` files
+alone, and only a match is opened and verified. Copies that share the weights but differ in
+architecture or state sample are refused as ambiguous, never one of them silently.
 
 Members frozen before the record existed have no entry: :func:`recorded_peers` returns
 ``None`` and the caller falls back to deriving the peers (and says so).
@@ -25,6 +27,7 @@ Members frozen before the record existed have no entry: :func:`recorded_peers` r
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -71,20 +74,15 @@ def recorded_peers(member: Member, store: Population) -> list[FrozenMLP] | None:
         raise PeerRecordError(f"{member.name} in {store.path}: {TRAINED_AGAINST} must be a list of "
                               f"{{{', '.join(_FIELDS)}}} entries, got {entries!r:.200}")
     opened: dict[str, Population | None] = {}  # None: a recorded path this machine does not have
-    tiers: dict[int, list[Population]] = {}  # the stores of each folder searched, read on first need
-
-    def archive_stores(tier: int) -> list[Population] | None:
-        """The stores of the ``tier``-th folder searched (:func:`_search_folders`), or ``None`` past the last."""
-        folders = _search_folders(root)
-        if tier >= len(folders):
-            return None
-        if tier not in tiers:
-            nearer = {s.path.resolve() for t in range(tier) for s in archive_stores(t) or []}
-            tiers[tier] = [s for s in _stores_under(folders[tier]) if s.path.resolve() not in nearer]
-        return tiers[tier]
-
     root = _archive_root(store.path)
-    return [_peer(member, entry, store, opened, root, archive_stores) for entry in entries]
+    indexes: dict[Path, _Index] = {}  # each folder searched, read on first need
+
+    def index(folder: Path) -> _Index:
+        if folder not in indexes:
+            indexes[folder] = _index_under(folder)
+        return indexes[folder]
+
+    return [_peer(member, entry, store, opened, root, index) for entry in entries]
 
 
 def recorded_constraint(member: Member) -> dict[str, Any]:
@@ -104,7 +102,7 @@ def _well_formed(entry: Any) -> bool:
 
 
 def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population | None],
-          root: Path | None, archive_stores: Callable[[int], list[Population] | None]) -> FrozenMLP:
+          root: Path | None, index: Callable[[Path], "_Index"]) -> FrozenMLP:
     name, digest = entry["name"], entry["weights_sha256"]
     if name in own and own.weights_sha256(name) == digest:
         return own[name].policy
@@ -118,7 +116,7 @@ def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Popula
             opened[entry["store"]] = None  # a path of the machine the archived run trained on
     source = opened[entry["store"]]
     if source is None:
-        return _archived_peer(name, digest, where, root, archive_stores)
+        return _archived_peer(name, digest, where, root, index)
     if name not in source:
         raise PeerRecordError(f"{where}, which that store no longer holds")
     if source.weights_sha256(name) != digest:
@@ -139,33 +137,52 @@ def _archive_root(path: Path | str) -> Path | None:
     return None
 
 
+#: ``(member name, weights sha256) -> [(store path, (architecture, states sha256))]`` of a folder's stores.
+_Index = dict[tuple[str, str], list[tuple[Path, tuple[str, Any]]]]
+
+
 def _search_folders(root: Path) -> tuple[Path, ...]:
     """Where the peers of the archive ``root`` are looked for, nearest first: the folder that holds it
-    (the archives beside it), then the folder above that (their collection)."""
-    return root.parent, root.parent.parent
+    (the archives beside it), then the folder above that (their collection), unless that is a
+    filesystem root or the home folder, whose every file a search would read."""
+    near, far = root.parent, root.parent.parent
+    if far == near or far == Path(far.anchor) or far == Path.home():
+        return (near,)
+    return near, far
 
 
-def _stores_under(folder: Path) -> list[Population]:
-    """Every readable store under ``folder`` (a broken one is not a peer)."""
-    stores = []
-    for manifest in sorted(folder.rglob("population/manifest.json")):
+def _index_under(folder: Path) -> _Index:
+    """Every member under ``folder``, by name and weights hash, read off its ``member.json`` alone (a
+    store is opened only once it matches; an unreadable record is no candidate)."""
+    found: _Index = {}
+    for record_file in sorted(folder.rglob("population/members/*/member.json")):
         try:
-            stores.append(Population(manifest.parent))
-        except (PopulationError, OSError):
+            record = json.loads(record_file.read_text())
+            key = (record["name"], record["weights_sha256"])
+            form = (json.dumps(record.get("architecture"), sort_keys=True), record.get("states_sha256"))
+        except (OSError, ValueError, KeyError, TypeError):
             continue
-    return stores
+        found.setdefault(key, []).append((record_file.parents[2], form))
+    return found
 
 
-def _archived_peer(name: str, digest: str, where: str, root: Path,
-                   stores: Callable[[int], list[Population] | None]) -> FrozenMLP:
+def _archived_peer(name: str, digest: str, where: str, root: Path, index: Callable[[Path], _Index]) -> FrozenMLP:
     """Peer ``name`` with weights ``digest`` from the stores near the archive ``root``, the nearest
-    folder's first (``stores(tier)``; the next folder's are read only if the nearer ones lack it)."""
-    tier = 0
-    while (found := stores(tier)) is not None:
-        for store in found:
+    folder's first (the next folder is read only if the nearer one has no match)."""
+    folders = _search_folders(root)
+    for folder in folders:
+        found = index(folder).get((name, digest), [])
+        if len({form for _, form in found}) > 1:
+            raise PeerRecordError(f"{where}: that path is not on this machine, and the stores under {folder} hold "
+                                  f"{name} with those weights in different forms (architecture or state sample): "
+                                  + ", ".join(str(path) for path, _ in found))
+        for path, _ in found:
+            try:
+                store = Population(path)
+            except (PopulationError, OSError):
+                continue
             if name in store and store.weights_sha256(name) == digest:
                 return store[name].policy
-        tier += 1
-    raise PeerRecordError(f"{where}: that path is not on this machine, and no store of the archives in "
-                          f"{root.parent} or beside it in {root.parent.parent} holds {name} with those "
-                          f"weights (sha256 {digest[:12]}...)")
+    raise PeerRecordError(f"{where}: that path is not on this machine, and no store under "
+                          f"{' or '.join(str(f) for f in folders)} holds {name} with those weights "
+                          f"(sha256 {digest[:12]}...)")
