@@ -821,15 +821,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if include and not report_only:
             raise ValueError("--include tables runs made elsewhere and trains nothing: use it with --report-only")
         settings = BenchSettings(**options).validate()
-        _check_resumable(load_runs(settings.out), settings, report_only=report_only)
+        written = load_runs(settings.out)
+        _check_resumable(written, settings, report_only=report_only)
         extra = included_runs(include, settings)
-        if report_only and not [r for r in [*load_runs(settings.out), *extra] if _chosen(r, settings)]:
+        if report_only and not [r for r in [*written, *extra] if _chosen(r, settings)]:
             files = ", ".join(str(p) for p in [settings.out, *include])
             raise ValueError(f"--report-only: {files} hold no runs of the tasks, learners and seeds asked")
     except ValueError as exc:
         parser.error(str(exc))
     try:
-        runs = load_runs(settings.out) if report_only else run_all(settings)
+        runs = written if report_only else run_all(settings)
     except RuntimeError as exc:
         print(f"{PROG}: error: {exc}; the runs before it are in {settings.out}, rerun to go on", file=sys.stderr)
         return 1

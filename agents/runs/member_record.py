@@ -102,7 +102,7 @@ def _well_formed(entry: Any) -> bool:
 
 
 def _peer(member: Member, entry: dict, own: Population, opened: dict[str, Population | None],
-          root: Path | None, index: Callable[[Path], "_Index"]) -> FrozenMLP:
+          root: Path | None, index: Callable[[Path], _Index]) -> FrozenMLP:
     name, digest = entry["name"], entry["weights_sha256"]
     if name in own and own.weights_sha256(name) == digest:
         return own[name].policy
